@@ -1,0 +1,39 @@
+"""Exceptions of the engine: each one's text is a single line a user can act on."""
+
+from __future__ import annotations
+
+import os
+
+
+class GemError(Exception):
+    """Base class: anything the engine refuses with a message for the user."""
+
+
+class MeshError(GemError, ValueError):
+    """A mesh file or array that cannot be used; names the file and the problem."""
+
+    def __init__(self, source: str | os.PathLike, problem: str):
+        self.source = str(source)
+        self.problem = problem
+        super().__init__(f"{self.source}: {problem}")
+
+
+class ParameterError(GemError, ValueError):
+    """A parameter outside its valid range, or a combination that cannot run."""
+
+
+class CorrespondenceFileError(GemError, ValueError):
+    """A correspondence (map or ground-truth) file that cannot be read or written."""
+
+    def __init__(self, path: str | os.PathLike, problem: str):
+        self.path = str(path)
+        self.problem = problem
+        super().__init__(f"{self.path}: {problem}")
+
+
+class MemoryLimitError(GemError, MemoryError):
+    """A step would need more memory than the machine has available."""
+
+
+class Cancelled(GemError):
+    """The caller asked the running computation to stop."""

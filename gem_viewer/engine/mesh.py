@@ -1,0 +1,217 @@
+"""Triangle meshes: loading with the vertex order of the file, and validation.
+
+Ground truth in TOSCA, SCAPE and FAUST is "vertex i <-> vertex i", so a mesh keeps
+exactly the vertices of its file, in file order: nothing is merged, dropped or
+reordered (STL is the one exception, see `load_mesh`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from .errors import MeshError
+
+MESH_EXTENSIONS = (".off", ".ply", ".obj", ".stl")
+
+
+@dataclass(frozen=True, eq=False)
+class Mesh:
+    """An indexed triangle mesh.
+
+    vertices: (n, 3) float64; faces: (f, 3) int64 indices into vertices.
+    `notes` lists what validation observed or repaired, one sentence each.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    name: str = "mesh"
+    path: str | None = None
+    notes: tuple[str, ...] = field(default=())
+
+    @property
+    def n_vertices(self) -> int:
+        return len(self.vertices)
+
+    @property
+    def n_faces(self) -> int:
+        return len(self.faces)
+
+    @property
+    def label(self) -> str:
+        """How messages refer to this mesh: its file when it has one."""
+        return self.path or self.name
+
+    @cached_property
+    def content_hash(self) -> str:
+        """SHA-256 of the geometry and connectivity: the key of on-disk caches."""
+        digest = hashlib.sha256()
+        digest.update(np.ascontiguousarray(self.vertices, dtype="<f8").tobytes())
+        digest.update(np.ascontiguousarray(self.faces, dtype="<i8").tobytes())
+        return digest.hexdigest()
+
+    @cached_property
+    def face_areas(self) -> np.ndarray:
+        return 0.5 * np.linalg.norm(self._face_cross, axis=1)
+
+    @cached_property
+    def area(self) -> float:
+        return float(self.face_areas.sum())
+
+    @cached_property
+    def vertex_normals(self) -> np.ndarray:
+        """Area-weighted vertex normals, unit length; zero for vertices without area."""
+        normals = np.zeros_like(self.vertices)
+        for corner in range(3):
+            np.add.at(normals, self.faces[:, corner], self._face_cross)
+        length = np.linalg.norm(normals, axis=1)
+        return np.divide(normals, length[:, None], out=np.zeros_like(normals), where=length[:, None] > 0)
+
+    @cached_property
+    def _face_cross(self) -> np.ndarray:
+        v = self.vertices
+        f = self.faces
+        return np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+
+
+def mesh_from_arrays(vertices, faces, name: str = "mesh", path: str | None = None) -> Mesh:
+    """Validate arrays into a Mesh (refusing what cannot be matched, repairing what is harmless).
+
+    Refused with MeshError: no vertices, no faces, non-finite coordinates, face indices
+    that are negative or out of range, faces that are not triangles.
+    Repaired, with a note: faces that repeat a vertex (no triangle at all) and repeated
+    copies of a face are dropped.
+    Kept, with a note: unreferenced vertices, several connected components.
+    """
+    label = path or name
+    vertices = np.asarray(vertices)
+    faces = np.asarray(faces)
+    if vertices.ndim != 2 or vertices.shape[1] != 3 or len(vertices) == 0:
+        raise MeshError(label, "contains no vertices" if vertices.size == 0 else
+                        f"vertices must be an (n, 3) array, got shape {vertices.shape}")
+    if not np.issubdtype(vertices.dtype, np.number):
+        raise MeshError(label, f"vertex coordinates are not numbers (dtype {vertices.dtype})")
+    vertices = np.array(vertices, dtype=np.float64)
+    bad = ~np.isfinite(vertices).all(axis=1)
+    if bad.any():
+        first = int(np.flatnonzero(bad)[0])
+        raise MeshError(label, f"{int(bad.sum())} vertices have non-finite coordinates "
+                               f"(first: vertex {first} = {vertices[first].tolist()})")
+    if faces.size == 0:
+        raise MeshError(label, f"has {len(vertices)} vertices but no faces (a point cloud); "
+                               "2D-GEM needs a triangle mesh")
+    if faces.ndim != 2 or faces.shape[1] != 3:
+        raise MeshError(label, f"faces must be triangles, an (f, 3) array, got shape {faces.shape}")
+    if not np.issubdtype(faces.dtype, np.integer):
+        if not np.issubdtype(faces.dtype, np.floating) or np.any(faces != np.round(faces)):
+            raise MeshError(label, "face indices are not integers")
+    faces = np.array(faces, dtype=np.int64)
+    out_of_range = (faces < 0) | (faces >= len(vertices))
+    if out_of_range.any():
+        row = int(np.flatnonzero(out_of_range.any(axis=1))[0])
+        raise MeshError(label, f"face {row} refers to vertex {faces[row].tolist()}, "
+                               f"but the mesh has only vertices 0..{len(vertices) - 1}")
+    faces, notes = _repair_faces(faces)
+    if len(faces) == 0:
+        raise MeshError(label, "has no proper triangles (every face repeats a vertex)")
+    notes += _observe(vertices, faces)
+    vertices.setflags(write=False)
+    faces.setflags(write=False)
+    return Mesh(vertices, faces, name=name, path=path, notes=tuple(notes))
+
+
+def _repair_faces(faces: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    notes = []
+    degenerate = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
+    if degenerate.any():
+        notes.append(f"dropped {int(degenerate.sum())} faces that repeat a vertex")
+        faces = faces[~degenerate]
+    # Two faces on the same three vertices (either winding) are one triangle twice.
+    _, first = np.unique(np.sort(faces, axis=1), axis=0, return_index=True)
+    if len(first) < len(faces):
+        notes.append(f"dropped {len(faces) - len(first)} repeated faces")
+        faces = faces[np.sort(first)]
+    return np.ascontiguousarray(faces), notes
+
+
+def _observe(vertices: np.ndarray, faces: np.ndarray) -> list[str]:
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    notes = []
+    n = len(vertices)
+    referenced = np.zeros(n, dtype=bool)
+    referenced[faces.ravel()] = True
+    if not referenced.all():
+        notes.append(f"{int((~referenced).sum())} vertices belong to no face (kept, they cannot be matched well)")
+    edges = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
+    n_components, labels = connected_components(graph, directed=False)
+    n_components -= int((~referenced).sum())
+    if n_components > 1:
+        notes.append(f"has {n_components} connected components")
+    return notes
+
+
+def load_mesh(path: str | os.PathLike) -> Mesh:
+    """Read an OFF, PLY, OBJ or STL triangle mesh, keeping the file's vertex order.
+
+    Polygons are split into triangles by trimesh. STL stores no shared vertices
+    (each triangle lists its own corners), so for STL alone corners at exactly the
+    same position become one vertex, numbered in order of first appearance.
+    Raises MeshError naming the file and the problem.
+    """
+    path = Path(path)
+    label = str(path)
+    suffix = path.suffix.lower()
+    if not path.exists():
+        raise MeshError(label, "file not found")
+    if path.is_dir():
+        raise MeshError(label, "is a directory, not a mesh file")
+    if suffix not in MESH_EXTENSIONS:
+        raise MeshError(label, f"unsupported format '{path.suffix}' (expected one of {', '.join(MESH_EXTENSIONS)})")
+    try:
+        size = path.stat().st_size
+    except OSError as error:
+        raise MeshError(label, f"cannot read: {error.strerror}") from error
+    if size == 0:
+        raise MeshError(label, "file is empty")
+    vertices, faces = _read_with_trimesh(path, suffix)
+    if suffix == ".stl" and len(faces):
+        vertices, faces = _weld_by_position(vertices, faces)
+    return mesh_from_arrays(vertices, faces, name=path.stem, path=label)
+
+
+def _read_with_trimesh(path: Path, suffix: str) -> tuple[np.ndarray, np.ndarray]:
+    import trimesh
+
+    logging.getLogger("trimesh").setLevel(logging.ERROR)
+    try:
+        loaded = trimesh.load(str(path), file_type=suffix[1:], process=False, maintain_order=True)
+    except MemoryError as error:
+        raise MeshError(str(path), "too large to read into memory") from error
+    except Exception as error:  # trimesh raises many types for malformed files
+        reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        raise MeshError(str(path), f"cannot be read as {suffix[1:].upper()}: {reason}") from error
+    if isinstance(loaded, trimesh.Scene):
+        geometries = [g for g in loaded.geometry.values() if isinstance(g, trimesh.Trimesh)]
+        if len(geometries) != 1:
+            raise MeshError(str(path), f"holds {len(geometries)} separate meshes; save it as a single mesh")
+        loaded = geometries[0]
+    vertices = np.asarray(getattr(loaded, "vertices", np.empty((0, 3))))
+    faces = np.asarray(getattr(loaded, "faces", np.empty((0, 3))) if hasattr(loaded, "faces") else np.empty((0, 3)))
+    return vertices, faces.reshape(-1, 3) if faces.size else np.empty((0, 3), dtype=np.int64)
+
+
+def _weld_by_position(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    _, first, inverse = np.unique(vertices, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first)  # unique rows, in order of first appearance
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return vertices[first[order]], rank[inverse.ravel()][faces]
