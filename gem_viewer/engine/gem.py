@@ -1,0 +1,253 @@
+"""The 2D-GEM loop (Algorithm 1 of the paper) as a generator of per-iteration states.
+
+Direction: the method maps the shape with fewer vertices (M) into the other (N),
+injectively, as the authors' demo does. When the source has more vertices than the
+target, M is the target and the resulting map is inverted; the source vertices it
+leaves out take the target of their nearest matched vertex along the mesh edges
+(flagged in `IterationState.filled`).
+
+Per iteration, with T the current map M -> N:
+  1. 2-hop step: T <- greedy(W2_N P W2_M), P the matrix of T, W2 the strict 2-rings.
+  2. LMD (eq. 11): D(i) = sum_j a_j |d_M(i,j) - d_N(T(i),T(j))| / r_i / sum_j a_j over
+     the geodesic ball of i; d_N is the largest known distance around T(i) when T(j)
+     is outside T(i)'s ball. Landmarks: D(i) < threshold.
+  3. Spectral update (eqs. 9, 10): Z = w o (U[T(L)]^T V[L]); the non-landmarks p are
+     re-matched among the targets landmarks do not use by greedy(U[free] Z V[p]^T).
+Rows of every score matrix are targets (N), columns sources (M), as in the
+reference, so ties go to the lowest source index, then the lowest target index.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Iterator
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import dijkstra
+
+from .errors import Cancelled, ParameterError
+from .geodesics import LocalGeodesics, edge_graph
+from .matching import greedy_lowrank, greedy_sparse
+from .params import GemParameters
+from .shape import Shape
+
+
+@dataclass(frozen=True)
+class StageEvent:
+    """A preprocessing stage is starting ("eigenvectors", "descriptors", "geodesics", ...)."""
+
+    stage: str
+    detail: str
+    elapsed: float
+
+
+@dataclass(frozen=True, eq=False)
+class IterationState:
+    """The map after one iteration (0: the initial SHOT map), in the caller's direction.
+
+    correspondence: (n_source,) target vertex of each source vertex.
+    filled: (n_source,) True where the target comes from the nearest matched vertex
+        (only when the source has more vertices than the target).
+    landmarks: (n_source,) True where the source vertex's pair is an LMD landmark.
+    lmd: (n_source,) the LMD of each source vertex's pair (nan where not computed).
+    timings: seconds of each step of this iteration.
+    """
+
+    iteration: int
+    n_iterations: int
+    correspondence: np.ndarray
+    filled: np.ndarray
+    landmarks: np.ndarray
+    lmd: np.ndarray
+    threshold: float | None
+    timings: dict[str, float] = field(default_factory=dict)
+    elapsed: float = 0.0
+
+    @property
+    def n_landmarks(self) -> int:
+        return int(self.landmarks.sum())
+
+
+def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_ground_truth: bool = False,
+            cancel: Callable[[], bool] | None = None) -> Iterator[StageEvent | IterationState]:
+    """Run 2D-GEM, yielding StageEvents while preprocessing and an IterationState per iteration.
+
+    `cancel` is polled inside long steps; when it returns True the generator raises
+    Cancelled (the last IterationState yielded is the last complete one).
+    `identity_ground_truth` must be True for the "released-code" protocol.
+    """
+    params.validate()
+    clock = time.perf_counter()
+    swapped = source.n_vertices > target.n_vertices
+    shape_m, shape_n = (target, source) if swapped else (source, target)
+    _check(params, shape_m, shape_n, identity_ground_truth)
+
+    def check_cancel() -> bool:
+        return cancel is not None and cancel()
+
+    def stage(name: str, detail: str) -> StageEvent:
+        if check_cancel():
+            raise Cancelled("cancelled")
+        return StageEvent(name, detail, time.perf_counter() - clock)
+
+    lmd_on = params.thresholds is not None
+    yield stage("descriptors", "SHOT descriptors")
+    descriptor = {id(shape): shape.descriptors(params.shot_radius, params.shot_bins, params.shot_min_neighbors,
+                                                cancel=check_cancel) for shape in (shape_m, shape_n)}
+    yield stage("operators", "adjacency and strict 2-rings")
+    two_ring_m, two_ring_n = shape_m.two_ring, shape_n.two_ring
+    for role, shape in (("source", shape_m), ("target", shape_n)):
+        yield stage("eigenvectors", f"{params.k} eigenvectors of the {role if not swapped else _other(role)} "
+                                    f"({shape.n_vertices} vertices)")
+        shape.eigenpairs(params.k, cancel=check_cancel)
+    values_n, vectors_n = shape_n.eigenpairs(params.k)
+    values_m, vectors_m = shape_m.eigenpairs(params.k)
+    if lmd_on:
+        yield stage("geodesics", "local geodesic distances")
+        balls_m = shape_m.geodesic_balls(params.source_ball, cancel=check_cancel)
+        balls_n = shape_n.geodesic_balls(params.target_ball, cancel=check_cancel)
+        areas_m = shape_m.vertex_areas
+    filter_2d = 1.0 / ((values_n[:, None] ** params.e - values_m[None, :] ** params.e) ** 2 + 1.0)
+    output = _Output(shape_m, shape_n, swapped, params.iterations, clock)
+
+    yield stage("initial map", "greedy matching of SHOT descriptors")
+    started = time.perf_counter()
+    mapping = _targets(greedy_lowrank(descriptor[id(shape_n)], descriptor[id(shape_m)].T, cancel=check_cancel))
+    n_m = shape_m.n_vertices
+    yield output.state(0, mapping, np.zeros(n_m, dtype=bool), np.full(n_m, np.nan), None,
+                       {"initial map": time.perf_counter() - started})
+
+    for iteration in range(1, params.iterations + 1):
+        timings = {}
+        started = time.perf_counter()
+        mapping = two_hop_step(two_ring_n, two_ring_m, mapping, cancel=check_cancel)
+        timings["2-hop"] = time.perf_counter() - started
+        if check_cancel():
+            raise Cancelled("cancelled")
+
+        threshold = params.threshold(iteration)
+        if lmd_on:
+            started = time.perf_counter()
+            lmd = local_mapping_distortion(balls_m, balls_n, areas_m, mapping,
+                                           released_code=params.protocol == "released-code")
+            landmarks = lmd < threshold
+            timings["LMD"] = time.perf_counter() - started
+        else:
+            lmd = np.full(n_m, np.nan)
+            landmarks = np.ones(n_m, dtype=bool)
+
+        if not landmarks.all() and landmarks.any():
+            started = time.perf_counter()
+            mapping = spectral_update(vectors_n, vectors_m, filter_2d, mapping, landmarks, cancel=check_cancel)
+            timings["spectral"] = time.perf_counter() - started
+        yield output.state(iteration, mapping, landmarks, lmd, threshold, timings)
+
+
+def _other(role: str) -> str:
+    return "target" if role == "source" else "source"
+
+
+def _check(params: GemParameters, shape_m: Shape, shape_n: Shape, identity_ground_truth: bool) -> None:
+    smaller = min(shape_m.n_vertices, shape_n.n_vertices)
+    if params.k >= smaller:
+        label = shape_m.mesh.label if shape_m.n_vertices <= shape_n.n_vertices else shape_n.mesh.label
+        raise ParameterError(f"k = {params.k} eigenvectors need meshes of more than {params.k} vertices; "
+                             f"{label} has {smaller}")
+    if params.protocol == "released-code":
+        if not identity_ground_truth or shape_m.n_vertices != shape_n.n_vertices:
+            raise ParameterError("the released-code protocol looks neighbours up by vertex index, which is the "
+                                 "ground truth only when it is the identity: it needs '--gt identity' and two "
+                                 "meshes with the same number of vertices")
+
+
+def _targets(row_of_col: np.ndarray) -> np.ndarray:
+    if (row_of_col < 0).any():
+        raise AssertionError("every vertex of the smaller shape must be matched")
+    return row_of_col
+
+
+def two_hop_step(two_ring_n: sp.csr_matrix, two_ring_m: sp.csr_matrix, mapping: np.ndarray,
+                 cancel: Callable[[], bool] | None = None) -> np.ndarray:
+    """One round of the 2-hop algorithm: greedy(W2_N P W2_M)."""
+    n_n, n_m = two_ring_n.shape[0], two_ring_m.shape[0]
+    permutation = sp.csr_matrix((np.ones(n_m), (mapping, np.arange(n_m))), shape=(n_n, n_m))
+    scores = (two_ring_n @ permutation @ two_ring_m).tocoo()
+    return _targets(greedy_sparse(scores, cancel=cancel))
+
+
+def local_mapping_distortion(balls_m: LocalGeodesics, balls_n: LocalGeodesics, areas_m: np.ndarray,
+                             mapping: np.ndarray, *, released_code: bool = False) -> np.ndarray:
+    """LMD of every pair (i, T(i)), eq. 11 (nan where i has no neighbours)."""
+    neighbours = balls_m.indices
+    valid = neighbours >= 0
+    safe = np.where(valid, neighbours, 0)
+    d_m = np.where(valid, balls_m.distances, 0.0)
+    weights = np.where(valid, areas_m[safe], 0.0)
+    image = np.broadcast_to(mapping[:, None], neighbours.shape)
+    # The released code looks the neighbour up on N by its own index (oracle when the
+    # ground truth is the identity); the method itself uses the neighbour's image.
+    partner = safe if released_code else mapping[safe]
+    d_n = balls_n.lookup(image.ravel(), partner.ravel()).reshape(neighbours.shape)
+    d_n = np.where(np.isnan(d_n), balls_n.radius[mapping][:, None], d_n)
+    radius = balls_m.radius
+    with np.errstate(invalid="ignore", divide="ignore"):
+        distortion = (weights * np.abs(d_m - d_n)).sum(axis=1) / radius / weights.sum(axis=1)
+    return np.where(radius > 0, distortion, np.nan)
+
+
+def spectral_update(vectors_n: np.ndarray, vectors_m: np.ndarray, filter_2d: np.ndarray, mapping: np.ndarray,
+                    landmarks: np.ndarray, cancel: Callable[[], bool] | None = None) -> np.ndarray:
+    """Re-match the non-landmarks through the filtered spectrum of the landmark pairs (eqs. 9, 10)."""
+    landmark_sources = np.flatnonzero(landmarks)
+    others = np.flatnonzero(~landmarks)
+    used = np.zeros(len(vectors_n), dtype=bool)
+    used[mapping[landmark_sources]] = True
+    free_targets = np.flatnonzero(~used)
+    spectrum = filter_2d * (vectors_n[mapping[landmark_sources]].T @ vectors_m[landmark_sources])
+    row_of_col = greedy_lowrank(vectors_n[free_targets], spectrum @ vectors_m[others].T, cancel=cancel)
+    updated = mapping.copy()
+    updated[others] = free_targets[_targets(row_of_col)]
+    return updated
+
+
+class _Output:
+    """Turns the internal map M -> N into IterationStates in the caller's direction."""
+
+    def __init__(self, shape_m: Shape, shape_n: Shape, swapped: bool, n_iterations: int, clock: float):
+        self.swapped = swapped
+        self.n_iterations = n_iterations
+        self.clock = clock
+        if swapped:
+            self.graph = edge_graph(shape_n.mesh)
+
+    def state(self, iteration: int, mapping: np.ndarray, landmarks: np.ndarray, lmd: np.ndarray,
+              threshold: float | None, timings: dict[str, float]) -> IterationState:
+        if not self.swapped:
+            correspondence, filled = mapping.copy(), np.zeros(len(mapping), dtype=bool)
+            landmarks_out, lmd_out = landmarks.copy(), lmd.copy()
+        else:
+            correspondence, filled, landmarks_out, lmd_out = self._invert(mapping, landmarks, lmd)
+        for array in (correspondence, filled, landmarks_out, lmd_out):
+            array.setflags(write=False)
+        return IterationState(iteration, self.n_iterations, correspondence, filled, landmarks_out, lmd_out,
+                              threshold, timings, time.perf_counter() - self.clock)
+
+    def _invert(self, mapping, landmarks, lmd):
+        n_source = self.graph.shape[0]
+        correspondence = np.full(n_source, -1, dtype=np.int64)
+        correspondence[mapping] = np.arange(len(mapping))
+        landmarks_out = np.zeros(n_source, dtype=bool)
+        landmarks_out[mapping] = landmarks
+        lmd_out = np.full(n_source, np.nan)
+        lmd_out[mapping] = lmd
+        filled = correspondence < 0
+        matched = np.flatnonzero(~filled)
+        _, _, nearest = dijkstra(self.graph, directed=False, indices=matched, min_only=True,
+                                 return_predecessors=True)
+        reachable = filled & (nearest >= 0)
+        correspondence[reachable] = correspondence[nearest[reachable]]
+        # A component with no matched vertex at all: take the first target vertex, flagged.
+        correspondence[correspondence < 0] = 0
+        return correspondence, filled, landmarks_out, lmd_out

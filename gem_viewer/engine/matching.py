@@ -1,0 +1,239 @@
+"""Greedy maximum-weight matching, exactly as the authors' `greedy_match.m`, without sorting n^2 scores.
+
+The reference sorts all scores in descending order, equal scores in column-major
+order (Matlab's stable sort of the column-major matrix), and takes a pair whenever
+its row and its column are both still free, until min(rows, columns) pairs exist.
+The k-th pair it takes is therefore the best pair among the free rows and free
+columns under the strict order (score descending, column ascending, row ascending).
+Every function here returns that same matching:
+
+- `greedy_dense_reference`: the plain sort-everything version (tests, tiny inputs).
+- `greedy_sparse`: non-negative sparse scores (the 2-hop step); implicit zeros take
+  part exactly as in a dense matrix.
+- `greedy_lowrank`: scores `left @ right` (SHOT dot products, the spectral step),
+  computed in fixed row blocks, never held whole.
+
+Rows are target vertices, columns source vertices (the reference's orientation);
+the result gives, per column, its row, or -1 when there are more columns than rows.
+"""
+
+from __future__ import annotations
+
+import heapq
+from typing import Callable
+
+import numpy as np
+import scipy.sparse as sp
+
+from .errors import Cancelled
+
+BLOCK_BYTES = 64 * 2**20  # one block of float64 scores; bounds memory whatever the size
+CANDIDATES_PER_ROW = 16
+
+
+def _check_cancel(cancel: Callable[[], bool] | None) -> None:
+    if cancel is not None and cancel():
+        raise Cancelled("cancelled")
+
+
+def greedy_dense_reference(scores: np.ndarray) -> np.ndarray:
+    """The reference algorithm, literally: O(n^2 log n) time, O(n^2) memory."""
+    scores = np.asarray(scores, dtype=np.float64)
+    n_rows, n_cols = scores.shape
+    flat = scores.ravel(order="F")
+    order = np.argsort(-flat, kind="stable")
+    row_of_col = np.full(n_cols, -1, dtype=np.int64)
+    row_free = np.ones(n_rows, dtype=bool)
+    remaining = min(n_rows, n_cols)
+    for index in order:
+        if remaining == 0:
+            break
+        col, row = divmod(int(index), n_rows)
+        if row_free[row] and row_of_col[col] < 0:
+            row_of_col[col] = row
+            row_free[row] = False
+            remaining -= 1
+    return row_of_col
+
+
+def greedy_sparse(scores: sp.spmatrix, cancel: Callable[[], bool] | None = None) -> np.ndarray:
+    """Greedy matching of a non-negative sparse score matrix, identical to the dense reference.
+
+    Pairs with positive scores are taken in rounds of "locally dominant" pairs (the best
+    remaining pair of both its row and its column): under a strict order these are
+    exactly the pairs the sequential scan takes. The rows and columns left over only
+    see zeros, which the reference pairs in column-major order: the i-th free column
+    with the i-th free row.
+    """
+    coo = sp.coo_matrix(scores)
+    n_rows, n_cols = coo.shape
+    if coo.nnz and coo.data.min() < 0:
+        raise ValueError("greedy_sparse needs non-negative scores (implicit zeros must rank last)")
+    positive = coo.data > 0
+    rows, cols, values = coo.row[positive], coo.col[positive], coo.data[positive]
+    order = np.lexsort((rows, cols, -values))
+    rows = rows[order].astype(np.int64)
+    cols = cols[order].astype(np.int64)
+
+    row_of_col = np.full(n_cols, -1, dtype=np.int64)
+    col_of_row = np.full(n_rows, -1, dtype=np.int64)
+    rank = np.arange(len(rows))
+    while len(rows):
+        _check_cancel(cancel)
+        best_of_row = np.full(n_rows, len(order), dtype=np.int64)
+        best_of_col = np.full(n_cols, len(order), dtype=np.int64)
+        np.minimum.at(best_of_row, rows, rank)
+        np.minimum.at(best_of_col, cols, rank)
+        dominant = (best_of_row[rows] == rank) & (best_of_col[cols] == rank)
+        if dominant.sum() * 50 < len(rows):
+            _scan_sequentially(rows, cols, row_of_col, col_of_row)
+            break
+        row_of_col[cols[dominant]] = rows[dominant]
+        col_of_row[rows[dominant]] = cols[dominant]
+        alive = (col_of_row[rows] < 0) & (row_of_col[cols] < 0)
+        rows, cols, rank = rows[alive], cols[alive], rank[alive]
+
+    free_cols = np.flatnonzero(row_of_col < 0)
+    free_rows = np.flatnonzero(col_of_row < 0)
+    count = min(len(free_cols), len(free_rows))
+    row_of_col[free_cols[:count]] = free_rows[:count]
+    return row_of_col
+
+
+def _scan_sequentially(rows: np.ndarray, cols: np.ndarray, row_of_col: np.ndarray, col_of_row: np.ndarray) -> None:
+    """The reference's scan over pairs already in order; used when rounds stop paying off."""
+    row_used = (col_of_row >= 0).tolist()
+    col_used = (row_of_col >= 0).tolist()
+    for row, col in zip(rows.tolist(), cols.tolist()):
+        if not row_used[row] and not col_used[col]:
+            row_used[row] = col_used[col] = True
+            row_of_col[col] = row
+            col_of_row[row] = col
+
+
+def greedy_lowrank(left: np.ndarray, right: np.ndarray, *, candidates: int = CANDIDATES_PER_ROW,
+                   block_rows: int | None = None, cancel: Callable[[], bool] | None = None) -> np.ndarray:
+    """Greedy matching of the scores `left @ right` ((n_rows, r) @ (r, n_cols)), identical to the reference.
+
+    Scores are computed in fixed blocks of rows (always the same blocks, so a score has
+    the same bits whenever it is recomputed). Each row keeps the first `candidates`
+    columns of its own order; a heap holds each free row's best free candidate, which
+    is the global best pair when it is popped still valid. A row whose candidates are
+    all taken has its block recomputed over the free columns.
+    """
+    left = np.ascontiguousarray(left, dtype=np.float64)
+    right = np.ascontiguousarray(right, dtype=np.float64)
+    return _greedy_blocks(lambda start, stop: left[start:stop] @ right, left.shape[0], right.shape[1],
+                          candidates=candidates, block_rows=block_rows, cancel=cancel)
+
+
+def greedy_dense(scores: np.ndarray, *, candidates: int = CANDIDATES_PER_ROW,
+                 cancel: Callable[[], bool] | None = None) -> np.ndarray:
+    """The candidate-based greedy on a dense matrix already in memory."""
+    scores = np.asarray(scores, dtype=np.float64)
+    return _greedy_blocks(lambda start, stop: scores[start:stop], *scores.shape,
+                          candidates=candidates, block_rows=None, cancel=cancel)
+
+
+def _greedy_blocks(block_scores: Callable[[int, int], np.ndarray], n_rows: int, n_cols: int, *,
+                   candidates: int, block_rows: int | None, cancel: Callable[[], bool] | None) -> np.ndarray:
+    row_of_col = np.full(n_cols, -1, dtype=np.int64)
+    n_pairs = min(n_rows, n_cols)
+    if n_pairs == 0:
+        return row_of_col
+    block_rows = block_rows or max(1, min(n_rows, BLOCK_BYTES // (8 * n_cols)))
+    candidates = max(1, min(candidates, n_cols))
+    cand_cols = np.zeros((n_rows, candidates), dtype=np.int64)
+    cand_vals = np.zeros((n_rows, candidates), dtype=np.float64)
+    cand_count = np.zeros(n_rows, dtype=np.int64)
+    pointer = np.zeros(n_rows, dtype=np.int64)
+    version = np.zeros(n_rows, dtype=np.int64)
+    col_taken = np.zeros(n_cols, dtype=bool)
+    row_done = np.zeros(n_rows, dtype=bool)
+    heap: list[tuple[float, int, int, int]] = []
+
+    def refresh(start: int) -> None:
+        """Recompute the candidates of the free rows of the block starting at `start`."""
+        _check_cancel(cancel)
+        stop = min(start + block_rows, n_rows)
+        local = np.flatnonzero(~row_done[start:stop])
+        block = block_scores(start, stop)
+        block = block[local] if len(local) < stop - start else np.array(block, dtype=np.float64)
+        if not np.isfinite(block).all():
+            raise ValueError("greedy matching needs finite scores")
+        block[:, col_taken] = -np.inf
+        count = min(candidates, n_cols - int(col_taken.sum()))
+        cols, vals = _row_prefixes(block, count)
+        rows = start + local
+        cand_cols[rows, :count] = cols
+        cand_vals[rows, :count] = vals
+        cand_count[rows] = count
+        pointer[rows] = 0
+        version[rows] += 1
+        for row, col, value, ver in zip(rows.tolist(), cols[:, 0].tolist(), vals[:, 0].tolist(), version[rows].tolist()):
+            heapq.heappush(heap, (-value, col, row, ver))
+
+    for start in range(0, n_rows, block_rows):
+        refresh(start)
+
+    matched = 0
+    while matched < n_pairs:
+        neg_value, col, row, ver = heapq.heappop(heap)
+        if ver != version[row]:
+            continue
+        if pointer[row] == cand_count[row]:
+            # An exhausted row's bound came first: only now must its block be recomputed.
+            refresh(row - row % block_rows)
+            continue
+        if col_taken[col]:
+            position = int(pointer[row]) + 1
+            while position < cand_count[row] and col_taken[cand_cols[row, position]]:
+                position += 1
+            pointer[row] = position
+            if position < cand_count[row]:
+                heapq.heappush(heap, (-float(cand_vals[row, position]), int(cand_cols[row, position]), row, ver))
+            else:
+                # Every free column of this row ranks after its last candidate, so that
+                # candidate's key bounds the row until something better is taken first.
+                last = int(cand_count[row]) - 1
+                heapq.heappush(heap, (-float(cand_vals[row, last]), int(cand_cols[row, last]), row, ver))
+            continue
+        row_of_col[col] = row
+        col_taken[col] = True
+        row_done[row] = True
+        matched += 1
+    return row_of_col
+
+
+def _row_prefixes(block: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per row, its first `count` columns under (score descending, column ascending).
+
+    Columns scored -inf (taken) never come first because the caller keeps `count`
+    at most the number of free columns.
+    """
+    n_block, n_cols = block.shape
+    if count == n_cols:
+        cols = np.broadcast_to(np.arange(n_cols), block.shape).copy()
+    else:
+        cols = np.argpartition(block, n_cols - count, axis=1)[:, n_cols - count:]
+    vals = np.take_along_axis(block, cols, axis=1)
+    threshold = vals.min(axis=1)
+    # argpartition breaks ties at the threshold arbitrarily: where more columns share
+    # the threshold value than were kept, take the lowest-indexed ones instead.
+    kept_at = (vals == threshold[:, None]).sum(axis=1)
+    all_at = (block == threshold[:, None]).sum(axis=1)
+    for row in np.flatnonzero(all_at > kept_at).tolist():
+        above = np.flatnonzero(block[row] > threshold[row])
+        at = np.flatnonzero(block[row] == threshold[row])[: count - len(above)]
+        cols[row] = np.concatenate([above, at])
+        vals[row] = block[row, cols[row]]
+    order = _order_rows(cols, vals)
+    return np.take_along_axis(cols, order, axis=1), np.take_along_axis(vals, order, axis=1)
+
+
+def _order_rows(cols: np.ndarray, vals: np.ndarray) -> np.ndarray:
+    """Within each row, the order (value descending, column ascending)."""
+    n_block, count = cols.shape
+    rows = np.repeat(np.arange(n_block), count)
+    flat = np.lexsort((cols.ravel(), -vals.ravel(), rows))
+    return (flat - rows * count).reshape(n_block, count)

@@ -1,0 +1,127 @@
+"""A mesh with its preprocessed operators, each computed once on first use and kept.
+
+Changing e or the thresholds never recomputes anything here; eigenpairs, the costly
+part, are also kept on disk, keyed by the mesh content and k, so that a second run
+on the same mesh (another process, another day) skips them.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from functools import cached_property
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import scipy.sparse as sp
+
+from . import operators
+from .atomic import atomic_open
+from .errors import ParameterError
+from .geodesics import LocalGeodesics, local_geodesics
+from .mesh import Mesh
+
+EIGEN_CACHE_VERSION = 1  # bump when the eigensolver's output changes
+
+
+def default_cache_dir() -> Path | None:
+    """$GEM_VIEWER_CACHE (empty: no disk cache), else $XDG_CACHE_HOME/gem_viewer, else ~/.cache/gem_viewer."""
+    configured = os.environ.get("GEM_VIEWER_CACHE")
+    if configured is not None:
+        return Path(configured) if configured else None
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "gem_viewer"
+
+
+class Shape:
+    """Operators of one mesh for 2D-GEM; safe to share between runs with other parameters."""
+
+    def __init__(self, mesh: Mesh, cache_dir: Path | None | str = "default"):
+        self.mesh = mesh
+        self.cache_dir = default_cache_dir() if cache_dir == "default" else (Path(cache_dir) if cache_dir else None)
+        self._eigen: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._descriptors: dict[tuple, np.ndarray] = {}
+        self._balls: dict[int, LocalGeodesics] = {}
+        self._lock = threading.Lock()
+
+    @property
+    def n_vertices(self) -> int:
+        return self.mesh.n_vertices
+
+    @cached_property
+    def adjacency(self) -> sp.csr_matrix:
+        return operators.adjacency(self.mesh)
+
+    @cached_property
+    def two_ring(self) -> sp.csr_matrix:
+        return operators.strict_two_ring(self.adjacency)
+
+    @cached_property
+    def vertex_areas(self) -> np.ndarray:
+        return operators.vertex_areas(self.mesh)
+
+    def has_eigenpairs(self, k: int) -> bool:
+        return k in self._eigen or (self._cache_file(k) is not None and self._cache_file(k).exists())
+
+    def eigenpairs(self, k: int, cancel: Callable[[], bool] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The k smallest eigenpairs of the normalised graph Laplacian (values ascending)."""
+        from .spectrum import normalized_laplacian, smallest_eigenpairs
+
+        if k >= self.n_vertices:
+            raise ParameterError(f"k = {k} eigenvectors need a mesh of more than {k} vertices; "
+                                 f"{self.mesh.label} has {self.n_vertices}")
+        with self._lock:
+            if k not in self._eigen:
+                pair = self._load_eigen(k)
+                if pair is None:
+                    pair = smallest_eigenpairs(normalized_laplacian(self.adjacency), k, cancel=cancel)
+                    self._store_eigen(k, pair)
+                self._eigen[k] = pair
+            return self._eigen[k]
+
+    def descriptors(self, radius: float, n_bins: int, min_neighbors: int,
+                    cancel: Callable[[], bool] | None = None) -> np.ndarray:
+        from .shot import shot_descriptors
+
+        key = (radius, n_bins, min_neighbors)
+        with self._lock:
+            if key not in self._descriptors:
+                self._descriptors[key] = shot_descriptors(self.mesh, radius_fraction=radius, n_bins=n_bins,
+                                                          min_neighbors=min_neighbors, cancel=cancel)
+            return self._descriptors[key]
+
+    def geodesic_balls(self, size: int, cancel: Callable[[], bool] | None = None) -> LocalGeodesics:
+        with self._lock:
+            if size not in self._balls:
+                self._balls[size] = local_geodesics(self.mesh, size, cancel=cancel)
+            return self._balls[size]
+
+    def _cache_file(self, k: int) -> Path | None:
+        if self.cache_dir is None:
+            return None
+        return self.cache_dir / "eigen" / f"{self.mesh.content_hash[:40]}-k{k}-v{EIGEN_CACHE_VERSION}.npz"
+
+    def _load_eigen(self, k: int) -> tuple[np.ndarray, np.ndarray] | None:
+        path = self._cache_file(k)
+        if path is None or not path.exists():
+            return None
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                values, vectors = data["values"], data["vectors"]
+        except Exception:
+            return None  # a damaged cache entry is recomputed and overwritten
+        if values.shape != (k,) or vectors.shape != (self.n_vertices, k):
+            return None
+        return values, vectors
+
+    def _store_eigen(self, k: int, pair: tuple[np.ndarray, np.ndarray]) -> None:
+        path = self._cache_file(k)
+        if path is None:
+            return
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with atomic_open(path, "wb") as stream:
+                np.savez(stream, values=pair[0], vectors=pair[1])
+        except OSError:
+            pass  # the cache is an optimisation: a read-only or full disk must not stop a run
