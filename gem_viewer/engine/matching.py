@@ -11,7 +11,7 @@ Every function here returns that same matching:
 - `greedy_sparse`: non-negative sparse scores (the 2-hop step); implicit zeros take
   part exactly as in a dense matrix.
 - `greedy_lowrank`: scores `left @ right` (SHOT dot products, the spectral step),
-  computed in fixed row blocks, never held whole.
+  computed block by block from exact integer factors, never held whole.
 
 Rows are target vertices, columns source vertices (the reference's orientation);
 the result gives, per column, its row, or -1 when there are more columns than rows.
@@ -28,7 +28,8 @@ import scipy.sparse as sp
 from .errors import Cancelled
 
 BLOCK_BYTES = 64 * 2**20  # one block of float64 scores; bounds memory whatever the size
-CANDIDATES_PER_ROW = 16
+CANDIDATES_PER_ROW = 32
+REFRESH_ROWS = 256  # rows recomputed together when one runs out of candidates
 
 
 def _check_cancel(cancel: Callable[[], bool] | None) -> None:
@@ -111,37 +112,62 @@ def _scan_sequentially(rows: np.ndarray, cols: np.ndarray, row_of_col: np.ndarra
             col_of_row[row] = col
 
 
-def greedy_lowrank(left: np.ndarray, right: np.ndarray, *, candidates: int = CANDIDATES_PER_ROW,
-                   block_rows: int | None = None, cancel: Callable[[], bool] | None = None) -> np.ndarray:
-    """Greedy matching of the scores `left @ right` ((n_rows, r) @ (r, n_cols)), identical to the reference.
+def exact_factors(left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Both factors rounded to integers (held as float64), scaled so that every sum of
+    products is exact: then a score has the same bits whatever rows, columns or BLAS
+    kernel compute it. Each factor keeps 21 bits or more relative to its largest entry
+    (~5e-7), finer than the eigensolver's or the descriptor's own accuracy."""
+    inner = max(1, left.shape[1])
+    bits = (52 - int(np.ceil(np.log2(inner)))) // 2
 
-    Scores are computed in fixed blocks of rows (always the same blocks, so a score has
-    the same bits whenever it is recomputed). Each row keeps the first `candidates`
-    columns of its own order; a heap holds each free row's best free candidate, which
-    is the global best pair when it is popped still valid. A row whose candidates are
-    all taken has its block recomputed over the free columns.
+    def integral(matrix: np.ndarray) -> np.ndarray:
+        largest = float(np.abs(matrix).max()) if matrix.size else 0.0
+        if largest == 0.0 or not np.isfinite(largest):
+            if not np.isfinite(largest):
+                raise ValueError("greedy matching needs finite scores")
+            return np.zeros_like(matrix, dtype=np.float64)
+        return np.rint(np.ldexp(matrix, bits - int(np.ceil(np.log2(largest)))))
+
+    return integral(np.asarray(left, dtype=np.float64)), integral(np.asarray(right, dtype=np.float64))
+
+
+def greedy_lowrank(left: np.ndarray, right: np.ndarray, *, candidates: int = CANDIDATES_PER_ROW,
+                   cancel: Callable[[], bool] | None = None) -> np.ndarray:
+    """Greedy matching of the scores `left @ right` ((n_rows, r) @ (r, n_cols)), never held whole.
+
+    The factors are first made exact (`exact_factors`); the result is identical to
+    `greedy_dense_reference` on the matrix of those exact scores.
     """
-    left = np.ascontiguousarray(left, dtype=np.float64)
-    right = np.ascontiguousarray(right, dtype=np.float64)
-    return _greedy_blocks(lambda start, stop: left[start:stop] @ right, left.shape[0], right.shape[1],
-                          candidates=candidates, block_rows=block_rows, cancel=cancel)
+    left, right = exact_factors(left, right)
+    left = np.ascontiguousarray(left)
+    right = np.ascontiguousarray(right)
+    return _greedy_candidates(lambda rows, cols: left[rows] @ right[:, cols], left.shape[0], right.shape[1],
+                              candidates=candidates, cancel=cancel)
 
 
 def greedy_dense(scores: np.ndarray, *, candidates: int = CANDIDATES_PER_ROW,
                  cancel: Callable[[], bool] | None = None) -> np.ndarray:
     """The candidate-based greedy on a dense matrix already in memory."""
     scores = np.asarray(scores, dtype=np.float64)
-    return _greedy_blocks(lambda start, stop: scores[start:stop], *scores.shape,
-                          candidates=candidates, block_rows=None, cancel=cancel)
+    if not np.isfinite(scores).all():
+        raise ValueError("greedy matching needs finite scores")
+    return _greedy_candidates(lambda rows, cols: scores[np.ix_(rows, cols)], *scores.shape,
+                              candidates=candidates, cancel=cancel)
 
 
-def _greedy_blocks(block_scores: Callable[[int, int], np.ndarray], n_rows: int, n_cols: int, *,
-                   candidates: int, block_rows: int | None, cancel: Callable[[], bool] | None) -> np.ndarray:
+def _greedy_candidates(scores: Callable[[np.ndarray, np.ndarray], np.ndarray], n_rows: int, n_cols: int, *,
+                       candidates: int, cancel: Callable[[], bool] | None) -> np.ndarray:
+    """Each row keeps the first `candidates` columns of its own order; a heap holds each
+    free row's best free candidate, which is the best pair overall when it comes out
+    of the heap still free. A row whose candidates are all taken enters the heap with
+    the key of its last candidate, a bound on everything it has left; when that bound
+    comes out, the row and the most depleted others are recomputed over the free columns.
+    `scores(rows, cols)` must give the same value for a pair whatever else it computes.
+    """
     row_of_col = np.full(n_cols, -1, dtype=np.int64)
     n_pairs = min(n_rows, n_cols)
     if n_pairs == 0:
         return row_of_col
-    block_rows = block_rows or max(1, min(n_rows, BLOCK_BYTES // (8 * n_cols)))
     candidates = max(1, min(candidates, n_cols))
     cand_cols = np.zeros((n_rows, candidates), dtype=np.int64)
     cand_vals = np.zeros((n_rows, candidates), dtype=np.float64)
@@ -152,29 +178,23 @@ def _greedy_blocks(block_scores: Callable[[int, int], np.ndarray], n_rows: int, 
     row_done = np.zeros(n_rows, dtype=bool)
     heap: list[tuple[float, int, int, int]] = []
 
-    def refresh(start: int) -> None:
-        """Recompute the candidates of the free rows of the block starting at `start`."""
+    def refresh(rows: np.ndarray) -> None:
         _check_cancel(cancel)
-        stop = min(start + block_rows, n_rows)
-        local = np.flatnonzero(~row_done[start:stop])
-        block = block_scores(start, stop)
-        block = block[local] if len(local) < stop - start else np.array(block, dtype=np.float64)
-        if not np.isfinite(block).all():
-            raise ValueError("greedy matching needs finite scores")
-        block[:, col_taken] = -np.inf
-        count = min(candidates, n_cols - int(col_taken.sum()))
-        cols, vals = _row_prefixes(block, count)
-        rows = start + local
-        cand_cols[rows, :count] = cols
+        free = np.flatnonzero(~col_taken)
+        count = min(candidates, len(free))
+        local, vals = _row_prefixes(np.asarray(scores(rows, free), dtype=np.float64), count)
+        cand_cols[rows, :count] = free[local]
         cand_vals[rows, :count] = vals
         cand_count[rows] = count
         pointer[rows] = 0
         version[rows] += 1
-        for row, col, value, ver in zip(rows.tolist(), cols[:, 0].tolist(), vals[:, 0].tolist(), version[rows].tolist()):
-            heapq.heappush(heap, (-value, col, row, ver))
+        heads = zip((-vals[:, 0]).tolist(), free[local[:, 0]].tolist(), rows.tolist(), version[rows].tolist())
+        for entry in heads:
+            heapq.heappush(heap, entry)
 
+    block_rows = max(1, min(n_rows, BLOCK_BYTES // (8 * n_cols)))
     for start in range(0, n_rows, block_rows):
-        refresh(start)
+        refresh(np.arange(start, min(start + block_rows, n_rows)))
 
     matched = 0
     while matched < n_pairs:
@@ -182,8 +202,7 @@ def _greedy_blocks(block_scores: Callable[[int, int], np.ndarray], n_rows: int, 
         if ver != version[row]:
             continue
         if pointer[row] == cand_count[row]:
-            # An exhausted row's bound came first: only now must its block be recomputed.
-            refresh(row - row % block_rows)
+            refresh(_most_depleted(row, row_done, cand_cols, cand_count, col_taken))
             continue
         if col_taken[col]:
             position = int(pointer[row]) + 1
@@ -193,8 +212,7 @@ def _greedy_blocks(block_scores: Callable[[int, int], np.ndarray], n_rows: int, 
             if position < cand_count[row]:
                 heapq.heappush(heap, (-float(cand_vals[row, position]), int(cand_cols[row, position]), row, ver))
             else:
-                # Every free column of this row ranks after its last candidate, so that
-                # candidate's key bounds the row until something better is taken first.
+                # Every free column of this row ranks after its last candidate.
                 last = int(cand_count[row]) - 1
                 heapq.heappush(heap, (-float(cand_vals[row, last]), int(cand_cols[row, last]), row, ver))
             continue
@@ -205,12 +223,20 @@ def _greedy_blocks(block_scores: Callable[[int, int], np.ndarray], n_rows: int, 
     return row_of_col
 
 
-def _row_prefixes(block: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per row, its first `count` columns under (score descending, column ascending).
+def _most_depleted(row: int, row_done: np.ndarray, cand_cols: np.ndarray, cand_count: np.ndarray,
+                   col_taken: np.ndarray) -> np.ndarray:
+    """`row` and the free rows that lost most of their candidates: they would need
+    recomputing soon, and one product for many rows costs little more than for one."""
+    open_rows = np.flatnonzero(~row_done)
+    taken = col_taken[cand_cols[open_rows]].sum(axis=1)
+    depleted = open_rows[taken * 2 >= cand_count[open_rows]]
+    if len(depleted) > REFRESH_ROWS:
+        depleted = depleted[np.argsort(-taken[taken * 2 >= cand_count[open_rows]], kind="stable")[:REFRESH_ROWS]]
+    return np.union1d(depleted, [row])
 
-    Columns scored -inf (taken) never come first because the caller keeps `count`
-    at most the number of free columns.
-    """
+
+def _row_prefixes(block: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per row, its first `count` columns under (score descending, column ascending)."""
     n_block, n_cols = block.shape
     if count == n_cols:
         cols = np.broadcast_to(np.arange(n_cols), block.shape).copy()

@@ -1,0 +1,95 @@
+"""The fast greedy matchers give exactly the reference's matching, ties included."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from gem_viewer.engine.matching import (exact_factors, greedy_dense, greedy_dense_reference, greedy_lowrank,
+                                        greedy_sparse)
+
+
+def _is_partial_permutation(row_of_col, n_rows, n_cols):
+    matched = row_of_col[row_of_col >= 0]
+    return len(matched) == min(n_rows, n_cols) and len(np.unique(matched)) == len(matched)
+
+
+def test_reference_takes_ties_in_column_major_order():
+    # All equal: column 0 takes row 0, column 1 row 1, ...; the extra column stays unmatched.
+    assert greedy_dense_reference(np.ones((2, 3))).tolist() == [0, 1, -1]
+    # Column-major among equals: (row 1, col 0) comes before (row 0, col 1).
+    scores = np.array([[0.0, 5.0], [5.0, 0.0]])
+    assert greedy_dense_reference(scores).tolist() == [1, 0]
+    scores = np.array([[5.0, 5.0], [5.0, 1.0]])
+    assert greedy_dense_reference(scores).tolist() == [0, 1]
+
+
+@pytest.mark.parametrize("kind", ["ties", "uniform", "rounded", "zeros"])
+def test_lowrank_and_dense_equal_reference_on_random_inputs(kind):
+    rng = np.random.default_rng({"ties": 0, "uniform": 1, "rounded": 2, "zeros": 3}[kind])
+    for _ in range(120):
+        n_rows, n_cols = rng.integers(1, 45, 2)
+        rank = int(rng.integers(1, 6))
+        if kind == "ties":
+            left, right = rng.integers(0, 3, (n_rows, rank)), rng.integers(0, 3, (rank, n_cols))
+        elif kind == "uniform":
+            left, right = rng.random((n_rows, rank)), rng.random((rank, n_cols))
+        elif kind == "rounded":
+            left, right = np.round(rng.standard_normal((n_rows, rank)), 1), np.round(rng.standard_normal((rank, n_cols)), 1)
+        else:
+            left, right = np.zeros((n_rows, rank)), rng.random((rank, n_cols))
+        exact_left, exact_right = exact_factors(left.astype(float), right.astype(float))
+        scores = exact_left @ exact_right
+        expected = greedy_dense_reference(scores)
+        assert _is_partial_permutation(expected, n_rows, n_cols)
+        for candidates in (1, 3, 32):
+            assert np.array_equal(greedy_lowrank(left, right, candidates=candidates), expected)
+            assert np.array_equal(greedy_dense(scores, candidates=candidates), expected)
+
+
+def test_exact_factors_make_every_grouping_give_the_same_scores():
+    rng = np.random.default_rng(5)
+    left, right = exact_factors(rng.standard_normal((300, 352)), rng.standard_normal((352, 2000)))
+    whole = left @ right
+    rows = rng.choice(300, 37, replace=False)
+    cols = rng.choice(2000, 101, replace=False)
+    assert np.array_equal(left[rows] @ right[:, cols], whole[np.ix_(rows, cols)])
+    assert np.array_equal(left[7] @ right, whole[7])
+    # Rounding keeps ~21 bits: the scores are the real products to ~1e-6.
+    assert np.all(np.abs(left / np.abs(left).max() - np.round(left) / np.abs(left).max()) < 1e-6)
+
+
+def test_sparse_equals_reference_including_implicit_zeros():
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        n_rows, n_cols = rng.integers(1, 40, 2)
+        dense = rng.integers(0, 4, (n_rows, n_cols)).astype(float) * (rng.random((n_rows, n_cols)) < 0.25)
+        expected = greedy_dense_reference(dense)
+        assert np.array_equal(greedy_sparse(sp.csr_matrix(dense)), expected)
+
+
+def test_sparse_refuses_negative_scores():
+    with pytest.raises(ValueError):
+        greedy_sparse(sp.csr_matrix(np.array([[1.0, -1.0]])))
+
+
+def test_lowrank_equals_reference_on_real_descriptors(sample_shapes):
+    from gem_viewer.engine.shot import shot_descriptors
+
+    source, target = sample_shapes
+    x_source = shot_descriptors(source.mesh)[:1500]
+    x_target = shot_descriptors(target.mesh)[:1700]
+    exact_target, exact_source = exact_factors(x_target, x_source.T)
+    expected = greedy_dense_reference(exact_target @ exact_source)
+    assert np.array_equal(greedy_lowrank(x_target, x_source.T), expected)
+
+
+def test_sparse_equals_reference_on_a_real_two_hop_matrix(sample_shapes):
+    source, target = sample_shapes
+    n = source.n_vertices
+    rng = np.random.default_rng(3)
+    mapping = np.arange(n)
+    swap = rng.choice(n, 400, replace=False)
+    mapping[swap] = mapping[np.roll(swap, 1)]
+    permutation = sp.csr_matrix((np.ones(n), (mapping, np.arange(n))), shape=(target.n_vertices, n))
+    scores = target.two_ring @ permutation @ source.two_ring
+    assert np.array_equal(greedy_sparse(scores), greedy_dense_reference(scores.toarray()))
