@@ -187,3 +187,19 @@ def summarize(errors: np.ndarray, thresholds: np.ndarray = CURVE_THRESHOLDS) -> 
         "n_evaluated": int(len(known)),
     }
 
+
+
+def load_ground_truth(spec: str | None, references: list[str] | None, n_source: int, n_target: int) -> GroundTruth | None:
+    """The ground truth named on a command line: "identity", a map file, or TOPKIDS reference files."""
+    if spec and references:
+        raise GroundTruthError("give either a ground truth (--gt) or reference files (--gt-refs), not both")
+    if references:
+        if len(references) > 2:
+            raise GroundTruthError("--gt-refs takes one file (source -> null shape) or two (source, target)")
+        return ground_truth_from_references(references[0], n_source, n_target,
+                                            references[1] if len(references) == 2 else None)
+    if not spec:
+        return None
+    if spec == "identity":
+        return identity_ground_truth(n_source, n_target)
+    return ground_truth_from_file(spec, n_source, n_target)

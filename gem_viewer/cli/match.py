@@ -1,0 +1,231 @@
+"""gem-match: compute a 2D-GEM correspondence between two meshes and write it to a file.
+
+Exit status: 0 on success, 2 with one line `error: ...` on bad input or usage,
+1 with one line for an internal failure, 130 when interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import resource
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..engine.atomic import atomic_open
+from ..engine.correspondence import CORRESPONDENCE_EXTENSIONS, write_correspondence
+from ..engine.errors import GemError, ParameterError
+from ..engine.evaluate import Evaluator, load_ground_truth, summarize
+from ..engine.gem import IterationState, StageEvent, run_gem
+from ..engine.mesh import load_mesh
+from ..engine.params import PRESETS, PROTOCOLS, GemParameters
+from ..engine.samples import SAMPLE_PAIRS, sample_pair
+from ..engine.shape import Shape
+from .progress import ProgressBar
+
+
+class UsageError(GemError):
+    """A command line that cannot be run."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # argparse would print usage and exit itself
+        raise UsageError(message)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="gem-match", description="Exact 3D shape correspondence with 2D-GEM "
+                     "(Kamhoua et al., NeurIPS 2022). Writes, for every source vertex, its target vertex.")
+    parser.add_argument("source", nargs="?", help="source mesh (.off, .ply, .obj, .stl)")
+    parser.add_argument("target", nargs="?", help="target mesh")
+    parser.add_argument("-o", "--output", required=True,
+                        help=f"correspondence file ({', '.join(CORRESPONDENCE_EXTENSIONS)})")
+    parser.add_argument("--demo", nargs="?", const="creature", choices=sorted(SAMPLE_PAIRS),
+                        help="match a bundled sample pair (default 'creature') with its preset and ground truth")
+    add_parameter_arguments(parser)
+    parser.add_argument("--gt", help="ground truth: 'identity' or a correspondence file (source -> target)")
+    parser.add_argument("--gt-refs", nargs="+", metavar="REF",
+                        help="SHREC'16 TOPKIDS reference files: SRC_REF (source -> null shape) "
+                             "[TGT_REF] (target -> null shape)")
+    parser.add_argument("--one-based", action="store_true", help="write 1-based indices (.txt and .csv)")
+    parser.add_argument("--report", help="write a JSON report (parameters, timings, memory, accuracy)")
+    parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    parser.add_argument("--version", action="version", version=f"gem-match {__version__}")
+    return parser
+
+
+def add_parameter_arguments(parser: argparse.ArgumentParser) -> None:
+    """The 2D-GEM parameters, shared with gem-viewer and gem-bench."""
+    group = parser.add_argument_group("2D-GEM parameters (defaults: the preset's)")
+    group.add_argument("--preset", choices=PRESETS, help="paper section 5.5 (default: isometric)")
+    group.add_argument("--params", help="a parameters JSON file (as the app saves them); flags override it")
+    group.add_argument("--k", type=int, help="Laplacian eigenvectors per shape")
+    group.add_argument("--e", type=float, help="exponent of the 2D filter")
+    group.add_argument("--iterations", type=int, help="2D-GEM iterations")
+    group.add_argument("--thresholds", help="LMD thresholds a,b,... (the last repeats), or 'off'")
+    group.add_argument("--source-ball", type=int, help="geodesic neighbours per vertex on the shape mapped from")
+    group.add_argument("--target-ball", type=int, help="geodesic neighbours per vertex on the shape mapped to")
+    group.add_argument("--protocol", choices=PROTOCOLS,
+                       help="'released-code' reproduces the authors' ground-truth use in the LMD (needs --gt identity)")
+
+
+def parameters_from_arguments(args: argparse.Namespace, default_preset: str = "isometric") -> GemParameters:
+    if args.params:
+        path = Path(args.params)
+        try:
+            params = GemParameters.from_json(path.read_text())
+        except OSError as error:
+            raise ParameterError(f"{path}: cannot read ({error.strerror})") from error
+        except ParameterError as error:
+            raise ParameterError(f"{path}: {error}") from error
+        if args.preset:
+            raise UsageError("give either --preset or --params, not both")
+    else:
+        params = GemParameters.preset(args.preset or default_preset)
+    overrides = {name: getattr(args, name) for name in ("k", "e", "iterations", "source_ball", "target_ball", "protocol")
+                 if getattr(args, name) is not None}
+    if args.thresholds is not None:
+        overrides["thresholds"] = parse_thresholds(args.thresholds)
+    return GemParameters.from_dict({**params.to_dict(), **overrides})
+
+
+def parse_thresholds(text: str) -> tuple[float, ...] | None:
+    if text.strip().lower() == "off":
+        return None
+    try:
+        return tuple(float(part) for part in text.split(",") if part.strip())
+    except ValueError as error:
+        raise ParameterError(f"--thresholds must be numbers separated by commas, or 'off'; got {text!r}") from error
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        return _run(build_parser().parse_args(argv))
+    except GemError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+    except MemoryError:
+        print("error: out of memory (try a smaller k, or smaller meshes)", file=sys.stderr)
+        return 2
+    except Exception as error:  # a bug: one line, not a traceback
+        print(f"error: internal error ({type(error).__name__}: {error}); please report it", file=sys.stderr)
+        return 1
+
+
+def _run(args: argparse.Namespace) -> int:
+    started = time.perf_counter()
+    if args.demo:
+        if args.source or args.target:
+            raise UsageError("--demo takes no SOURCE or TARGET")
+        pair = sample_pair(args.demo)
+        source_path, target_path = pair.source, pair.target
+        if not (args.gt or args.gt_refs):
+            args.gt = str(pair.ground_truth)
+        preset = pair.preset
+    else:
+        if not (args.source and args.target):
+            raise UsageError("give SOURCE and TARGET meshes, or --demo")
+        source_path, target_path, preset = Path(args.source), Path(args.target), "isometric"
+    params = parameters_from_arguments(args, preset)
+    output = Path(args.output)
+    _check_output(output, CORRESPONDENCE_EXTENSIONS)
+    if args.report:
+        _check_output(Path(args.report), (".json",))
+
+    say = (lambda text: None) if args.quiet else (lambda text: print(text, file=sys.stderr))
+    source_mesh, target_mesh = load_mesh(source_path), load_mesh(target_path)
+    for mesh in (source_mesh, target_mesh):
+        for note in mesh.notes:
+            say(f"note: {mesh.label}: {note}")
+    truth = load_ground_truth(args.gt, args.gt_refs, source_mesh.n_vertices, target_mesh.n_vertices)
+    identity = truth is not None and truth.description == "identity"
+    evaluator = Evaluator(target_mesh) if truth is not None else None
+    progress = None if args.quiet else ProgressBar()
+
+    history = []
+    preprocess_seconds = 0.0
+    final: IterationState | None = None
+    for event in run_gem(Shape(source_mesh), Shape(target_mesh), params, identity_ground_truth=identity):
+        if isinstance(event, StageEvent):
+            if event.stage == "initial map":
+                preprocess_seconds = event.elapsed
+        else:
+            final = event
+            accuracy = None
+            if truth is not None:
+                known = truth.targets >= 0
+                accuracy = float(np.mean(event.correspondence[known] == truth.targets[known]))
+            history.append({"iteration": event.iteration, "landmarks": event.n_landmarks,
+                            "threshold": event.threshold, "accuracy_at_0": accuracy,
+                            "seconds": round(sum(event.timings.values()), 4)})
+        if progress is not None:
+            progress(event, "" if isinstance(event, StageEvent) or truth is None
+                     else f" accuracy {history[-1]['accuracy_at_0'] * 100:5.1f}%")
+    assert final is not None
+    run_seconds = time.perf_counter() - started
+
+    header = {"source": source_mesh.label, "target": target_mesh.label,
+              "parameters": json.dumps(params.to_dict()), "gem_viewer": __version__}
+    write_correspondence(output, final.correspondence, one_based=args.one_based, header=header)
+    say(f"wrote {output} ({len(final.correspondence)} source vertices"
+        + (f", {int(final.filled.sum())} filled by their nearest matched vertex" if final.filled.any() else "") + ")")
+
+    evaluation = None
+    if truth is not None:
+        evaluation = summarize(evaluator.errors(final.correspondence, truth, cap=0.25))
+        say(f"accuracy at geodesic error 0: {evaluation['accuracy_at_0'] * 100:.2f}% "
+            f"({truth.n_known} vertices with ground truth, {truth.description})")
+    if args.report:
+        report = {
+            "gem_viewer": __version__,
+            "source": {"path": str(source_path), "n_vertices": source_mesh.n_vertices, "notes": list(source_mesh.notes)},
+            "target": {"path": str(target_path), "n_vertices": target_mesh.n_vertices, "notes": list(target_mesh.notes)},
+            "n_source": source_mesh.n_vertices,
+            "n_target": target_mesh.n_vertices,
+            "parameters": params.to_dict(),
+            "output": str(output),
+            "seconds": {"preprocess": round(preprocess_seconds, 3),
+                        "iterations": round(final.elapsed - preprocess_seconds, 3),
+                        "total": round(time.perf_counter() - started, 3),
+                        "engine": round(final.elapsed, 3), "until_written": round(run_seconds, 3)},
+            "peak_memory_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+            "landmarks_per_iteration": [entry["landmarks"] for entry in history],
+            "iterations": history,
+            "filled_source_vertices": int(final.filled.sum()),
+            "ground_truth": truth.description if truth is not None else None,
+            "evaluation": evaluation,
+            "machine": {"platform": platform.platform(), "python": platform.python_version(),
+                        "cpus": _cpu_count()},
+        }
+        with atomic_open(args.report, "w") as stream:
+            json.dump(report, stream, indent=2)
+        say(f"wrote {args.report}")
+    return 0
+
+
+def _check_output(path: Path, extensions: tuple[str, ...]) -> None:
+    """Refuse a bad output path before the run, not after it."""
+    if path.suffix.lower() not in extensions:
+        raise UsageError(f"{path}: unsupported output format '{path.suffix}' (expected {', '.join(extensions)})")
+    if not path.parent.is_dir():
+        raise UsageError(f"{path}: folder {path.parent} does not exist")
+    if path.is_dir():
+        raise UsageError(f"{path}: is a directory")
+
+
+def _cpu_count() -> int:
+    import os
+
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
