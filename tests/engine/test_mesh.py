@@ -1,0 +1,108 @@
+"""Mesh loading keeps the file's vertices exactly and refuses what cannot be matched."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from gem_viewer.engine.errors import MeshError
+from gem_viewer.engine.mesh import load_mesh, mesh_from_arrays
+
+from ..conftest import dataset
+
+OFF = "OFF\n5 3 0\n0 0 0\n1 0 0\n0 1 0\n9 9 9\n1 1 0\n3 0 1 2\n3 1 4 2\n3 0 2 1\n"
+
+
+def _write(tmp_path, name, text):
+    path = tmp_path / name
+    path.write_bytes(text.encode() if isinstance(text, str) else text)
+    return path
+
+
+def test_off_keeps_unreferenced_vertices_and_order(tmp_path):
+    mesh = load_mesh(_write(tmp_path, "m.off", OFF))
+    assert mesh.n_vertices == 5
+    assert mesh.vertices[3].tolist() == [9, 9, 9]
+    # The third face repeats the first with the other winding: one triangle twice.
+    assert mesh.faces.tolist() == [[0, 1, 2], [1, 4, 2]]
+    assert any("belong to no face" in note for note in mesh.notes)
+    assert any("repeated faces" in note for note in mesh.notes)
+
+
+@pytest.mark.parametrize("suffix", [".ply", ".obj", ".off"])
+def test_formats_round_trip_vertex_order(tmp_path, suffix):
+    rng = np.random.default_rng(0)
+    sphere = trimesh.creation.icosphere(subdivisions=2)
+    permutation = rng.permutation(len(sphere.vertices))
+    inverse = np.argsort(permutation)
+    vertices = np.asarray(sphere.vertices)[permutation]
+    faces = inverse[np.asarray(sphere.faces)]
+    path = tmp_path / f"shuffled{suffix}"
+    trimesh.Trimesh(vertices, faces, process=False).export(path)
+    mesh = load_mesh(path)
+    assert np.allclose(mesh.vertices, vertices, atol=1e-6)
+    assert np.array_equal(mesh.faces, faces)
+
+
+def test_stl_corners_become_shared_vertices_in_first_appearance_order(tmp_path):
+    sphere = trimesh.creation.icosphere(subdivisions=1)
+    path = tmp_path / "sphere.stl"
+    sphere.export(path)
+    mesh = load_mesh(path)
+    assert mesh.n_vertices == len(sphere.vertices)
+    assert mesh.n_faces == len(sphere.faces)
+    assert mesh.faces[0].tolist() == [0, 1, 2]
+    assert not mesh.notes
+
+
+@pytest.mark.parametrize("name, content, message", [
+    ("missing.off", None, "file not found"),
+    ("empty.off", "", "file is empty"),
+    ("garbage.off", "hello world\n", "cannot be read as OFF"),
+    ("truncated.off", "OFF\n3 1 0\n0 0 0\n1 0 0\n", "cannot be read as OFF"),
+    ("nan.off", "OFF\n3 1 0\n0 0 0\nnan 0 0\n0 1 0\n3 0 1 2\n", "non-finite"),
+    ("range.ply", "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+                  "element face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 9\n",
+     "refers to vertex"),
+    ("cloud.off", "OFF\n3 0 0\n0 0 0\n1 0 0\n0 1 0\n", "no faces"),
+    ("degenerate.off", "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 0 1\n", "no proper triangles"),
+    ("mesh.xyz", "0 0 0\n", "unsupported format"),
+])
+def test_bad_files_give_one_line_errors_naming_the_file(tmp_path, name, content, message):
+    path = tmp_path / name if content is None else _write(tmp_path, name, content)
+    with pytest.raises(MeshError) as raised:
+        load_mesh(path)
+    text = str(raised.value)
+    assert str(path) in text and message in text and "\n" not in text
+
+
+def test_directory_is_refused(tmp_path):
+    folder = tmp_path / "folder.off"
+    folder.mkdir()
+    with pytest.raises(MeshError, match="is a directory"):
+        load_mesh(folder)
+
+
+def test_arrays_are_validated():
+    with pytest.raises(MeshError, match="negative|refers to vertex"):
+        mesh_from_arrays(np.zeros((3, 3)), np.array([[0, 1, -1]]))
+    with pytest.raises(MeshError, match="non-finite"):
+        mesh_from_arrays(np.array([[0, 0, 0], [1, 0, 0], [np.inf, 1, 0]]), np.array([[0, 1, 2]]))
+    two = mesh_from_arrays(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [5, 0, 0], [6, 0, 0], [5, 1, 0.0]]),
+                           np.array([[0, 1, 2], [3, 4, 5]]))
+    assert "has 2 connected components" in two.notes
+    assert two.vertices.flags.writeable is False
+
+
+def test_content_hash_follows_geometry():
+    vertices = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0.0]])
+    first = mesh_from_arrays(vertices, np.array([[0, 1, 2]]))
+    same = mesh_from_arrays(vertices.copy(), np.array([[0, 1, 2]]))
+    moved = mesh_from_arrays(vertices + 1e-9, np.array([[0, 1, 2]]))
+    assert first.content_hash == same.content_hash != moved.content_hash
+
+
+@pytest.mark.dataset
+def test_dataset_meshes_keep_their_vertex_counts():
+    assert load_mesh(dataset("SCAPE", "mesh000.off")).n_vertices == 12500
+    assert load_mesh(dataset("FAUST", "tr_reg_003.ply")).n_vertices == 6890
+    assert load_mesh(dataset("TOPKIDS", "kid01.off")).n_vertices == 8608
