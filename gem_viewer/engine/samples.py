@@ -31,7 +31,9 @@ import numpy as np
 from .atomic import atomic_open
 from .correspondence import write_correspondence
 
-ASSETS_DIR = Path(__file__).resolve().parents[2] / "assets"
+# A source checkout keeps them in the top-level assets/ folder, a wheel in gem_viewer/assets.
+_CHECKOUT_ASSETS = Path(__file__).resolve().parents[2] / "assets"
+ASSETS_DIR = _CHECKOUT_ASSETS if _CHECKOUT_ASSETS.is_dir() else Path(__file__).resolve().parents[1] / "assets"
 
 
 @dataclass(frozen=True)
