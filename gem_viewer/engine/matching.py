@@ -29,7 +29,8 @@ from .errors import Cancelled
 
 BLOCK_BYTES = 64 * 2**20  # one block of float64 scores; bounds memory whatever the size
 CANDIDATES_PER_ROW = 32
-REFRESH_ROWS = 256  # rows recomputed together when one runs out of candidates
+REFRESH_ROWS = 256
+ROUND_YIELD = 2000  # pairs scanned per pair taken beyond which rounds give way to one scan  # rows recomputed together when one runs out of candidates
 
 
 def _check_cancel(cancel: Callable[[], bool] | None) -> None:
@@ -66,27 +67,34 @@ def greedy_sparse(scores: sp.spmatrix, cancel: Callable[[], bool] | None = None)
     see zeros, which the reference pairs in column-major order: the i-th free column
     with the i-th free row.
     """
-    coo = sp.coo_matrix(scores)
-    n_rows, n_cols = coo.shape
-    if coo.nnz and coo.data.min() < 0:
+    csc = sp.csc_matrix(scores)
+    csc.sum_duplicates()  # also sorts the rows within each column: column-major order
+    n_rows, n_cols = csc.shape
+    if csc.nnz and csc.data.min() < 0:
         raise ValueError("greedy_sparse needs non-negative scores (implicit zeros must rank last)")
-    positive = coo.data > 0
-    rows, cols, values = coo.row[positive], coo.col[positive], coo.data[positive]
-    order = np.lexsort((rows, cols, -values))
-    rows = rows[order].astype(np.int64)
-    cols = cols[order].astype(np.int64)
+    values = csc.data
+    cols = np.repeat(np.arange(n_cols, dtype=np.int64), np.diff(csc.indptr))
+    # A stable sort by score keeps column-major order among equal scores; small integer
+    # scores (2-hop witness counts) sort by radix in linear time.
+    small_integers = values.size and values.max() < 2**15 and np.array_equal(values, np.round(values))
+    order = np.argsort(-(values.astype(np.int16) if small_integers else values), kind="stable")
+    order = order[values[order] > 0]
+    rows = csc.indices[order].astype(np.int64)
+    cols = cols[order]
 
     row_of_col = np.full(n_cols, -1, dtype=np.int64)
     col_of_row = np.full(n_rows, -1, dtype=np.int64)
     rank = np.arange(len(rows))
     while len(rows):
         _check_cancel(cancel)
-        best_of_row = np.full(n_rows, len(order), dtype=np.int64)
-        best_of_col = np.full(n_cols, len(order), dtype=np.int64)
+        best_of_row = np.full(n_rows, len(rank), dtype=np.int64)
+        best_of_col = np.full(n_cols, len(rank), dtype=np.int64)
         np.minimum.at(best_of_row, rows, rank)
         np.minimum.at(best_of_col, cols, rank)
         dominant = (best_of_row[rows] == rank) & (best_of_col[cols] == rank)
-        if dominant.sum() * 50 < len(rows):
+        # A round costs a pass over the remaining pairs; once rounds take few pairs
+        # (long chains of dominance), one sequential scan of what is left is cheaper.
+        if dominant.sum() * ROUND_YIELD < len(rows):
             _scan_sequentially(rows, cols, row_of_col, col_of_row)
             break
         row_of_col[cols[dominant]] = rows[dominant]
