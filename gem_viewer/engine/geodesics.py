@@ -26,7 +26,7 @@ from .errors import Cancelled, ParameterError
 from .mesh import Mesh
 
 BATCH_SOURCES = 2048  # sources per wavefront batch: more sources per numpy call, larger tables
-RANK_MARGIN = 1.6  # how many Dijkstra-ordered vertices are refined, per ball vertex
+RANK_MARGIN = 1.45  # Dijkstra-ordered vertices refined per ball vertex (2.5 gives the same balls on SCAPE)
 
 
 @dataclass(frozen=True, eq=False)
@@ -156,7 +156,7 @@ def local_geodesics(mesh: Mesh, size: int, *, cancel: Callable[[], bool] | None 
     # On a regular mesh `ranks` vertices fill a disc of radius ~0.53 h sqrt(ranks);
     # Dijkstra needs some 15% more and meshes are not regular: start generously,
     # double for the sources that fall short.
-    limit = 0.75 * mean_edge * np.sqrt(ranks) + mean_edge
+    limit = 0.6 * mean_edge * np.sqrt(ranks) + mean_edge
     component_size = _component_sizes(graph)
     sequence = reverse_cuthill_mckee(graph, symmetric_mode=True).astype(np.int64)
     indices = np.full((n, size), -1, dtype=np.int64)
