@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import io
 import os
+import warnings
 from pathlib import Path
 from typing import Mapping
 
@@ -109,7 +110,9 @@ def read_correspondence(path: str | os.PathLike, *, n_source: int | None = None,
 
 def _read_npy(path: Path) -> np.ndarray:
     try:
-        mapping = np.load(path, allow_pickle=False)
+        with warnings.catch_warnings():  # a garbled header makes numpy's parser warn before failing
+            warnings.simplefilter("ignore")
+            mapping = np.load(path, allow_pickle=False)
     except Exception as error:
         raise CorrespondenceFileError(path, f"not a valid .npy array ({error})") from error
     if mapping.ndim != 1 or not np.issubdtype(mapping.dtype, np.integer):

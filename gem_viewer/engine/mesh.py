@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import os
+import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -193,7 +194,10 @@ def _read_with_trimesh(path: Path, suffix: str) -> tuple[np.ndarray, np.ndarray]
 
     logging.getLogger("trimesh").setLevel(logging.ERROR)
     try:
-        loaded = trimesh.load(str(path), file_type=suffix[1:], process=False, maintain_order=True)
+        # Malformed numbers make trimesh's casts warn; the validation below reports them.
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore")
+            loaded = trimesh.load(str(path), file_type=suffix[1:], process=False, maintain_order=True)
     except MemoryError as error:
         raise MeshError(str(path), "too large to read into memory") from error
     except Exception as error:  # trimesh raises many types for malformed files
