@@ -30,6 +30,7 @@ from .errors import Cancelled
 BLOCK_BYTES = 64 * 2**20  # one block of float64 scores; bounds memory whatever the size
 CANDIDATES_PER_ROW = 32
 REFRESH_ROWS = 256
+SAMPLE_PER_CANDIDATE = 32  # sampled columns per candidate when estimating a row's threshold
 ROUND_YIELD = 2000  # pairs scanned per pair taken beyond which rounds give way to one scan  # rows recomputed together when one runs out of candidates
 
 
@@ -149,8 +150,11 @@ def greedy_lowrank(left: np.ndarray, right: np.ndarray, *, candidates: int = CAN
     left, right = exact_factors(left, right)
     left = np.ascontiguousarray(left)
     right = np.ascontiguousarray(right)
-    return _greedy_candidates(lambda rows, cols: left[rows] @ right[:, cols], left.shape[0], right.shape[1],
-                              candidates=candidates, cancel=cancel)
+    def scores(rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        # All columns (the first pass, and refreshes while nothing is taken): no copy of `right`.
+        return left[rows] @ (right if len(cols) == right.shape[1] else right[:, cols])
+
+    return _greedy_candidates(scores, left.shape[0], right.shape[1], candidates=candidates, cancel=cancel)
 
 
 def greedy_dense(scores: np.ndarray, *, candidates: int = CANDIDATES_PER_ROW,
@@ -245,6 +249,36 @@ def _most_depleted(row: int, row_done: np.ndarray, cand_cols: np.ndarray, cand_c
 
 def _row_prefixes(block: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
     """Per row, its first `count` columns under (score descending, column ascending)."""
+    n_block, n_cols = block.shape
+    stride = n_cols // (SAMPLE_PER_CANDIDATE * count)
+    if stride < 2:
+        return _exact_prefixes(block, count)
+    # A threshold from every stride-th column usually keeps a few times `count`
+    # columns per row, found in one pass instead of a selection over the whole row;
+    # rows where it keeps too few fall back to the exact selection.
+    rank_in_sample = min(block[:, ::stride].shape[1], 2 * count // stride + 2)
+    sample = block[:, ::stride]
+    threshold = np.partition(sample, sample.shape[1] - rank_in_sample, axis=1)[:, sample.shape[1] - rank_in_sample]
+    keep = block >= threshold[:, None]
+    kept = keep.sum(axis=1)
+    enough = kept >= count
+    cols = np.empty((n_block, count), dtype=np.int64)
+    vals = np.empty((n_block, count))
+    if (~enough).any():
+        cols[~enough], vals[~enough] = _exact_prefixes(block[~enough], count)
+    keep[~enough] = False
+    rows, columns = np.nonzero(keep)
+    values = block[rows, columns]
+    order = np.lexsort((columns, -values, rows))
+    columns, values = columns[order], values[order]
+    kept = kept[enough]
+    first = np.arange(len(columns)) - np.repeat(np.cumsum(kept) - kept, kept) < count
+    cols[enough] = columns[first].reshape(-1, count)
+    vals[enough] = values[first].reshape(-1, count)
+    return cols, vals
+
+
+def _exact_prefixes(block: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
     n_block, n_cols = block.shape
     if count == n_cols:
         cols = np.broadcast_to(np.arange(n_cols), block.shape).copy()

@@ -93,3 +93,17 @@ def test_sparse_equals_reference_on_a_real_two_hop_matrix(sample_shapes):
     permutation = sp.csr_matrix((np.ones(n), (mapping, np.arange(n))), shape=(target.n_vertices, n))
     scores = target.two_ring @ permutation @ source.two_ring
     assert np.array_equal(greedy_sparse(scores), greedy_dense_reference(scores.toarray()))
+
+
+@pytest.mark.parametrize("integers", [False, True])
+def test_wide_rows_take_the_sampled_threshold_path_exactly(integers):
+    rng = np.random.default_rng(11 + integers)
+    n_rows, n_cols, rank = 300, 2500, 3
+    if integers:  # heavy ties: many rows hold the same value far more than 32 times
+        left, right = rng.integers(0, 3, (n_rows, rank)).astype(float), rng.integers(0, 3, (rank, n_cols)).astype(float)
+    else:
+        left, right = rng.random((n_rows, rank)), rng.random((rank, n_cols))
+    exact_left, exact_right = exact_factors(left, right)
+    expected = greedy_dense_reference(exact_left @ exact_right)
+    assert np.array_equal(greedy_lowrank(left, right), expected)
+    assert np.array_equal(greedy_lowrank(right.T, left.T), greedy_dense_reference((exact_left @ exact_right).T))
