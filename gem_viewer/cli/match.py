@@ -18,7 +18,7 @@ import numpy as np
 
 from .. import __version__
 from ..engine.atomic import atomic_open
-from ..engine.correspondence import CORRESPONDENCE_EXTENSIONS, write_correspondence
+from ..engine.correspondence import CORRESPONDENCE_EXTENSIONS, read_correspondence, write_correspondence
 from ..engine.errors import GemError, ParameterError
 from ..engine.evaluate import Evaluator, load_ground_truth, summarize
 from ..engine.gem import IterationState, StageEvent, run_gem
@@ -52,6 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--gt-refs", nargs="+", metavar="REF",
                         help="SHREC'16 TOPKIDS reference files: SRC_REF (source -> null shape) "
                              "[TGT_REF] (target -> null shape)")
+    parser.add_argument("--start-map", help="start from this correspondence file instead of the SHOT map")
     parser.add_argument("--one-based", action="store_true", help="write 1-based indices (.txt and .csv)")
     parser.add_argument("--report", help="write a JSON report (parameters, timings, memory, accuracy)")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -147,13 +148,16 @@ def _run(args: argparse.Namespace) -> int:
             say(f"note: {mesh.label}: {note}")
     truth = load_ground_truth(args.gt, args.gt_refs, source_mesh.n_vertices, target_mesh.n_vertices)
     identity = truth is not None and truth.description == "identity"
+    start_map = (read_correspondence(args.start_map, n_source=source_mesh.n_vertices, n_target=target_mesh.n_vertices)
+                 if args.start_map else None)
     evaluator = Evaluator(target_mesh) if truth is not None else None
     progress = None if args.quiet else ProgressBar()
 
     history = []
     preprocess_seconds = 0.0
     final: IterationState | None = None
-    for event in run_gem(Shape(source_mesh), Shape(target_mesh), params, identity_ground_truth=identity):
+    for event in run_gem(Shape(source_mesh), Shape(target_mesh), params, identity_ground_truth=identity,
+                         start_map=start_map):
         if isinstance(event, StageEvent):
             if event.stage == "initial map":
                 preprocess_seconds = event.elapsed

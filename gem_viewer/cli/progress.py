@@ -11,10 +11,10 @@ from ..engine.gem import IterationState, StageEvent
 
 
 class ProgressBar:
-    def __init__(self, stream: TextIO = sys.stderr, width: int = 24):
-        self.stream = stream
+    def __init__(self, stream: TextIO | None = None, width: int = 24):
+        self.stream = stream or sys.stderr
         self.width = width
-        self.interactive = stream.isatty()
+        self.interactive = self.stream.isatty()
         self.first_iteration_at: float | None = None
         self._line_open = False
 

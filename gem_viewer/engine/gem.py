@@ -71,18 +71,22 @@ class IterationState:
 
 
 def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_ground_truth: bool = False,
+            start_map: np.ndarray | None = None,
             cancel: Callable[[], bool] | None = None) -> Iterator[StageEvent | IterationState]:
     """Run 2D-GEM, yielding StageEvents while preprocessing and an IterationState per iteration.
 
     `cancel` is polled inside long steps; when it returns True the generator raises
     Cancelled (the last IterationState yielded is the last complete one).
     `identity_ground_truth` must be True for the "released-code" protocol.
+    `start_map` (target per source vertex, -1 for none) replaces the SHOT initial map.
     """
     params.validate()
     clock = time.perf_counter()
     swapped = source.n_vertices > target.n_vertices
     shape_m, shape_n = (target, source) if swapped else (source, target)
     _check(params, shape_m, shape_n, identity_ground_truth)
+    if start_map is not None:
+        start_map = _internal_start(np.asarray(start_map), source.n_vertices, target.n_vertices, swapped)
 
     def check_cancel() -> bool:
         return cancel is not None and cancel()
@@ -93,9 +97,10 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
         return StageEvent(name, detail, time.perf_counter() - clock)
 
     lmd_on = params.thresholds is not None
-    yield stage("descriptors", "SHOT descriptors")
-    descriptor = {id(shape): shape.descriptors(params.shot_radius, params.shot_bins, params.shot_min_neighbors,
-                                                cancel=check_cancel) for shape in (shape_m, shape_n)}
+    if start_map is None:
+        yield stage("descriptors", "SHOT descriptors")
+        descriptor = {id(shape): shape.descriptors(params.shot_radius, params.shot_bins, params.shot_min_neighbors,
+                                                    cancel=check_cancel) for shape in (shape_m, shape_n)}
     yield stage("operators", "adjacency and strict 2-rings")
     two_ring_m, two_ring_n = shape_m.two_ring, shape_n.two_ring
     for role, shape in (("source", shape_m), ("target", shape_n)):
@@ -112,9 +117,12 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
     filter_2d = 1.0 / ((values_n[:, None] ** params.e - values_m[None, :] ** params.e) ** 2 + 1.0)
     output = _Output(shape_m, shape_n, swapped, params.iterations, clock)
 
-    yield stage("initial map", "greedy matching of SHOT descriptors")
+    yield stage("initial map", "greedy matching of SHOT descriptors" if start_map is None else "the given start map")
     started = time.perf_counter()
-    mapping = _targets(greedy_lowrank(descriptor[id(shape_n)], descriptor[id(shape_m)].T, cancel=check_cancel))
+    if start_map is None:
+        mapping = _targets(greedy_lowrank(descriptor[id(shape_n)], descriptor[id(shape_m)].T, cancel=check_cancel))
+    else:
+        mapping = start_map
     n_m = shape_m.n_vertices
     yield output.state(0, mapping, np.zeros(n_m, dtype=bool), np.full(n_m, np.nan), None,
                        {"initial map": time.perf_counter() - started})
@@ -162,6 +170,21 @@ def _check(params: GemParameters, shape_m: Shape, shape_n: Shape, identity_groun
                                  "meshes with the same number of vertices")
 
 
+def _internal_start(start_map: np.ndarray, n_source: int, n_target: int, swapped: bool) -> np.ndarray:
+    """The start map as M -> N (-1: no image), whichever shape is M."""
+    if start_map.shape != (n_source,) or not np.issubdtype(start_map.dtype, np.integer):
+        raise ParameterError(f"a start map needs one target index per source vertex ({n_source}), "
+                             f"got {start_map.dtype} {start_map.shape}")
+    if start_map.size and (start_map.min() < -1 or start_map.max() >= n_target):
+        raise ParameterError(f"the start map refers to target vertices outside 0..{n_target - 1}")
+    if not swapped:
+        return start_map.astype(np.int64)
+    internal = np.full(n_target, -1, dtype=np.int64)
+    sources = np.flatnonzero(start_map >= 0)[::-1]  # reversed: the lowest source index wins
+    internal[start_map[sources]] = sources
+    return internal
+
+
 def _targets(row_of_col: np.ndarray) -> np.ndarray:
     if (row_of_col < 0).any():
         raise AssertionError("every vertex of the smaller shape must be matched")
@@ -172,7 +195,8 @@ def two_hop_step(two_ring_n: sp.csr_matrix, two_ring_m: sp.csr_matrix, mapping: 
                  cancel: Callable[[], bool] | None = None) -> np.ndarray:
     """One round of the 2-hop algorithm: greedy(W2_N P W2_M)."""
     n_n, n_m = two_ring_n.shape[0], two_ring_m.shape[0]
-    permutation = sp.csr_matrix((np.ones(n_m), (mapping, np.arange(n_m))), shape=(n_n, n_m))
+    mapped = np.flatnonzero(mapping >= 0)  # all of them, except in a partial start map
+    permutation = sp.csr_matrix((np.ones(len(mapped)), (mapping[mapped], mapped)), shape=(n_n, n_m))
     scores = (two_ring_n @ permutation @ two_ring_m).tocoo()
     return _targets(greedy_sparse(scores, cancel=cancel))
 
@@ -236,18 +260,20 @@ class _Output:
 
     def _invert(self, mapping, landmarks, lmd):
         n_source = self.graph.shape[0]
+        mapped = np.flatnonzero(mapping >= 0)
         correspondence = np.full(n_source, -1, dtype=np.int64)
-        correspondence[mapping] = np.arange(len(mapping))
+        correspondence[mapping[mapped]] = mapped
         landmarks_out = np.zeros(n_source, dtype=bool)
-        landmarks_out[mapping] = landmarks
+        landmarks_out[mapping[mapped]] = landmarks[mapped]
         lmd_out = np.full(n_source, np.nan)
-        lmd_out[mapping] = lmd
+        lmd_out[mapping[mapped]] = lmd[mapped]
         filled = correspondence < 0
         matched = np.flatnonzero(~filled)
-        _, _, nearest = dijkstra(self.graph, directed=False, indices=matched, min_only=True,
-                                 return_predecessors=True)
-        reachable = filled & (nearest >= 0)
-        correspondence[reachable] = correspondence[nearest[reachable]]
+        if len(matched):
+            _, _, nearest = dijkstra(self.graph, directed=False, indices=matched, min_only=True,
+                                     return_predecessors=True)
+            reachable = filled & (nearest >= 0)
+            correspondence[reachable] = correspondence[nearest[reachable]]
         # A component with no matched vertex at all: take the first target vertex, flagged.
         correspondence[correspondence < 0] = 0
         return correspondence, filled, landmarks_out, lmd_out

@@ -1,0 +1,88 @@
+"""gem-bench: 2D-GEM and its baselines on a benchmark dataset, with the paper's numbers beside ours.
+
+Exit status: 0 on success, 2 with one line `error: ...` on bad input or usage,
+1 with one line for an internal failure, 130 when interrupted. A method that fails on a
+pair is recorded as failed (with its reason) and the run goes on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import sys
+from pathlib import Path
+
+from .. import __version__
+from ..bench import datasets
+from ..bench.methods import METHODS, select_methods
+from ..bench.report import load_results, machine_description, update_results, write_all
+from ..bench.runner import Plan, run_dataset
+from ..engine.errors import GemError
+from .match import UsageError, _Parser, add_parameter_arguments, parameters_from_arguments
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="gem-bench", formatter_class=argparse.RawDescriptionHelpFormatter,
+                     description="Benchmark 2D-GEM against SHOT, SHOT + 2-hop, GRAMPA and ZoomOut on one dataset. "
+                                 "Writes results.json, results.md, curves_<dataset>.png and maps/ into --out.",
+                     epilog=datasets.__doc__)
+    parser.add_argument("--root", help="dataset root (default: $GEM_VIEWER_DATASETS, else ../shared/datasets "
+                                       "beside the checkout, else /work/shared/datasets)")
+    parser.add_argument("--dataset", required=True, choices=sorted(datasets.DATASETS))
+    parser.add_argument("--pairs", nargs="+", metavar="SRC:TGT", help="pairs of shape names instead of the defaults")
+    parser.add_argument("--limit", type=int, help="only the first N pairs")
+    parser.add_argument("--methods", help=f"comma-separated, among {','.join(METHODS)} (default: all that apply)")
+    parser.add_argument("--out", required=True, help="output folder (created if needed; results of other "
+                                                     "datasets already there are kept)")
+    parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    parser.add_argument("--version", action="version", version=f"gem-bench {__version__}")
+    add_parameter_arguments(parser)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        return _run(build_parser().parse_args(argv))
+    except GemError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+    except Exception as error:  # a bug: one line, not a traceback
+        print(f"error: internal error ({type(error).__name__}: {error}); please report it", file=sys.stderr)
+        return 1
+
+
+def _run(args: argparse.Namespace) -> int:
+    if importlib.util.find_spec("matplotlib") is None:
+        raise UsageError("gem-bench plots with matplotlib: pip install 'gem-viewer[bench]'")
+    dataset = datasets.DATASETS[args.dataset]
+    chosen = select_methods(args.methods, args.protocol, dataset.identity)
+    params = parameters_from_arguments(args, dataset.preset)
+    if args.limit is not None and args.limit < 1:
+        raise UsageError(f"--limit must be at least 1, got {args.limit}")
+    root = Path(args.root) if args.root else datasets.default_root()
+    if root is None:
+        raise UsageError("no dataset root found: give --root (folders TOPKIDS/, SCAPE/, TOSCA/, FAUST/)")
+    pairs = datasets.parse_pairs(root, args.dataset, args.pairs) if args.pairs else datasets.default_pairs(root, args.dataset)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{out}: exists and is not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise UsageError(f"{out}: cannot create the folder ({error.strerror})") from error
+
+    say = (lambda text: None) if args.quiet else (lambda text: print(text, file=sys.stderr, flush=True))
+    plan = Plan(args.dataset, tuple(pairs[:args.limit]), chosen, params)
+    results = load_results(out / "results.json")
+    machine = machine_description()
+    run_dataset(plan, out, lambda section: write_all(out, update_results(results, section, machine)), say)
+    say(f"wrote {out / 'results.json'}, {out / 'results.md'}, {out / f'curves_{args.dataset}.png'} and "
+        f"{out / 'maps'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

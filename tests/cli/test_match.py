@@ -1,0 +1,69 @@
+"""gem-match as a user runs it: outputs, report, and one-line errors with exit code 2."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from gem_viewer.cli.match import main
+from gem_viewer.engine.correspondence import read_correspondence
+from gem_viewer.engine.samples import sample_pair
+
+
+def test_demo_writes_the_map_and_a_report(tmp_path, capsys):
+    output, report = tmp_path / "map.csv", tmp_path / "report.json"
+    assert main(["--demo", "-o", str(output), "--report", str(report), "--iterations", "3"]) == 0
+    mapping = read_correspondence(output)
+    data = json.loads(report.read_text())
+    assert data["n_source"] == data["n_target"] == len(mapping)
+    assert data["parameters"]["iterations"] == 3 and data["parameters"]["k"] == 500
+    assert set(data["seconds"]) >= {"preprocess", "iterations", "total"}
+    assert data["peak_memory_mb"] > 0
+    assert len(data["landmarks_per_iteration"]) == 4
+    assert data["evaluation"]["accuracy_at_0"] == pytest.approx(np.mean(mapping == np.arange(len(mapping))))
+    assert len(data["evaluation"]["curve"]) == 26
+    err = capsys.readouterr().err
+    assert "iteration 3/3" in err and "accuracy at geodesic error 0" in err
+
+
+def test_meshes_parameters_and_formats(tmp_path, capsys):
+    pair = sample_pair("creature-glued")
+    output = tmp_path / "map.mat"
+    code = main([str(pair.source), str(pair.target), "-o", str(output), "--preset", "non-isometric",
+                 "--iterations", "5", "--thresholds", "off", "--gt", str(pair.ground_truth), "--quiet"])
+    assert code == 0
+    assert capsys.readouterr().err == ""
+    assert len(read_correspondence(output)) == 3282
+
+
+@pytest.mark.parametrize("arguments, message", [
+    (["missing.off", "{b}", "-o", "{out}"], "missing.off: file not found"),
+    (["{a}", "{b}", "-o", "{tmp}/map.json"], "unsupported output format"),
+    (["{a}", "{b}", "-o", "{tmp}/nowhere/map.txt"], "does not exist"),
+    (["{a}", "{b}", "-o", "{out}", "--thresholds", "0.5,x"], "--thresholds must be numbers"),
+    (["{a}", "{b}", "-o", "{out}", "--k", "0"], "'k' parameter must be an int"),
+    (["{a}", "{b}", "-o", "{out}", "--k", "4000"], "k = 4000 eigenvectors need meshes of more than 4000"),
+    (["{a}", "{b}", "-o", "{out}", "--protocol", "released-code"], "released-code protocol"),
+    (["{a}", "{b}", "-o", "{out}", "--gt", "{tmp}/absent.txt"], "absent.txt: file not found"),
+    (["{a}", "{b}", "--demo", "-o", "{out}"], "--demo takes no SOURCE"),
+    (["{a}", "-o", "{out}"], "give SOURCE and TARGET"),
+    (["{a}", "{b}"], "required: -o/--output"),
+    (["{a}", "{b}", "-o", "{out}", "--bogus"], "unrecognized arguments: --bogus"),
+])
+def test_bad_input_ends_with_one_line_and_code_2(tmp_path, capsys, arguments, message):
+    pair = sample_pair("creature")
+    values = {"a": pair.source, "b": pair.target, "out": tmp_path / "map.txt", "tmp": tmp_path}
+    assert main([argument.format(**values) for argument in arguments]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and message in err and err.count("\n") == 1
+
+
+def test_console_script_exit_code_and_no_traceback(tmp_path):
+    bad = tmp_path / "bad.off"
+    bad.write_text("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 7\n")
+    result = subprocess.run([sys.executable, "-m", "gem_viewer.cli.match", str(bad), str(bad), "-o",
+                             str(tmp_path / "m.txt")], capture_output=True, text=True)
+    assert result.returncode == 2
+    assert result.stderr.startswith(f"error: {bad}: ") and "Traceback" not in result.stderr

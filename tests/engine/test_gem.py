@@ -1,0 +1,134 @@
+"""The 2D-GEM generator on the bundled sample pairs."""
+
+import numpy as np
+import pytest
+
+from gem_viewer.engine.errors import Cancelled, ParameterError
+from gem_viewer.engine.evaluate import ground_truth_from_file
+from gem_viewer.engine.gem import IterationState, StageEvent, local_mapping_distortion, run_gem, two_hop_step
+from gem_viewer.engine.mesh import load_mesh
+from gem_viewer.engine.params import GemParameters
+from gem_viewer.engine.samples import sample_pair
+from gem_viewer.engine.shape import Shape
+
+
+def _states(source, target, params, **kwargs):
+    events = list(run_gem(source, target, params, **kwargs))
+    return [e for e in events if isinstance(e, IterationState)], [e for e in events if isinstance(e, StageEvent)]
+
+
+@pytest.fixture(scope="module")
+def isometric_run(sample_shapes):
+    return _states(*sample_shapes, GemParameters.preset("isometric"))
+
+
+@pytest.fixture(scope="module")
+def glued():
+    pair = sample_pair("creature-glued")
+    source, target = load_mesh(pair.source), load_mesh(pair.target)
+    truth = ground_truth_from_file(pair.ground_truth, source.n_vertices, target.n_vertices)
+    return Shape(source), Shape(target), truth
+
+
+def test_isometric_preset_on_the_sample_pair(isometric_run, sample_shapes):
+    states, stages = isometric_run
+    assert [s.iteration for s in states] == list(range(11))
+    assert [s.stage for s in stages][:2] == ["descriptors", "operators"]
+    assert {"eigenvectors", "geodesics", "initial map"} <= {s.stage for s in stages}
+    n = sample_shapes[0].n_vertices
+    accuracy = [np.mean(s.correspondence == np.arange(n)) for s in states]
+    assert accuracy[-1] > 0.95 and accuracy[-1] > accuracy[0] + 0.2
+    final = states[-1]
+    assert final.correspondence.shape == (n,) and not final.filled.any()
+    assert len(np.unique(final.correspondence)) == n  # injective
+    assert 0 < final.n_landmarks <= n and np.all(np.isfinite(final.lmd))
+    assert np.all(final.lmd[final.landmarks] < final.threshold)
+    assert states[0].n_landmarks == 0 and np.all(np.isnan(states[0].lmd))
+    assert set(final.timings) == {"2-hop", "LMD", "spectral"} or set(final.timings) == {"2-hop", "LMD"}
+    with pytest.raises(ValueError):
+        final.correspondence[0] = 1  # states are read-only snapshots
+
+
+def test_same_inputs_give_the_same_map(isometric_run):
+    pair = sample_pair("creature")
+    fresh = Shape(load_mesh(pair.source)), Shape(load_mesh(pair.target))
+    again, _ = _states(*fresh, GemParameters.preset("isometric", iterations=3))
+    assert all(np.array_equal(a.correspondence, b.correspondence) for a, b in zip(again, isometric_run[0][:4]))
+
+
+def test_non_isometric_preset_on_the_glued_pair(glued):
+    source, target, truth = glued
+    states, _ = _states(source, target, GemParameters.preset("non-isometric", iterations=30))
+    known = truth.targets >= 0
+    accuracy = [np.mean(s.correspondence[known] == truth.targets[known]) for s in states]
+    assert accuracy[-1] > 0.8
+    assert all(s.n_landmarks == source.n_vertices for s in states[1:])  # threshold 100: all landmarks
+
+
+def test_larger_source_is_matched_through_the_smaller_shape(glued):
+    glued_shape, pose_a, truth = glued
+    params = GemParameters.preset("non-isometric", iterations=20)
+    forward = _states(glued_shape, pose_a, params)[0][-1]
+    backward = _states(pose_a, glued_shape, params)[0][-1]
+    assert backward.correspondence.shape == (pose_a.n_vertices,)
+    assert backward.filled.sum() == pose_a.n_vertices - glued_shape.n_vertices
+    # The injective part is the inverse of the forward map.
+    assert np.array_equal(backward.correspondence[forward.correspondence], np.arange(glued_shape.n_vertices))
+    assert np.all(backward.correspondence >= 0)
+
+
+def test_lmd_off_skips_geodesics(sample_shapes):
+    states, stages = _states(*sample_shapes, GemParameters.preset("isometric", thresholds=None, iterations=2))
+    assert "geodesics" not in {s.stage for s in stages}
+    assert all(s.landmarks.all() and s.threshold is None for s in states[1:])
+
+
+def test_cancel_stops_and_keeps_the_last_state(sample_shapes):
+    seen = []
+
+    def cancel():
+        return len(seen) >= 2
+
+    with pytest.raises(Cancelled):
+        for event in run_gem(*sample_shapes, GemParameters.preset("isometric"), cancel=cancel):
+            if isinstance(event, IterationState):
+                seen.append(event)
+    assert [s.iteration for s in seen] == [0, 1]
+
+
+def test_unrunnable_combinations_are_refused(sample_shapes):
+    with pytest.raises(ParameterError, match="released-code protocol"):
+        list(run_gem(*sample_shapes, GemParameters.preset("isometric", protocol="released-code")))
+    with pytest.raises(ParameterError, match="k = 5000 eigenvectors need meshes of more than 5000 vertices"):
+        list(run_gem(*sample_shapes, GemParameters.preset("isometric", k=5000)))
+
+
+def test_lmd_is_zero_for_the_identity_between_identical_meshes(sample_shapes):
+    source, _ = sample_shapes
+    balls_m, balls_n = source.geodesic_balls(30), source.geodesic_balls(120)
+    identity = np.arange(source.n_vertices)
+    for released in (False, True):
+        lmd = local_mapping_distortion(balls_m, balls_n, source.vertex_areas, identity, released_code=released)
+        assert np.allclose(lmd, 0.0)
+    shifted = identity.copy()
+    shifted[:50] = shifted[50:100]
+    assert (local_mapping_distortion(balls_m, balls_n, source.vertex_areas, shifted)[:50] > 0).all()
+
+
+def test_two_hop_step_keeps_the_identity_on_identical_connectivity(sample_shapes):
+    source, target = sample_shapes
+    identity = np.arange(source.n_vertices)
+    assert np.array_equal(two_hop_step(target.two_ring, source.two_ring, identity), identity)
+
+
+def test_a_start_map_replaces_the_shot_map(sample_shapes):
+    source, target = sample_shapes
+    n = source.n_vertices
+    start = np.arange(n)
+    start[::3] = -1  # a partial map is fine: the first 2-hop step completes it
+    states, stages = _states(source, target, GemParameters.preset("isometric", iterations=2), start_map=start)
+    assert "descriptors" not in {s.stage for s in stages}
+    assert np.array_equal(states[0].correspondence, start)
+    assert np.mean(states[-1].correspondence == np.arange(n)) > 0.99
+    with pytest.raises(ParameterError, match="one target index per source vertex"):
+        list(run_gem(source, target, GemParameters.preset("isometric"), start_map=start[:10]))
