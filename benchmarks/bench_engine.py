@@ -55,7 +55,7 @@ def bench_case(root: Path, case: str, runs: int) -> None:
         print(f"{case:8s} {mode:5s} wall {median['wall']:6.1f}s  preprocess {median['preprocess']:6.1f}s  "
               f"iterations {median['iterations']:5.1f}s  peak {median['peak_mb']:6.0f} MB  "
               f"accuracy@0 {results[0]['accuracy'] * 100:5.1f}%  (median of {len(results)}; "
-              f"walls {', '.join(f'{r['wall']:.1f}' for r in results)})", flush=True)
+              "walls " + ", ".join(f"{r['wall']:.1f}" for r in results) + ")", flush=True)
 
 
 def bench_greedy(root: Path, runs: int) -> None:
