@@ -109,6 +109,10 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
         shape.eigenpairs(params.k, cancel=check_cancel)
     values_n, vectors_n = shape_n.eigenpairs(params.k)
     values_m, vectors_m = shape_m.eigenpairs(params.k)
+    target_scale = _lmd_scale(shape_m, shape_n)
+    if lmd_on and target_scale != 1.0:
+        yield stage("note", f"the shapes' sizes differ {max(target_scale, 1 / target_scale):.1f}-fold: "
+                            "target distances are rescaled to the source's size for the LMD")
     if lmd_on:
         yield stage("geodesics", "local geodesic distances")
         balls_m = shape_m.geodesic_balls(params.source_ball, cancel=check_cancel)
@@ -138,7 +142,7 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
         threshold = params.threshold(iteration)
         if lmd_on:
             started = time.perf_counter()
-            lmd = local_mapping_distortion(balls_m, balls_n, areas_m, mapping,
+            lmd = local_mapping_distortion(balls_m, balls_n, areas_m, mapping, target_scale=target_scale,
                                            released_code=params.protocol == "released-code")
             landmarks = lmd < threshold
             timings["LMD"] = time.perf_counter() - started
@@ -168,6 +172,14 @@ def _check(params: GemParameters, shape_m: Shape, shape_n: Shape, identity_groun
             raise ParameterError("the released-code protocol looks neighbours up by vertex index, which is the "
                                  "ground truth only when it is the identity: it needs '--gt identity' and two "
                                  "meshes with the same number of vertices")
+
+
+def _lmd_scale(shape_m: Shape, shape_n: Shape) -> float:
+    """1, as in the paper, for shapes of similar size; when one is more than twice the
+    other's size (other units, say), the factor that brings target distances to the
+    source's scale, without which no pair could pass the LMD thresholds."""
+    ratio = float(np.sqrt(shape_m.mesh.area / shape_n.mesh.area)) if shape_n.mesh.area > 0 else 1.0
+    return ratio if not 0.5 <= ratio <= 2.0 else 1.0
 
 
 def _internal_start(start_map: np.ndarray, n_source: int, n_target: int, swapped: bool) -> np.ndarray:
@@ -202,8 +214,10 @@ def two_hop_step(two_ring_n: sp.csr_matrix, two_ring_m: sp.csr_matrix, mapping: 
 
 
 def local_mapping_distortion(balls_m: LocalGeodesics, balls_n: LocalGeodesics, areas_m: np.ndarray,
-                             mapping: np.ndarray, *, released_code: bool = False) -> np.ndarray:
-    """LMD of every pair (i, T(i)), eq. 11 (nan where i has no neighbours)."""
+                             mapping: np.ndarray, *, released_code: bool = False,
+                             target_scale: float = 1.0) -> np.ndarray:
+    """LMD of every pair (i, T(i)), eq. 11 (nan where i has no neighbours); target
+    distances are multiplied by `target_scale` first."""
     neighbours = balls_m.indices
     valid = neighbours >= 0
     safe = np.where(valid, neighbours, 0)
@@ -214,7 +228,7 @@ def local_mapping_distortion(balls_m: LocalGeodesics, balls_n: LocalGeodesics, a
     # ground truth is the identity); the method itself uses the neighbour's image.
     partner = safe if released_code else mapping[safe]
     d_n = balls_n.lookup(image.ravel(), partner.ravel()).reshape(neighbours.shape)
-    d_n = np.where(np.isnan(d_n), balls_n.radius[mapping][:, None], d_n)
+    d_n = np.where(np.isnan(d_n), balls_n.radius[mapping][:, None], d_n) * target_scale
     radius = balls_m.radius
     with np.errstate(invalid="ignore", divide="ignore"):
         distortion = (weights * np.abs(d_m - d_n)).sum(axis=1) / radius / weights.sum(axis=1)

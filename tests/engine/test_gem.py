@@ -132,3 +132,17 @@ def test_a_start_map_replaces_the_shot_map(sample_shapes):
     assert np.mean(states[-1].correspondence == np.arange(n)) > 0.99
     with pytest.raises(ParameterError, match="one target index per source vertex"):
         list(run_gem(source, target, GemParameters.preset("isometric"), start_map=start[:10]))
+
+
+def test_a_target_at_another_scale_matches_as_well(sample_shapes):
+    from gem_viewer.engine.mesh import mesh_from_arrays
+
+    source, target = sample_shapes
+    scaled = Shape(mesh_from_arrays(target.mesh.vertices * 1000.0, target.mesh.faces, name="in millimetres"))
+    params = GemParameters.preset("isometric", iterations=3)
+    plain, _ = _states(source, target, params)
+    states, stages = _states(source, scaled, params)
+    assert any(s.stage == "note" and "999.5-fold" in s.detail for s in stages)  # the poses' areas differ a little
+    truth = np.arange(source.n_vertices)
+    assert states[-1].n_landmarks > 0.9 * plain[-1].n_landmarks
+    assert np.mean(states[-1].correspondence == truth) > np.mean(plain[-1].correspondence == truth) - 0.01
