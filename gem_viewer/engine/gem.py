@@ -30,6 +30,7 @@ from scipy.sparse.csgraph import dijkstra
 from .errors import Cancelled, ParameterError
 from .geodesics import LocalGeodesics, edge_graph
 from .matching import greedy_lowrank, greedy_sparse
+from .memory import require as require_memory
 from .params import GemParameters
 from .shape import Shape
 
@@ -85,6 +86,8 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
     swapped = source.n_vertices > target.n_vertices
     shape_m, shape_n = (target, source) if swapped else (source, target)
     _check(params, shape_m, shape_n, identity_ground_truth)
+    require_memory(estimated_bytes(shape_m.n_vertices, shape_n.n_vertices, params),
+                   f"2D-GEM with k = {params.k} on {shape_m.n_vertices} and {shape_n.n_vertices} vertices")
     if start_map is not None:
         start_map = _internal_start(np.asarray(start_map), source.n_vertices, target.n_vertices, swapped)
 
@@ -172,6 +175,20 @@ def _check(params: GemParameters, shape_m: Shape, shape_n: Shape, identity_groun
             raise ParameterError("the released-code protocol looks neighbours up by vertex index, which is the "
                                  "ground truth only when it is the identity: it needs '--gt identity' and two "
                                  "meshes with the same number of vertices")
+
+
+def estimated_bytes(n_m: int, n_n: int, params: GemParameters) -> float:
+    """Peak memory of a run, from what each step keeps per vertex (all linear in n:
+    no step holds an n x n matrix): eigenvectors and the eigensolver's basis, SHOT,
+    geodesic balls, the 2-hop scores, greedy candidates, plus one score block."""
+    from .matching import BLOCK_BYTES
+
+    larger = max(n_m, n_n)
+    eigen = 8 * params.k * (n_m + n_n) + 8 * (params.k + 500) * larger
+    shot = 8 * 32 * (params.shot_bins + 1) * (n_m + n_n)
+    balls = 16 * (params.source_ball * n_m + params.target_ball * n_n) if params.thresholds is not None else 0
+    per_vertex = 2400 + 512  # 2-hop scores (~150 per column) and greedy candidates
+    return eigen + shot + balls + per_vertex * larger + BLOCK_BYTES
 
 
 def _lmd_scale(shape_m: Shape, shape_n: Shape) -> float:

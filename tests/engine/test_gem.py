@@ -146,3 +146,15 @@ def test_a_target_at_another_scale_matches_as_well(sample_shapes):
     truth = np.arange(source.n_vertices)
     assert states[-1].n_landmarks > 0.9 * plain[-1].n_landmarks
     assert np.mean(states[-1].correspondence == truth) > np.mean(plain[-1].correspondence == truth) - 0.01
+
+
+def test_a_run_that_cannot_fit_in_memory_is_refused_before_it_starts(sample_shapes, monkeypatch):
+    from gem_viewer.engine.errors import MemoryLimitError
+    from gem_viewer.engine.gem import estimated_bytes
+
+    params = GemParameters.preset("isometric")
+    needed = estimated_bytes(sample_shapes[0].n_vertices, sample_shapes[1].n_vertices, params)
+    assert 50e6 < needed < 500e6  # linear in n: tens of MB at 3.3k vertices
+    monkeypatch.setenv("GEM_VIEWER_MEMORY_LIMIT", str(int(needed // 2)))
+    with pytest.raises(MemoryLimitError, match=r"needs about \d+ MB, only \d+ MB is available"):
+        next(run_gem(*sample_shapes, params))
