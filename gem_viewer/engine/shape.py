@@ -22,7 +22,7 @@ from .errors import ParameterError
 from .geodesics import LocalGeodesics, local_geodesics
 from .mesh import Mesh
 
-EIGEN_CACHE_VERSION = 1  # bump when the eigensolver's output changes
+EIGEN_CACHE_VERSION = 2  # bump when the eigensolver's output changes
 
 
 def default_cache_dir() -> Path | None:

@@ -27,10 +27,10 @@ with shift-invert block Lanczos and locking**:
   vertex is its own eigenvector); a component of at most 1500 vertices, or one with k above
   a quarter of its size, goes to dense `scipy.linalg.eigh` (which cannot be cancelled).
 
-Inside the Lanczos loop BLAS is held to one thread when threadpoolctl is installed: the
-products are thin (4 rows against the basis) and memory bound, so a second OpenBLAS thread
-gains little, and on this loaded 2-core machine it sometimes made a prototype of the loop
-10x slower (3.3 s against 37-51 s for SCAPE, k = 500; at other times the two were equal).
+Inside the Lanczos loop BLAS is held to one thread (threadpoolctl): the products are thin
+(4 rows against the basis) and memory bound, so a second OpenBLAS thread gains little, and
+on a busy 2-core machine it made the whole solve 5-15x slower (SCAPE, k = 500, load ~8:
+5.5-6.4 s with one thread, 32-100 s with two).
 
 Measured with benchmarks/bench_spectrum.py on a 2-core Xeon shared with other jobs (load
 average 3-6 throughout); medians of interleaved runs; eigsh(L, k, sigma=-1e-3) with
@@ -50,7 +50,6 @@ within 4e-15, subspaces within a principal-angle sine of 8e-12.
 
 from __future__ import annotations
 
-import contextlib
 from typing import Callable
 
 import numpy as np
@@ -61,10 +60,7 @@ from scipy.sparse.linalg import splu
 
 from .errors import Cancelled, ParameterError
 
-try:
-    from threadpoolctl import threadpool_limits
-except ImportError:  # optional: without it BLAS keeps its default thread count
-    threadpool_limits = None
+from threadpoolctl import threadpool_limits
 
 _DENSE_MAX_N = 1500  # dense eigh up to this size (and when k > n / 4): faster than iterating
 _BLOCK = 4  # Lanczos block size; a multiplicity above it is completed by the inertia recount
@@ -172,7 +168,7 @@ def _norm_bound(lap: sp.csr_matrix) -> float:
 
 
 def _single_blas_thread():
-    return threadpool_limits(limits=1, user_api="blas") if threadpool_limits else contextlib.nullcontext()
+    return threadpool_limits(limits=1, user_api="blas")
 
 
 def _component_pairs(lap, k, limit, check):
