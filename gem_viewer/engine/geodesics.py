@@ -16,6 +16,7 @@ step for many sources.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Callable
 
 import numpy as np
@@ -52,27 +53,21 @@ class LocalGeodesics:
 
     def lookup(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
         """d(rows[i], cols[i]) where cols[i] is in the ball of rows[i], else nan."""
-        rows = np.asarray(rows, dtype=np.int64)
-        cols = np.asarray(cols, dtype=np.int64)
-        keys, order = self._sorted_keys
-        n = len(self.indices)
-        query = rows * n + cols
-        position = np.clip(np.searchsorted(keys, query), 0, len(keys) - 1)
-        found = keys[position] == query
-        flat = self.distances.ravel()[order[position]]
-        return np.where(found, flat, np.nan)
+        # scipy's pairwise CSR lookup (a binary search per row) holds 1 + the position of
+        # each distance, so that a missing pair reads as 0.
+        position = np.asarray(self._positions[np.asarray(rows, dtype=np.int64), np.asarray(cols, dtype=np.int64)])
+        position = position.ravel().astype(np.int64) - 1
+        return np.where(position >= 0, self.distances.ravel()[np.maximum(position, 0)], np.nan)
 
-    @property
-    def _sorted_keys(self) -> tuple[np.ndarray, np.ndarray]:
-        cached = self.__dict__.get("_keys")
-        if cached is None:
-            n = len(self.indices)
-            keys = (np.arange(n)[:, None] * n + self.indices).ravel()
-            keys[self.indices.ravel() < 0] = -1
-            order = np.argsort(keys, kind="stable")
-            cached = (keys[order], order)
-            self.__dict__["_keys"] = cached
-        return cached
+    @cached_property
+    def _positions(self) -> sp.csr_matrix:
+        n = len(self.indices)
+        valid = (self.indices >= 0).ravel()
+        rows = np.repeat(np.arange(n), self.size)[valid]
+        positions = np.arange(self.indices.size, dtype=np.float64)[valid] + 1
+        matrix = sp.csr_matrix((positions, (rows, self.indices.ravel()[valid])), shape=(n, n))
+        matrix.sort_indices()
+        return matrix
 
 
 def edge_graph(mesh: Mesh) -> sp.csr_matrix:
@@ -128,14 +123,19 @@ class _Corners:
         self.half_inverse_base = np.divide(0.5, self.base, out=np.zeros(shape), where=self.base > 0)
 
     def restricted(self, region: np.ndarray, to_local: np.ndarray) -> "_Corners":
-        """The same tables for the vertices of `region`, corners renumbered locally
-        (-1 for corners outside the region: they are never known there)."""
+        """The same tables for the vertices of `region`, corners renumbered locally.
+
+        A missing corner (padding, or outside the region) points at the vertex itself,
+        whose distance is still unknown when the vertex is being computed: it reads inf.
+        """
         local = object.__new__(_Corners)
         for name in ("length_a", "length_b", "base", "x", "y", "half_inverse_base"):
             setattr(local, name, getattr(self, name)[region])
+        itself = np.arange(len(region))[:, None]
         for name in ("a", "b"):
             ids = getattr(self, name)[region]
-            setattr(local, name, np.where(ids >= 0, to_local[np.maximum(ids, 0)], -1))
+            renumbered = np.where(ids >= 0, to_local[np.maximum(ids, 0)], -1)
+            setattr(local, name, np.where(renumbered >= 0, renumbered, itself))
         return local
 
 
@@ -242,31 +242,29 @@ def _wavefront(corners: "_Corners", known: np.ndarray, order: np.ndarray, order_
             break
         vertex = order[rows, rank]
         base_index = row_base[rows][:, None]
-        # Padding slots point at local vertex -1: read a harmless slot, then mask.
         da = flat[base_index + corners.a[vertex]]
         db = flat[base_index + corners.b[vertex]]
-        da[corners.a[vertex] < 0] = np.inf
-        db[corners.b[vertex] < 0] = np.inf
-        best = np.minimum(da + corners.length_a[vertex], db + corners.length_b[vertex])
-        both = np.isfinite(da) & np.isfinite(db)
-        if both.any():
-            best = np.minimum(best, _unfold(da, db, corners, vertex, both))
-        value = best.min(axis=1)
-        value = np.where(np.isfinite(value), value, order_dist[rows, rank])
+        best = np.minimum(da + corners.length_a[vertex], db + corners.length_b[vertex]).min(axis=1)
+        # Only triangles with both other corners known can be unfolded.
+        row, slot = np.nonzero(np.isfinite(da) & np.isfinite(db))
+        if len(row):
+            through = _unfold(da[row, slot], db[row, slot], corners, vertex[row], slot)
+            np.minimum.at(best, row, through)
+        value = np.where(np.isfinite(best), best, order_dist[rows, rank])
         flat[row_base[rows] + vertex] = value
         refined[rows, rank] = value
     return refined
 
 
-def _unfold(da, db, corners: "_Corners", vertex, both):
+def _unfold(da, db, corners: "_Corners", vertex, slot):
     """Distance through each triangle from the virtual source at distances da, db from a, b."""
-    base = corners.base[vertex]
-    x = corners.x[vertex]
-    y = corners.y[vertex]
+    base = corners.base[vertex, slot]
+    x = corners.x[vertex, slot]
+    y = corners.y[vertex, slot]
     with np.errstate(invalid="ignore", divide="ignore"):
-        px = (da * da - db * db + base * base) * corners.half_inverse_base[vertex]
+        px = (da * da - db * db + base * base) * corners.half_inverse_base[vertex, slot]
         h2 = da * da - px * px
-        ok = both & (y > 0) & (h2 >= -1e-12 * da * da)
+        ok = (y > 0) & (h2 >= -1e-12 * da * da)
         h = np.sqrt(np.maximum(h2, 0.0))
         # The straight ray from the source (px, -h) to the vertex (x, y) must cross the edge ab.
         cross = px + (x - px) * h / (y + h)
