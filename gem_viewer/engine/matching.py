@@ -148,13 +148,37 @@ def greedy_lowrank(left: np.ndarray, right: np.ndarray, *, candidates: int = CAN
     `greedy_dense_reference` on the matrix of those exact scores.
     """
     left, right = exact_factors(left, right)
-    left = np.ascontiguousarray(left)
-    right = np.ascontiguousarray(right)
-    def scores(rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-        # All columns (the first pass, and refreshes while nothing is taken): no copy of `right`.
-        return left[rows] @ (right if len(cols) == right.shape[1] else right[:, cols])
+    return _greedy_candidates(_ScreenedProduct(left, right), left.shape[0], right.shape[1],
+                              candidates=candidates, cancel=cancel)
 
-    return _greedy_candidates(scores, left.shape[0], right.shape[1], candidates=candidates, cancel=cancel)
+
+class _ScreenedProduct:
+    """Scores of exact integer factors, screened in float32 (twice the speed of float64).
+
+    The float32 product is within `bound` of the exact scores (the rounding bound of a
+    dot product of length r, gamma_r |x| |y|, with the integer factors themselves exact
+    in float32), so every column whose float32 score is within twice the bound of a
+    row's threshold is a candidate, and the candidates are then scored exactly.
+    """
+
+    def __init__(self, left: np.ndarray, right: np.ndarray):
+        self.left = np.ascontiguousarray(left)
+        self.right_t = np.ascontiguousarray(right.T)
+        self.left32 = self.left.astype(np.float32)  # integers below 2^24: exact in float32
+        self.right32 = np.ascontiguousarray(right, dtype=np.float32)
+        inner = left.shape[1] + 2
+        unit = 2.0**-24
+        gamma = inner * unit / (1 - inner * unit)
+        self.bound = gamma * np.linalg.norm(self.left, axis=1) * float(np.linalg.norm(right, axis=0).max(initial=0))
+
+    def approximate(self, rows: np.ndarray, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # All columns (the first pass): no copy of the right factor.
+        right = self.right32 if len(cols) == self.right32.shape[1] else self.right32[:, cols]
+        return self.left32[rows] @ right, self.bound[rows]
+
+    def exact(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """Exact scores of the pairs (rows[i], cols[i])."""
+        return np.einsum("ij,ij->i", self.left[rows], self.right_t[cols])
 
 
 def greedy_dense(scores: np.ndarray, *, candidates: int = CANDIDATES_PER_ROW,
@@ -163,18 +187,31 @@ def greedy_dense(scores: np.ndarray, *, candidates: int = CANDIDATES_PER_ROW,
     scores = np.asarray(scores, dtype=np.float64)
     if not np.isfinite(scores).all():
         raise ValueError("greedy matching needs finite scores")
-    return _greedy_candidates(lambda rows, cols: scores[np.ix_(rows, cols)], *scores.shape,
-                              candidates=candidates, cancel=cancel)
+    return _greedy_candidates(_DenseScores(scores), *scores.shape, candidates=candidates, cancel=cancel)
 
 
-def _greedy_candidates(scores: Callable[[np.ndarray, np.ndarray], np.ndarray], n_rows: int, n_cols: int, *,
-                       candidates: int, cancel: Callable[[], bool] | None) -> np.ndarray:
+class _DenseScores:
+    """A matrix in memory, seen through the screened interface with a zero bound."""
+
+    def __init__(self, scores: np.ndarray):
+        self.scores = scores
+
+    def approximate(self, rows: np.ndarray, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.scores[np.ix_(rows, cols)], np.zeros(len(rows))
+
+    def exact(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        return self.scores[rows, cols]
+
+
+def _greedy_candidates(scores, n_rows: int, n_cols: int, *, candidates: int,
+                       cancel: Callable[[], bool] | None) -> np.ndarray:
     """Each row keeps the first `candidates` columns of its own order; a heap holds each
     free row's best free candidate, which is the best pair overall when it comes out
     of the heap still free. A row whose candidates are all taken enters the heap with
     the key of its last candidate, a bound on everything it has left; when that bound
     comes out, the row and the most depleted others are recomputed over the free columns.
-    `scores(rows, cols)` must give the same value for a pair whatever else it computes.
+    `scores` is a _ScreenedProduct or _DenseScores: `exact` must give the same value for
+    a pair whatever else it computes, `approximate` be within `bound` of it.
     """
     row_of_col = np.full(n_cols, -1, dtype=np.int64)
     n_pairs = min(n_rows, n_cols)
@@ -194,7 +231,7 @@ def _greedy_candidates(scores: Callable[[np.ndarray, np.ndarray], np.ndarray], n
         _check_cancel(cancel)
         free = np.flatnonzero(~col_taken)
         count = min(candidates, len(free))
-        local, vals = _row_prefixes(np.asarray(scores(rows, free), dtype=np.float64), count)
+        local, vals = _row_prefixes(scores, rows, free, count)
         cand_cols[rows, :count] = free[local]
         cand_vals[rows, :count] = vals
         cand_count[rows] = count
@@ -247,61 +284,45 @@ def _most_depleted(row: int, row_done: np.ndarray, cand_cols: np.ndarray, cand_c
     return np.union1d(depleted, [row])
 
 
-def _row_prefixes(block: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per row, its first `count` columns under (score descending, column ascending)."""
+def _row_prefixes(scores, rows: np.ndarray, free: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per row, its first `count` free columns under (score descending, column ascending),
+    as positions in `free`, with their exact scores."""
+    approximate, bound = scores.approximate(rows, free)
+    threshold = _lower_threshold(approximate, count)
+    keep_rows, keep_cols = np.nonzero(approximate >= (threshold - 2 * bound)[:, None])
+    # Among those, the count-th largest approximate score is the row's own; only the
+    # columns within twice the bound of it can be among its first `count` exactly.
+    rough = approximate[keep_rows, keep_cols]
+    order = np.lexsort((-rough, keep_rows))
+    kept = np.bincount(keep_rows, minlength=len(rows))
+    starts = np.cumsum(kept) - kept
+    own_threshold = rough[order[starts + count - 1]]
+    close = rough >= (own_threshold - 2 * bound)[keep_rows]
+    keep_rows, keep_cols = keep_rows[close], keep_cols[close]
+    values = scores.exact(rows[keep_rows], free[keep_cols])
+    order = np.lexsort((keep_cols, -values, keep_rows))
+    keep_rows, keep_cols, values = keep_rows[order], keep_cols[order], values[order]
+    kept = np.bincount(keep_rows, minlength=len(rows))
+    first = np.arange(len(keep_rows)) - np.repeat(np.cumsum(kept) - kept, kept) < count
+    return keep_cols[first].reshape(-1, count), values[first].reshape(-1, count)
+
+
+def _lower_threshold(block: np.ndarray, count: int) -> np.ndarray:
+    """Per row a value at most its count-th largest entry, with few entries above it.
+
+    A threshold from every stride-th column usually leaves a few times `count` entries,
+    found in one pass instead of a selection over the whole row; where it leaves fewer
+    than `count`, the row's exact count-th largest entry is taken instead.
+    """
     n_block, n_cols = block.shape
     stride = n_cols // (SAMPLE_PER_CANDIDATE * count)
-    if stride < 2:
-        return _exact_prefixes(block, count)
-    # A threshold from every stride-th column usually keeps a few times `count`
-    # columns per row, found in one pass instead of a selection over the whole row;
-    # rows where it keeps too few fall back to the exact selection.
-    rank_in_sample = min(block[:, ::stride].shape[1], 2 * count // stride + 2)
-    sample = block[:, ::stride]
-    threshold = np.partition(sample, sample.shape[1] - rank_in_sample, axis=1)[:, sample.shape[1] - rank_in_sample]
-    keep = block >= threshold[:, None]
-    kept = keep.sum(axis=1)
-    enough = kept >= count
-    cols = np.empty((n_block, count), dtype=np.int64)
-    vals = np.empty((n_block, count))
-    if (~enough).any():
-        cols[~enough], vals[~enough] = _exact_prefixes(block[~enough], count)
-    keep[~enough] = False
-    rows, columns = np.nonzero(keep)
-    values = block[rows, columns]
-    order = np.lexsort((columns, -values, rows))
-    columns, values = columns[order], values[order]
-    kept = kept[enough]
-    first = np.arange(len(columns)) - np.repeat(np.cumsum(kept) - kept, kept) < count
-    cols[enough] = columns[first].reshape(-1, count)
-    vals[enough] = values[first].reshape(-1, count)
-    return cols, vals
-
-
-def _exact_prefixes(block: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
-    n_block, n_cols = block.shape
-    if count == n_cols:
-        cols = np.broadcast_to(np.arange(n_cols), block.shape).copy()
-    else:
-        cols = np.argpartition(block, n_cols - count, axis=1)[:, n_cols - count:]
-    vals = np.take_along_axis(block, cols, axis=1)
-    threshold = vals.min(axis=1)
-    # argpartition breaks ties at the threshold arbitrarily: where more columns share
-    # the threshold value than were kept, take the lowest-indexed ones instead.
-    kept_at = (vals == threshold[:, None]).sum(axis=1)
-    all_at = (block == threshold[:, None]).sum(axis=1)
-    for row in np.flatnonzero(all_at > kept_at).tolist():
-        above = np.flatnonzero(block[row] > threshold[row])
-        at = np.flatnonzero(block[row] == threshold[row])[: count - len(above)]
-        cols[row] = np.concatenate([above, at])
-        vals[row] = block[row, cols[row]]
-    order = _order_rows(cols, vals)
-    return np.take_along_axis(cols, order, axis=1), np.take_along_axis(vals, order, axis=1)
-
-
-def _order_rows(cols: np.ndarray, vals: np.ndarray) -> np.ndarray:
-    """Within each row, the order (value descending, column ascending)."""
-    n_block, count = cols.shape
-    rows = np.repeat(np.arange(n_block), count)
-    flat = np.lexsort((cols.ravel(), -vals.ravel(), rows))
-    return (flat - rows * count).reshape(n_block, count)
+    short = np.ones(n_block, dtype=bool)
+    threshold = np.empty(n_block, dtype=block.dtype)
+    if stride >= 2:
+        sample = block[:, ::stride]
+        rank = min(sample.shape[1], 2 * count // stride + 2)
+        threshold = np.partition(sample, sample.shape[1] - rank, axis=1)[:, sample.shape[1] - rank]
+        short = (block >= threshold[:, None]).sum(axis=1) < count
+    if short.any():
+        threshold[short] = np.partition(block[short], n_cols - count, axis=1)[:, n_cols - count]
+    return threshold
