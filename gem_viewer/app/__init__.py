@@ -1,7 +1,8 @@
 """The desktop viewer: the only package that imports Qt, pyvista and pyvistaqt.
 
 The engine knows nothing of this package; the window listens to the engine's
-generator through a worker thread (see `worker.py`).
+generator through a worker thread (`worker.py`), which relays it from the engine's
+child process (`engine_host.py`).
 """
 
 import os

@@ -1,0 +1,259 @@
+"""The parameter panel: widgets for GemParameters, validated by GemParameters itself.
+
+The widgets accept values outside the valid ranges on purpose: the panel then shows
+the engine's ParameterError text and the window disables Run, instead of clamping
+silently. Ranges in tooltips repeat what the engine checks, for reading only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+from PyQt5 import QtCore, QtWidgets
+
+from ..cli.match import parse_thresholds
+from ..engine.errors import ParameterError
+from ..engine.params import PRESETS, PROTOCOLS, GemParameters
+
+THRESHOLD_DECIMALS = 9  # schedule values are rounded so that a preset's list round-trips exactly
+SCHEDULE, LIST, OFF = "Schedule", "List", "LMD off"
+
+
+class _SliderSpin(QtWidgets.QWidget):
+    """A slider for the usual range beside a spin box that also takes values beyond it."""
+
+    valueChanged = QtCore.pyqtSignal()
+
+    def __init__(self, spin: QtWidgets.QAbstractSpinBox, slider_range: tuple[float, float], slider_scale: float,
+                 tooltip: str):
+        super().__init__()
+        self.spin = spin
+        self._scale = slider_scale
+        self.slider = QtWidgets.QSlider(QtCore.Qt.Horizontal)
+        self.slider.setRange(round(slider_range[0] * slider_scale), round(slider_range[1] * slider_scale))
+        for widget in (self, self.spin, self.slider):
+            widget.setToolTip(tooltip)
+        layout = QtWidgets.QHBoxLayout(self)
+        layout.setContentsMargins(0, 0, 0, 0)
+        layout.addWidget(self.slider, 3)
+        layout.addWidget(self.spin, 2)
+        self.slider.valueChanged.connect(self._from_slider)
+        self.spin.valueChanged.connect(self._from_spin)
+
+    def value(self):
+        return self.spin.value()
+
+    def setValue(self, value) -> None:
+        self.spin.setValue(value)
+
+    def _from_slider(self, position: int) -> None:
+        value = position / self._scale
+        self.spin.setValue(int(round(value)) if isinstance(self.spin, QtWidgets.QSpinBox) else value)
+
+    def _from_spin(self, value) -> None:
+        blocked = self.slider.blockSignals(True)
+        self.slider.setValue(round(value * self._scale))  # beyond the slider's range it rests at an end
+        self.slider.blockSignals(blocked)
+        self.valueChanged.emit()
+
+
+def _int_spin(low: int, high: int) -> QtWidgets.QSpinBox:
+    spin = QtWidgets.QSpinBox()
+    spin.setRange(low, high)
+    spin.setKeyboardTracking(False)
+    return spin
+
+
+def _float_spin(low: float, high: float, decimals: int, step: float) -> QtWidgets.QDoubleSpinBox:
+    spin = QtWidgets.QDoubleSpinBox()
+    spin.setRange(low, high)
+    spin.setDecimals(decimals)
+    spin.setSingleStep(step)
+    spin.setKeyboardTracking(False)
+    return spin
+
+
+def schedule(start: float, end: float, steps: int) -> tuple[float, ...]:
+    """`steps` thresholds from `start` to `end`, evenly spaced (empty for 0 steps)."""
+    return tuple(round(float(value), THRESHOLD_DECIMALS) for value in np.linspace(start, end, steps))
+
+
+def format_thresholds(thresholds: tuple[float, ...]) -> str:
+    return ", ".join(repr(value) for value in thresholds)
+
+
+class ParameterPanel(QtWidgets.QWidget):
+    """Every GemParameters field a user tunes; the others are kept as loaded."""
+
+    changed = QtCore.pyqtSignal()
+
+    def __init__(self, parent: QtWidgets.QWidget | None = None):
+        super().__init__(parent)
+        self._base = GemParameters.preset("isometric")
+        self._updating = False
+
+        self.preset = QtWidgets.QComboBox()
+        self.preset.addItems(PRESETS)
+        self.preset.setToolTip("The paper's parameters (section 5.5). Choosing one sets every field below.")
+        self.preset_state = QtWidgets.QLabel()
+        self.k = _SliderSpin(_int_spin(0, 100000), (1, 1000), 1,
+                             "k: Laplacian eigenvectors per shape. Valid: an integer >= 1 and below the number "
+                             "of vertices of the smaller mesh. Isometric preset 500, non-isometric 10. "
+                             "Changing k computes new eigenvectors (cached per k).")
+        self.e = _SliderSpin(_float_spin(0.0, 1000.0, 2, 0.5), (0.1, 40.0), 10,
+                             "e: exponent of the 2D filter w = 1 / ((l^e - m^e)^2 + 1). Valid: a number > 0. "
+                             "See the Filter tab for what it does to the loaded eigenvalues. Changing e "
+                             "recomputes nothing.")
+        self.iterations = _SliderSpin(_int_spin(0, 100000), (0, 100), 1,
+                                      "Iterations of (2-hop step, LMD landmarks, spectral update). Valid: an "
+                                      "integer >= 0 (0: only the initial SHOT map).")
+
+        self.lmd_mode = QtWidgets.QComboBox()
+        self.lmd_mode.addItems([SCHEDULE, LIST, OFF])
+        self.lmd_mode.setToolTip("LMD thresholds, one per iteration, the last one repeating. Schedule: evenly "
+                                 "spaced from start to end; List: any values; LMD off: every pair is a landmark "
+                                 "(the spectral step then changes nothing).")
+        self.start = _float_spin(0.0, 1000.0, 3, 0.01)
+        self.end = _float_spin(0.0, 1000.0, 3, 0.01)
+        self.steps = _int_spin(0, 1000)
+        self.start.setPrefix("from ")
+        self.end.setPrefix("to ")
+        self.steps.setSuffix(" steps")
+        for spin, text in ((self.start, "first threshold"), (self.end, "last threshold"),
+                           (self.steps, "number of thresholds (the last repeats after them)")):
+            spin.setToolTip(f"LMD schedule: {text}. Valid thresholds: numbers > 0.")
+        self.threshold_list = QtWidgets.QLineEdit()
+        self.threshold_list.setToolTip("LMD thresholds separated by commas (the last repeats), or 'off'. "
+                                       "Valid: numbers > 0.")
+
+        self.source_ball = _int_spin(0, 100000)
+        self.source_ball.setPrefix("source ")
+        self.source_ball.setToolTip("Geodesic neighbours per vertex for the LMD on the shape mapped from "
+                                    "(the one with fewer vertices). Valid: an integer >= 2.")
+        self.target_ball = _int_spin(0, 100000)
+        self.target_ball.setPrefix("target ")
+        self.target_ball.setToolTip("Geodesic neighbours per vertex on the shape mapped to. Valid: an integer >= 2.")
+        self.protocol = QtWidgets.QComboBox()
+        self.protocol.addItems(PROTOCOLS)
+        self.protocol.setToolTip("honest: the LMD compares d_M(i, j) with d_N(T(i), T(j)). released-code: with "
+                                 "d_N(T(i), j) as the authors' code does, which uses the ground truth; it needs "
+                                 "identity ground truth (for comparison with the paper only).")
+
+        self.problem = QtWidgets.QLabel()
+        self.problem.setWordWrap(True)
+        self.problem.setStyleSheet("color: #b00020;")
+        self.problem.setTextInteractionFlags(QtCore.Qt.TextSelectableByMouse)
+
+        form = QtWidgets.QFormLayout(self)
+        form.setContentsMargins(0, 0, 0, 0)
+        preset_row = QtWidgets.QHBoxLayout()
+        preset_row.addWidget(self.preset, 1)
+        preset_row.addWidget(self.preset_state)
+        form.addRow("Preset", preset_row)
+        form.addRow("k", self.k)
+        form.addRow("e", self.e)
+        form.addRow("Iterations", self.iterations)
+        form.addRow("LMD", self.lmd_mode)
+        schedule_row = QtWidgets.QHBoxLayout()
+        for spin in (self.start, self.end, self.steps):
+            schedule_row.addWidget(spin, 1)
+        form.addRow("", schedule_row)
+        form.addRow("Thresholds", self.threshold_list)
+        balls = QtWidgets.QHBoxLayout()
+        balls.addWidget(self.source_ball, 1)
+        balls.addWidget(self.target_ball, 1)
+        form.addRow("Balls", balls)
+        form.addRow("Protocol", self.protocol)
+        form.addRow(self.problem)
+
+        self.preset.activated.connect(lambda index: self.set_parameters(GemParameters.preset(PRESETS[index])))
+        for widget in (self.k, self.e, self.iterations):
+            widget.valueChanged.connect(self._edited)
+        for spin in (self.start, self.end, self.steps, self.source_ball, self.target_ball):
+            spin.valueChanged.connect(self._edited)
+        self.protocol.currentIndexChanged.connect(self._edited)
+        self.lmd_mode.currentIndexChanged.connect(self._mode_changed)
+        self.threshold_list.editingFinished.connect(self._list_edited)
+        self.set_parameters(self._base)
+        self._mode_changed()
+
+    # ---------------------------------------------------------------- reading
+    def thresholds(self) -> tuple[float, ...] | None:
+        mode = self.lmd_mode.currentText()
+        if mode == OFF:
+            return None
+        if mode == SCHEDULE:
+            return schedule(self.start.value(), self.end.value(), self.steps.value())
+        return parse_thresholds(self.threshold_list.text())
+
+    def parameters(self) -> GemParameters:
+        """The parameters the widgets show; raises ParameterError (the engine's message) if invalid."""
+        return replace(self._base, k=self.k.value(), e=float(self.e.value()), iterations=self.iterations.value(),
+                       thresholds=self.thresholds(), source_ball=self.source_ball.value(),
+                       target_ball=self.target_ball.value(), protocol=self.protocol.currentText())
+
+    def problem_text(self) -> str:
+        """Empty when the parameters are valid, else the engine's explanation."""
+        try:
+            self.parameters()
+        except ParameterError as error:
+            return str(error)
+        return ""
+
+    # ---------------------------------------------------------------- writing
+    def set_parameters(self, params: GemParameters) -> None:
+        self._updating = True
+        try:
+            self._base = params
+            self.k.setValue(params.k)
+            self.e.setValue(params.e)
+            self.iterations.setValue(params.iterations)
+            self.source_ball.setValue(params.source_ball)
+            self.target_ball.setValue(params.target_ball)
+            self.protocol.setCurrentText(params.protocol)
+            self._show_thresholds(params.thresholds)
+        finally:
+            self._updating = False
+        self._edited()
+
+    def _show_thresholds(self, thresholds: tuple[float, ...] | None) -> None:
+        if thresholds is None:
+            self.lmd_mode.setCurrentText(OFF)
+            return
+        self.threshold_list.setText(format_thresholds(thresholds))
+        candidate = (thresholds[0], thresholds[-1], len(thresholds)) if thresholds else (0.0, 0.0, 0)
+        as_schedule = schedule(*candidate) == tuple(thresholds) and all(
+            round(value, 3) == value for value in candidate[:2])  # the spin boxes show 3 decimals
+        if as_schedule:
+            self.start.setValue(candidate[0])
+            self.end.setValue(candidate[1])
+            self.steps.setValue(candidate[2])
+        self.lmd_mode.setCurrentText(SCHEDULE if as_schedule else LIST)
+
+    # ---------------------------------------------------------------- reacting
+    def _mode_changed(self) -> None:
+        mode = self.lmd_mode.currentText()
+        for spin in (self.start, self.end, self.steps):
+            spin.setEnabled(mode == SCHEDULE)
+        self.threshold_list.setEnabled(mode == LIST)
+        self._edited()
+
+    def _list_edited(self) -> None:
+        if self.threshold_list.text().strip().lower() == "off":
+            self.lmd_mode.setCurrentText(OFF)
+        self._edited()
+
+    def _edited(self) -> None:
+        if self._updating:
+            return
+        if self.lmd_mode.currentText() == SCHEDULE:
+            self.threshold_list.setText(format_thresholds(self.thresholds()))
+        problem = self.problem_text()
+        self.problem.setText(problem)
+        self.problem.setVisible(bool(problem))
+        matching = [name for name in PRESETS if not problem and self.parameters() == GemParameters.preset(name)]
+        if matching:
+            self.preset.setCurrentText(matching[0])
+        self.preset_state.setText("" if matching else "(modified)")
+        self.changed.emit()

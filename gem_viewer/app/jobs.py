@@ -1,0 +1,100 @@
+"""The work the window hands to its worker thread, as generators of progress (numpy only, no Qt).
+
+Each job takes a `cancel()` callable last and yields engine events (StageEvent,
+IterationState) and `Spectrum`s; `GeneratorWorker` passes them to the GUI thread.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterator
+
+import numpy as np
+
+from ..engine.errors import Cancelled, GemError
+from ..engine.evaluate import CURVE_THRESHOLDS, GroundTruth, load_ground_truth
+from ..engine.gem import IterationState, StageEvent, run_gem
+from ..engine.mesh import Mesh, load_mesh
+from ..engine.params import GemParameters
+from ..engine.shape import Shape
+
+
+ERROR_CAP = float(CURVE_THRESHOLDS[-1])  # geodesic errors are searched this far (the accuracy curve's range)
+
+
+@dataclass(frozen=True)
+class PairSpec:
+    """Two mesh files and where their ground truth comes from ("identity", a map file, TOPKIDS references)."""
+
+    source: Path
+    target: Path
+    ground_truth: str | None = None
+    references: tuple[str, ...] | None = None
+    preset: str | None = None  # set the parameters to this preset once loaded (the sample pairs)
+    truth_optional: bool = False  # open the meshes without ground truth if it does not fit them
+
+
+@dataclass(frozen=True)
+class LoadedMeshes:
+    spec: PairSpec
+    source: Mesh
+    target: Mesh
+    truth: GroundTruth | None
+
+
+@dataclass(frozen=True, eq=False)
+class Spectrum:
+    """The k smallest eigenvalues of both meshes (what the 2D filter is made of)."""
+
+    k: int
+    source_values: np.ndarray
+    target_values: np.ndarray
+
+
+def load_pair(spec: PairSpec, cancel: Callable[[], bool]) -> Iterator[StageEvent]:
+    started = time.perf_counter()
+    meshes = []
+    for path in (spec.source, spec.target):
+        if cancel():
+            raise Cancelled("cancelled")
+        yield StageEvent("loading", f"reading {Path(path).name}", time.perf_counter() - started)
+        mesh = load_mesh(path)
+        _ = mesh.content_hash  # hashed here, off the GUI thread: the window looks its Shape up by it
+        meshes.append(mesh)
+    source, target = meshes
+    try:
+        truth = load_ground_truth(spec.ground_truth, list(spec.references) if spec.references else None,
+                                  source.n_vertices, target.n_vertices)
+    except GemError:
+        if not spec.truth_optional:
+            raise
+        truth = None
+    return LoadedMeshes(spec, source, target, truth)
+
+
+def run_pair(source: Shape, target: Shape, params: GemParameters, identity_ground_truth: bool,
+             cancel: Callable[[], bool]) -> Iterator[StageEvent | IterationState | Spectrum]:
+    """`run_gem`, plus the eigenvalues as soon as the engine has them (for the filter plot).
+
+    The Shape is asked here, in the worker thread, between two of the engine's
+    yields: its lock is free then, and the GUI thread never waits on it.
+    """
+    sent = False
+    for event in run_gem(source, target, params, identity_ground_truth=identity_ground_truth, cancel=cancel):
+        past_eigenvectors = isinstance(event, IterationState) or event.stage in ("geodesics", "initial map")
+        if past_eigenvectors and not sent:
+            yield Spectrum(params.k, source.eigenpairs(params.k)[0], target.eigenpairs(params.k)[0])
+            sent = True
+        yield event
+
+
+def compute_spectrum(source: Shape, target: Shape, k: int, cancel: Callable[[], bool]
+                     ) -> Iterator[StageEvent | Spectrum]:
+    started = time.perf_counter()
+    for role, shape in (("source", source), ("target", target)):
+        yield StageEvent("eigenvectors", f"{k} eigenvectors of the {role} ({shape.n_vertices} vertices)",
+                         time.perf_counter() - started)
+        shape.eigenpairs(k, cancel=cancel)
+    yield Spectrum(k, source.eigenpairs(k)[0], target.eigenpairs(k)[0])

@@ -1,0 +1,163 @@
+"""gem-viewer: the desktop app. With no arguments it opens the bundled sample pair.
+
+Exit status: 0 on success, 2 with one line `error: ...` on bad input or usage,
+1 with one line for an internal failure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+
+from .. import __version__
+from ..cli.match import UsageError, add_parameter_arguments, parameters_from_arguments
+from ..engine.correspondence import CORRESPONDENCE_EXTENSIONS
+from ..engine.errors import GemError
+from ..engine.params import GemParameters
+from ..engine.samples import sample_pair
+from .jobs import PairSpec
+
+SCREENSHOT_EXTENSIONS = (".png", ".jpg", ".jpeg")
+WINDOW_SIZE = (1600, 960)
+
+
+@dataclass(frozen=True)
+class ScriptOptions:
+    """What `gem-viewer --run ...` does by itself; with exit_after_run, errors go to stderr and end the app."""
+
+    run: bool = False
+    screenshot: Path | None = None
+    export: Path | None = None
+    exit_after_run: bool = False
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # argparse would print usage and exit itself
+        raise UsageError(message)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="gem-viewer", description="Desktop viewer for 2D-GEM shape correspondence: "
+                     "opens SOURCE and TARGET (or the bundled sample pair), runs and replays the matching.")
+    parser.add_argument("source", nargs="?", help="source mesh (.off, .ply, .obj, .stl)")
+    parser.add_argument("target", nargs="?", help="target mesh")
+    parser.add_argument("--gt", help="ground truth: 'identity' or a correspondence file (source -> target)")
+    parser.add_argument("--gt-refs", nargs="+", metavar="REF",
+                        help="SHREC'16 TOPKIDS reference files: SRC_REF [TGT_REF]")
+    add_parameter_arguments(parser)
+    scripted = parser.add_argument_group("scripted runs (figures, tests)")
+    scripted.add_argument("--run", action="store_true", help="start matching as soon as the pair is loaded")
+    scripted.add_argument("--screenshot", metavar="PNG", help="save the window after the run (or after loading)")
+    scripted.add_argument("--export", metavar="OUT",
+                          help=f"write the final map ({', '.join(CORRESPONDENCE_EXTENSIONS)}), as gem-match does")
+    scripted.add_argument("--exit-after-run", action="store_true",
+                          help="quit when done; errors go to stderr (exit 2) instead of a message box")
+    parser.add_argument("--engine", choices=("process", "thread"), default="process",
+                        help="where the engine runs: a child process (default; keeps the window responsive) or "
+                             "the worker thread")
+    parser.add_argument("--version", action="version", version=f"gem-viewer {__version__}")
+    return parser
+
+
+def plan(args: argparse.Namespace) -> tuple[PairSpec, GemParameters, ScriptOptions | None]:
+    """What to open, with which parameters, and what to do by itself; raises GemError on bad usage."""
+    if bool(args.source) != bool(args.target):
+        raise UsageError("give both SOURCE and TARGET meshes, or neither (the sample pair)")
+    if args.source:
+        spec = PairSpec(Path(args.source), Path(args.target), args.gt, tuple(args.gt_refs) if args.gt_refs else None)
+        default_preset = "isometric"
+    else:
+        sample = sample_pair("creature")
+        truth = args.gt if (args.gt or args.gt_refs) else str(sample.ground_truth)
+        spec = PairSpec(sample.source, sample.target, truth, tuple(args.gt_refs) if args.gt_refs else None)
+        default_preset = sample.preset
+    params = parameters_from_arguments(args, default_preset)
+    if args.export:
+        if not args.run:
+            raise UsageError("--export writes the map of a run: add --run")
+        _check_output(Path(args.export), CORRESPONDENCE_EXTENSIONS)
+    if args.screenshot:
+        _check_output(Path(args.screenshot), SCREENSHOT_EXTENSIONS)
+    scripted = args.run or args.screenshot or args.export or args.exit_after_run
+    script = ScriptOptions(run=args.run, screenshot=Path(args.screenshot) if args.screenshot else None,
+                           export=Path(args.export) if args.export else None,
+                           exit_after_run=args.exit_after_run) if scripted else None
+    return spec, params, script
+
+
+def _check_output(path: Path, extensions: tuple[str, ...]) -> None:
+    """Refuse a bad output path before the run, not after it."""
+    if path.suffix.lower() not in extensions:
+        raise UsageError(f"{path}: unsupported format '{path.suffix}' (expected {', '.join(extensions)})")
+    if not path.parent.is_dir():
+        raise UsageError(f"{path}: folder {path.parent} does not exist")
+    if path.is_dir():
+        raise UsageError(f"{path}: is a directory")
+
+
+def display_problem() -> str | None:
+    """Why Qt could not open a window here, or None. (Qt itself would abort the process.)"""
+    platform = os.environ.get("QT_QPA_PLATFORM", "")
+    if platform.startswith("offscreen"):
+        return "QT_QPA_PLATFORM=offscreen cannot render the 3D views; unset it and run under a display (xvfb-run -a)"
+    if sys.platform.startswith("linux") and not platform and not (
+            os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        return "no display: run on a desktop, or under a virtual one: xvfb-run -a gem-viewer ..."
+    return None
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        spec, params, script = plan(args)
+    except GemError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    problem = display_problem()
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
+
+    from PyQt5 import QtCore, QtWidgets
+
+    from .window import MainWindow
+
+    app = QtWidgets.QApplication.instance()
+    if app is None:
+        signal.signal(signal.SIGINT, signal.SIG_DFL)  # Ctrl+C in the terminal quits, as for any command
+        app = QtWidgets.QApplication(sys.argv[:1])
+    app.setApplicationName("gem-viewer")
+    window = MainWindow(script, engine=args.engine)
+    previous_hook = sys.excepthook
+    sys.excepthook = _uncaught_error_reporter(window)
+    try:
+        window.resize(*WINDOW_SIZE)
+        window.parameters.set_parameters(params)
+        window.show()
+        window.open_pair(spec)
+        app.exec_()
+        return window.exit_code
+    finally:
+        sys.excepthook = previous_hook
+        # Delete the widgets while Qt is up: left to the interpreter's exit, the OpenGL
+        # widget can be destroyed after its context and crash.
+        window.deleteLater()
+        app.sendPostedEvents(None, QtCore.QEvent.DeferredDelete)
+
+
+def _uncaught_error_reporter(window):
+    """An exception in a Qt slot would abort the process (PyQt's default): print it and tell the user."""
+    def hook(kind, error, trace):
+        traceback.print_exception(kind, error, trace)
+        window.report_internal_error(error)
+
+    return hook
+
+
+if __name__ == "__main__":
+    sys.exit(main())

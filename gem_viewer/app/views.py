@@ -1,0 +1,245 @@
+"""The two 3D views (source left, target right) in one render window, and what is drawn in them.
+
+Everything here runs on the GUI thread: VTK must never be touched from a worker.
+Colours are written into the meshes' arrays in place and the widget is asked to
+repaint; Qt merges repaint requests, so a burst of updates costs one render.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pyvista as pv
+from PyQt5 import QtCore, QtWidgets
+from pyvistaqt import QtInteractor
+from vtkmodules.vtkRenderingCore import vtkCellPicker
+
+from ..engine.mesh import Mesh
+
+FIT_MARGIN = 1.08  # room around the shapes when a view is reset
+KEPT_POINT_SIZE = 2.5
+CLICK_SLOP = 4  # pixels the mouse may move between press and release for a click (not a rotation)
+BACKGROUND = "white"
+
+
+def display_points(vertices: np.ndarray) -> np.ndarray:
+    """The mesh centred on its bounding box and scaled to unit radius, so that one camera fits both."""
+    centre = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
+    centred = vertices - centre
+    radius = float(np.linalg.norm(centred, axis=1).max()) or 1.0
+    return centred / radius
+
+
+def _surface(mesh: Mesh) -> pv.PolyData:
+    cells = np.column_stack([np.full(mesh.n_faces, 3, dtype=np.int64), mesh.faces]).ravel()
+    surface = pv.PolyData(display_points(mesh.vertices), cells)
+    surface.point_data["rgb"] = np.zeros((mesh.n_vertices, 3), dtype=np.uint8)
+    # Normals given once: pyvista's smooth_shading would recompute them at every colour change.
+    surface.point_data.active_normals = mesh.vertex_normals
+    return surface
+
+
+def _cloud(points: np.ndarray, colors: np.ndarray) -> pv.PolyData:
+    """Points with a colour each (at least one: VTK arrays cannot be empty; an empty set is hidden instead)."""
+    cloud = pv.PolyData(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+    cloud.point_data["rgb"] = np.asarray(colors, dtype=np.uint8).reshape(-1, 3)
+    return cloud
+
+
+class _Points:
+    """A set of coloured points, replaced wholesale on each update."""
+
+    def __init__(self, plotter: QtInteractor, size: float, spheres: bool):
+        self.cloud = _cloud(np.zeros((1, 3)), np.zeros((1, 3)))
+        self.actor = plotter.add_mesh(self.cloud, scalars="rgb", rgb=True, render_points_as_spheres=spheres,
+                                      point_size=size, show_scalar_bar=False, reset_camera=False, pickable=False)
+        self.actor.SetVisibility(False)
+
+    def replace(self, points: np.ndarray, colors: np.ndarray) -> None:
+        if len(points):
+            self.cloud.shallow_copy(_cloud(points, colors))
+        self.actor.SetVisibility(len(points) > 0)
+
+
+class _Side:
+    """What one view shows: a surface, landmark points (kept, changed) and the picked markers."""
+
+    def __init__(self, plotter: QtInteractor, column: int, mesh: Mesh, point_size: float):
+        plotter.subplot(0, column)
+        self.renderer = plotter.renderers[column]
+        self.surface = _surface(mesh)
+        self.surface_actor = plotter.add_mesh(self.surface, scalars="rgb", rgb=True, smooth_shading=False,
+                                              show_scalar_bar=False, reset_camera=False)
+        self.surface_actor.prop.interpolation = "gouraud"
+        # Kept landmarks are most vertices late in a run: small dots, which leave the surface readable.
+        # Flat points: shaded spheres cost ~70 ms more per frame for 12.5k points in software rendering.
+        self.kept = _Points(plotter, KEPT_POINT_SIZE, spheres=False)
+        self.changed = _Points(plotter, point_size, spheres=False)
+        self.markers = _Points(plotter, 16.0, spheres=True)
+
+    @property
+    def points(self) -> np.ndarray:
+        return self.surface.points
+
+    def set_colors(self, colors: np.ndarray) -> None:
+        self.surface.point_data["rgb"][:] = colors
+
+
+class PairView(QtWidgets.QWidget):
+    """Source (left) and target (right) side by side, cameras linked unless unlinked."""
+
+    source_vertex_clicked = QtCore.pyqtSignal(int)
+
+    def __init__(self, parent: QtWidgets.QWidget | None = None):
+        super().__init__(parent)
+        self.plotter = QtInteractor(self, shape=(1, 2), border=False, auto_update=False, multi_samples=0)
+        self.plotter.set_background(BACKGROUND)
+        self.plotter.theme.allow_empty_mesh = True
+        # The window takes dropped files itself (pyvistaqt would add them as new actors).
+        self.plotter.setAcceptDrops(False)
+        self.plotter.iren.clear_key_event_callbacks()  # pyvista's 'q' would close the render window
+        self.plotter.iren.add_observer("LeftButtonPressEvent", self._on_press)
+        self.plotter.iren.add_observer("LeftButtonReleaseEvent", self._on_release)
+        for event in ("RightButtonPressEvent", "MiddleButtonPressEvent", "MouseWheelForwardEvent",
+                      "MouseWheelBackwardEvent"):
+            self.plotter.iren.add_observer(event, self._on_camera_moved)
+        # Until the user moves the camera, a resized view is fitted again (the layout settles after loading).
+        self._camera_fitted = False
+        self.plotter.installEventFilter(self)
+        self._press_position: tuple[int, int] | None = None
+        self._picker = vtkCellPicker()
+        self._picker.SetTolerance(0.0005)
+        self.source: _Side | None = None
+        self.target: _Side | None = None
+        self._linked = True
+        layout = QtWidgets.QVBoxLayout(self)
+        layout.setContentsMargins(0, 0, 0, 0)
+        layout.addWidget(self.plotter)
+
+    # ------------------------------------------------------------------ scene
+    def set_pair(self, source: Mesh, target: Mesh) -> None:
+        self.plotter.clear_actors()
+        point_size = 4.5 if max(source.n_vertices, target.n_vertices) < 20000 else 3.5
+        self.source = _Side(self.plotter, 0, source, point_size)
+        self.target = _Side(self.plotter, 1, target, point_size)
+        self._picker.InitializePickList()
+        self._picker.AddPickList(self.source.surface_actor)
+        self._picker.PickFromListOn()
+        self.set_linked(self._linked)
+        self.reset_cameras()
+
+    def reset_cameras(self) -> None:
+        """Look along the shapes' thinnest axis, from just far enough for both to fill their views."""
+        extents = np.maximum(np.ptp(self.source.points, axis=0), np.ptp(self.target.points, axis=0))
+        along = int(np.argmin(extents))
+        up = min((axis for axis in range(3) if axis != along), key=lambda axis: extents[axis])
+        across = 3 - along - up
+        width, height = self.source.renderer.GetSize()
+        aspect = width / height if width > 0 and height > 0 else 1.0
+        camera = self.source.renderer.camera
+        half = extents / 2
+        spread = max(half[up], half[across] / aspect) / np.tan(np.radians(camera.view_angle / 2))
+        direction = np.eye(3)[along]
+        camera.focal_point = (0.0, 0.0, 0.0)
+        camera.position = tuple(direction * (half[along] + FIT_MARGIN * spread))
+        camera.up = tuple(np.eye(3)[up])
+        self._camera_fitted = True
+        self.set_linked(self._linked)
+        for renderer in self.plotter.renderers:
+            renderer.ResetCameraClippingRange()
+        self.request_render()
+
+    def set_linked(self, linked: bool) -> None:
+        self._linked = linked
+        source_renderer, target_renderer = self.plotter.renderers
+        if linked:
+            target_renderer.camera = source_renderer.camera
+        else:
+            target_renderer.camera = source_renderer.camera.copy()
+        self.request_render()
+
+    def set_colors(self, source_colors: np.ndarray, target_colors: np.ndarray) -> None:
+        self.source.set_colors(source_colors)
+        self.target.set_colors(target_colors)
+
+    def set_landmark_points(self, source_kept: np.ndarray, target_kept: np.ndarray,
+                            source_changed: np.ndarray, target_changed: np.ndarray,
+                            changed_colors: np.ndarray, kept_color: np.ndarray) -> None:
+        """Landmarks as points: indices into the source / target vertices, the changed ones with a colour each."""
+        for side, kept, changed in ((self.source, source_kept, source_changed),
+                                    (self.target, target_kept, target_changed)):
+            side.kept.replace(side.points[kept], np.broadcast_to(kept_color, (len(kept), 3)))
+            side.changed.replace(side.points[changed], changed_colors)
+
+    def set_markers(self, source_vertices: list[int], source_colors: list,
+                    target_vertices: list[int], target_colors: list) -> None:
+        for side, vertices, colors in ((self.source, source_vertices, source_colors),
+                                       (self.target, target_vertices, target_colors)):
+            side.markers.replace(side.points[np.asarray(vertices, dtype=np.int64)],
+                                 np.asarray(colors, dtype=np.uint8).reshape(-1, 3))
+
+    def set_anti_aliasing(self, on: bool) -> None:
+        if on:
+            self.plotter.enable_anti_aliasing("fxaa")
+        else:
+            self.plotter.disable_anti_aliasing()
+
+    def request_render(self) -> None:
+        """Ask for a repaint; Qt merges the requests made before the event loop runs again."""
+        self.plotter.update()
+
+    def render_now(self) -> None:
+        """Render synchronously (before grabbing the window, whose repaint would show the pending frame)."""
+        self.plotter._render_now()
+
+    # ------------------------------------------------------------------ picking
+    def _event_position(self) -> tuple[int, int]:
+        return tuple(self.plotter.iren.interactor.GetEventPosition())
+
+    def eventFilter(self, watched, event) -> bool:
+        if watched is self.plotter and event.type() == QtCore.QEvent.Resize and self._camera_fitted:
+            QtCore.QTimer.singleShot(0, self._refit)
+        return False
+
+    def _refit(self) -> None:
+        if self._camera_fitted and self.source is not None:
+            self.reset_cameras()
+
+    def _on_camera_moved(self, *_):
+        self._camera_fitted = False
+
+    def _on_press(self, *_):
+        self._press_position = self._event_position()
+        self._camera_fitted = False
+
+    def _on_release(self, *_):
+        if self._press_position is None or self.source is None:
+            return
+        x, y = self._event_position()
+        x0, y0 = self._press_position
+        self._press_position = None
+        if abs(x - x0) > CLICK_SLOP or abs(y - y0) > CLICK_SLOP:
+            return  # a rotation, not a click
+        vertex = self.pick_source_vertex(x, y)
+        if vertex is not None:
+            self.source_vertex_clicked.emit(vertex)
+
+    def pick_source_vertex(self, x: int, y: int) -> int | None:
+        """The source vertex nearest to where the ray through display pixel (x, y) meets the source surface."""
+        if not self._picker.Pick(x, y, 0, self.source.renderer) or self._picker.GetCellId() < 0:
+            return None
+        cell = self.source.surface.get_cell(self._picker.GetCellId())
+        corners = np.asarray(cell.point_ids)
+        position = np.asarray(self._picker.GetPickPosition())
+        distances = np.linalg.norm(self.source.points[corners] - position, axis=1)
+        return int(corners[np.argmin(distances)])
+
+    def display_position_of_source_vertex(self, vertex: int) -> tuple[int, int]:
+        """Display pixel of a source vertex (used by tests to click it)."""
+        renderer = self.source.renderer
+        renderer.SetWorldPoint(*self.source.points[vertex], 1.0)
+        renderer.WorldToDisplay()
+        x, y, _ = renderer.GetDisplayPoint()
+        return int(round(x)), int(round(y))
+
+    def close(self) -> None:
+        self.plotter.close()

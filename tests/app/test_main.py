@@ -1,0 +1,45 @@
+"""gem-viewer's command line: scripted runs, the same map as gem-match, one-line errors."""
+
+import subprocess
+import sys
+
+import numpy as np
+from PyQt5 import QtGui
+
+from gem_viewer.app.main import main
+from gem_viewer.cli.match import main as gem_match
+from gem_viewer.engine.correspondence import read_correspondence
+
+QUICK_FLAGS = ["--k", "30", "--iterations", "2"]
+
+
+def _viewer(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "gem_viewer", *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_a_scripted_run_exports_the_map_gem_match_writes(display, tmp_path):
+    shot, exported, expected = tmp_path / "shot.png", tmp_path / "viewer.txt", tmp_path / "cli.txt"
+    result = _viewer("--run", "--screenshot", str(shot), "--export", str(exported), "--exit-after-run", *QUICK_FLAGS)
+    assert result.returncode == 0, result.stderr
+    assert gem_match(["--demo", "-o", str(expected), "--quiet", *QUICK_FLAGS]) == 0
+    assert np.array_equal(read_correspondence(exported), read_correspondence(expected))
+    image = QtGui.QImage(str(shot))
+    assert not image.isNull() and image.width() > 800
+
+
+def test_a_missing_mesh_exits_2_with_one_line(display, tmp_path):
+    result = _viewer(str(tmp_path / "missing.off"), str(tmp_path / "other.off"), "--run", "--exit-after-run")
+    assert result.returncode == 2
+    errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
+    assert errors == [f"error: {tmp_path / 'missing.off'}: file not found"]
+
+
+def test_bad_usage_exits_2_before_any_window(capsys):
+    assert main(["--export", "/tmp/map.txt"]) == 2
+    assert capsys.readouterr().err.strip() == "error: --export writes the map of a run: add --run"
+    assert main(["--k", "zero"]) == 2
+    assert main(["--run", "--export", "/no/such/folder/map.txt"]) == 2
+    assert main(["only-one.off"]) == 2
+    assert main(["--preset", "isometric", "--k", "0", "--run"]) == 2
+    assert "'k' parameter must be an int" in capsys.readouterr().err

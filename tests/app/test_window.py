@@ -1,0 +1,355 @@
+"""The main window on the bundled sample pair, driven as a user would (pytest-qt, under Xvfb).
+
+One window serves the module (its engine process keeps the operators between runs, as
+in real use); small k and few iterations keep each run to a second or two.
+"""
+
+import time
+
+import numpy as np
+import pytest
+from PyQt5 import QtCore, QtGui
+
+from gem_viewer.app import colors
+from gem_viewer.app.engine_host import OperatorsReused
+from gem_viewer.app.jobs import PairSpec
+from gem_viewer.app.window import ERROR, LANDMARKS, TRANSFERRED, MainWindow
+from gem_viewer.engine.correspondence import read_correspondence
+from gem_viewer.engine.params import GemParameters
+from gem_viewer.engine.samples import sample_pair
+
+QUICK = GemParameters.preset("isometric", k=30, iterations=3)
+RUN_TIMEOUT_MS = 60000
+
+
+@pytest.fixture(scope="module")
+def window(qapp):
+    pair = sample_pair("creature")
+    window = MainWindow()
+    window.resize(1400, 860)
+    window.show()
+    window.parameters.set_parameters(QUICK)
+    window.open_pair(PairSpec(pair.source, pair.target, "identity"))
+    _wait(qapp, lambda: window.pair is not None and not window.busy, 30)
+    yield window
+    window.close()
+    # Delete the widgets now, while the application is alive: a garbage collection at exit
+    # would destroy the OpenGL widget out of order.
+    window.deleteLater()
+    qapp.sendPostedEvents(None, QtCore.QEvent.DeferredDelete)
+
+
+def _wait(qapp, condition, seconds):
+    deadline = time.perf_counter() + seconds
+    while not condition():
+        assert time.perf_counter() < deadline, "timed out"
+        qapp.processEvents()
+        time.sleep(0.005)
+
+
+def _run(qtbot, window, params=QUICK) -> str:
+    window.parameters.set_parameters(params)
+    with qtbot.waitSignal(window.run_finished, timeout=RUN_TIMEOUT_MS) as finished:
+        window.run_button.click()
+    qtbot.waitUntil(lambda: not window.busy)
+    return finished.args[0]
+
+
+def _flush(window):
+    window.redraw_timer.stop()
+    window._redraw()
+
+
+@pytest.fixture()
+def finished_run(qtbot, window):
+    if not window.history or window.history_params != QUICK:
+        assert _run(qtbot, window) == "finished"
+    window.show_iteration(len(window.history) - 1)
+    window.coloring.setCurrentText(TRANSFERRED)
+    _flush(window)
+    return window
+
+
+def test_window_opens_on_the_sample_pair_ready_to_run(window):
+    assert window.pair.source.n_vertices == window.views.source.surface.n_points == 3298
+    assert window.views.target.surface.n_points == window.pair.target.n_vertices
+    assert "creature_a" in window.source_label.text() and "creature_b" in window.target_label.text()
+    assert window.run_button.isEnabled() and not window.cancel_button.isEnabled()
+    assert window.pair.truth.description == "identity"
+    target_colors = np.asarray(window.views.target.surface.point_data["rgb"])
+    assert np.array_equal(target_colors, colors.position_colors(window.pair.target.vertices))
+
+
+def test_a_run_completes_and_colours_the_source_by_its_matches(finished_run):
+    window = finished_run
+    assert [state.iteration for state in window.history] == [0, 1, 2, 3]
+    final = window.history[-1]
+    source_colors = np.asarray(window.views.source.surface.point_data["rgb"])
+    assert np.array_equal(source_colors, window.pair.target_colors[final.correspondence])
+    assert window.iteration_slider.maximum() == 3 and window.iteration_slider.value() == 3
+    assert window.progress.value() == window.progress.maximum()
+    assert "Iteration 3/3" in window.iteration_label.text()
+    assert window.exact[-1] > window.exact[0]
+
+
+def test_sliders_and_spin_boxes_set_what_the_engine_receives(qtbot, window, monkeypatch):
+    received = []
+    original = window.engine.run
+
+    def recording_run(source, target, params, identity, cancel):
+        received.append(params)
+        return original(source, target, params, identity, cancel)
+
+    monkeypatch.setattr(window.engine, "run", recording_run)
+    window.parameters.set_parameters(QUICK)
+    window.parameters.e.slider.setValue(20)  # the e slider moves in steps of 0.1
+    window.parameters.iterations.slider.setValue(1)
+    qtbot.keyClick(window.parameters.iterations.slider, QtCore.Qt.Key_Right)
+    window.parameters.k.spin.setValue(25)
+    window.parameters.lmd_mode.setCurrentText("List")
+    window.parameters.threshold_list.setText("0.5, 0.3")
+    window.parameters.threshold_list.editingFinished.emit()
+    with qtbot.waitSignal(window.run_finished, timeout=RUN_TIMEOUT_MS):
+        window.run_button.click()
+    qtbot.waitUntil(lambda: not window.busy)
+    assert received == [GemParameters.preset("isometric", k=25, e=2.0, iterations=2, thresholds=(0.5, 0.3))]
+    assert window.history_params == received[0]
+
+
+def test_invalid_parameters_are_explained_with_the_engines_message(window):
+    window.parameters.set_parameters(QUICK)
+    window.parameters.e.spin.setValue(0.0)
+    assert "'e' parameter must be a finite number > 0" in window.parameters.problem.text()
+    assert window.parameters.problem.isVisible()
+    assert not window.run_button.isEnabled()
+    window.parameters.e.spin.setValue(10.0)
+    window.parameters.steps.setValue(0)
+    assert "at least one value" in window.parameters.problem.text()
+    window.parameters.set_parameters(QUICK)
+    assert window.parameters.problem.text() == "" and window.run_button.isEnabled()
+
+
+def test_a_rerun_with_another_e_reuses_the_operators(qtbot, finished_run):
+    window = finished_run
+    assert _run(qtbot, window, GemParameters.preset("isometric", k=30, iterations=3, e=2.0)) == "finished"
+    assert window.operators_reused == OperatorsReused(source=True, target=True)
+
+
+def test_cancel_stops_soon_and_keeps_the_last_complete_iteration(qtbot, window):
+    window.parameters.set_parameters(GemParameters.preset("isometric", k=30, iterations=5000))
+    window.run_button.click()
+    qtbot.waitUntil(lambda: len(window.history) >= 3 and window.history_params.iterations == 5000,
+                    timeout=RUN_TIMEOUT_MS)
+    with qtbot.waitSignal(window.run_finished, timeout=5000) as outcome:
+        started = time.perf_counter()
+        window.cancel_button.click()
+    qtbot.waitUntil(lambda: not window.busy, timeout=5000)
+    stopped_after = time.perf_counter() - started
+    assert outcome.args == ["cancelled"]
+    assert stopped_after < 2.0  # typically ~0.1 s; generous for a loaded machine
+    shown = window.history[-1]
+    assert window.shown == len(window.history) - 1 and shown.iteration < 5000
+    _flush(window)
+    source_colors = np.asarray(window.views.source.surface.point_data["rgb"])
+    assert np.array_equal(source_colors, window.pair.target_colors[shown.correspondence])
+    assert "cancelled" in window.stage_label.text() and window.run_button.isEnabled()
+
+
+def test_cancel_during_preprocessing_stops_soon_and_keeps_the_previous_result(qtbot, finished_run):
+    window = finished_run
+    history = list(window.history)
+    window.parameters.set_parameters(GemParameters.preset("isometric", k=350, iterations=2))
+    window.run_button.click()
+    qtbot.waitUntil(lambda: window.stage_label.text().startswith("eigenvectors"), timeout=RUN_TIMEOUT_MS)
+    with qtbot.waitSignal(window.run_finished, timeout=5000) as outcome:
+        started = time.perf_counter()
+        window.cancel_button.click()
+    qtbot.waitUntil(lambda: not window.busy, timeout=5000)
+    assert outcome.args == ["cancelled"] and time.perf_counter() - started < 2.0
+    assert window.history == history and window.history_params == QUICK
+    window.parameters.set_parameters(QUICK)
+
+
+def test_landmarks_are_drawn_with_gained_and_lost_ones_apart(finished_run):
+    window = finished_run
+    for iteration in (1, 2):
+        window.show_iteration(iteration)
+        _flush(window)
+        state, previous = window.history[iteration], window.history[iteration - 1]
+        change = colors.LandmarkChange.between(previous.landmarks, state.landmarks)
+        kept, gained, lost = change.counts
+        assert state.n_landmarks > 0 and kept + gained == state.n_landmarks
+        source = window.views.source
+        assert source.kept.actor.GetVisibility() == (kept > 0)
+        if kept:
+            assert source.kept.cloud.n_points == kept
+        if gained + lost:
+            assert source.changed.cloud.n_points == gained + lost
+            point_colors = np.asarray(source.changed.cloud.point_data["rgb"])
+            assert (point_colors == colors.GAINED).all(axis=1).sum() == gained
+            assert (point_colors == colors.LOST).all(axis=1).sum() == lost
+        assert f"{state.n_landmarks:,} landmarks" in window.iteration_label.text()
+    window.coloring.setCurrentText(LANDMARKS)
+    _flush(window)
+    surface = np.asarray(window.views.source.surface.point_data["rgb"])
+    assert np.array_equal(surface, colors.landmark_surface_colors(change))
+    window.show_points.setChecked(False)
+    _flush(window)
+    assert not window.views.source.kept.actor.GetVisibility()
+    window.show_points.setChecked(True)
+
+
+def test_the_iteration_slider_replays_the_history(finished_run):
+    window = finished_run
+    window.iteration_slider.setValue(1)
+    _flush(window)
+    source_colors = np.asarray(window.views.source.surface.point_data["rgb"])
+    assert np.array_equal(source_colors, window.pair.target_colors[window.history[1].correspondence])
+    assert "Iteration 1/3" in window.iteration_label.text()
+
+
+def test_accuracy_curve_and_error_colours_come_from_the_geodesic_errors(qtbot, finished_run):
+    window = finished_run
+    last = len(window.history) - 1
+    qtbot.waitUntil(lambda: last in window.errors, timeout=30000)
+    window.coloring.setCurrentText(ERROR)
+    _flush(window)
+    errors = window.errors[last]
+    assert np.array_equal(np.asarray(window.views.source.surface.point_data["rgb"]), colors.error_colors(errors))
+    exact = np.mean(window.history[last].correspondence == np.arange(window.pair.source.n_vertices))
+    assert np.mean(errors == 0) == pytest.approx(exact)
+    assert f"{100 * exact:.1f}% of the vertices exact" in window.accuracy_plot.title.text()
+    curve = window.accuracy_plot.curve.series[-1]
+    assert curve.y[0] == pytest.approx(100 * exact) and np.all(np.diff(curve.y) >= 0)
+
+
+def test_clicking_a_source_vertex_marks_its_match_and_true_vertex(qtbot, finished_run):
+    window = finished_run
+    window.views.reset_cameras()
+    window.views.render_now()
+    vertex = int(np.argmax(window.views.source.points[:, 1]))  # on the silhouette nearest the camera side
+    x, y = window.views.display_position_of_source_vertex(vertex)
+    picked = window.views.pick_source_vertex(x, y)
+    assert picked is not None
+    widget_point = QtCore.QPoint(x, window.views.plotter.height() - y)  # VTK counts y from the bottom
+    with qtbot.waitSignal(window.views.source_vertex_clicked, timeout=2000) as clicked:
+        qtbot.mouseClick(window.views.plotter, QtCore.Qt.LeftButton, pos=widget_point)
+    assert clicked.args == [picked]
+    _flush(window)
+    match = int(window.history[-1].correspondence[picked])
+    assert f"Source vertex {picked}" in window.pick_label.text()
+    assert f"matched to target vertex {match}" in window.pick_label.text()
+    assert f"true target vertex {picked}" in window.pick_label.text()
+    assert window.views.target.markers.cloud.n_points == 2  # the match and the true vertex
+    window.pick(None)
+
+
+def test_the_2d_filter_is_shown_for_the_loaded_eigenvalues(finished_run):
+    window = finished_run
+    window.parameters.e.spin.setValue(10.0)
+    assert window.filter_plot.heatmap.shape == (30, 30)
+    assert "The filter is flat" in window.filter_plot.caption.text()
+    window.parameters.e.spin.setValue(0.2)
+    assert "The filter is flat" not in window.filter_plot.caption.text()
+    # The engine's smallest eigenvalue is about -1e-16: a fractional power of it is undefined, and said so.
+    if min(window._spectra[30].source_values.min(), window._spectra[30].target_values.min()) < 0:
+        assert "undefined" in window.filter_plot.caption.text()
+    window.parameters.set_parameters(QUICK)
+
+
+@pytest.mark.parametrize("suffix", [".txt", ".csv", ".npy", ".mat"])
+def test_export_writes_a_map_the_engine_reads_back(finished_run, tmp_path, suffix):
+    window = finished_run
+    path = tmp_path / f"map{suffix}"
+    assert window.export_correspondence(path)
+    assert np.array_equal(read_correspondence(path), window.history[-1].correspondence)
+
+
+def test_a_screenshot_shows_both_meshes_in_colour(finished_run, tmp_path):
+    window = finished_run
+    path = tmp_path / "shot.png"
+    assert window.save_screenshot(path)
+    image = QtGui.QImage(str(path)).convertToFormat(QtGui.QImage.Format_RGB888)
+    assert image.width() == window.width() and image.height() == window.height()
+    pixels = np.frombuffer(image.constBits().asstring(image.sizeInBytes()), dtype=np.uint8)
+    pixels = pixels.reshape(image.height(), image.bytesPerLine())[:, :3 * image.width()].reshape(
+        image.height(), image.width(), 3)
+    top_left = window.views.mapTo(window, QtCore.QPoint(0, 0))
+    half = window.views.width() // 2
+    for left in (top_left.x(), top_left.x() + half):
+        view = pixels[top_left.y():top_left.y() + window.views.height(), left:left + half].astype(int)
+        coloured = (view.max(axis=2) - view.min(axis=2)) > 40  # saturated: a mesh, not the white background
+        assert coloured.mean() > 0.05, "a mesh is missing from its view"
+
+
+def test_an_unreadable_mesh_gives_a_message_and_keeps_the_result(qtbot, finished_run, tmp_path):
+    window = finished_run
+    history, pair = list(window.history), window.pair
+    bad = tmp_path / "broken.off"
+    bad.write_text("OFF\n3 1 0\n0 0 0\n1 0 nonsense\n")
+    window.open_pair(PairSpec(bad, pair.spec.target))
+    qtbot.waitUntil(lambda: window.message_box is not None and window.message_box.isVisible(), timeout=10000)
+    assert "broken.off" in window.message_box.text()
+    window.message_box.close()
+    qtbot.waitUntil(lambda: not window.busy)
+    assert window.pair is pair and window.history == history
+    assert window.export_action.isEnabled() and window.run_button.isEnabled()
+    window.message_box = None
+
+
+def test_a_failed_run_gives_a_message_and_keeps_the_previous_result(qtbot, finished_run):
+    window = finished_run
+    history = list(window.history)
+    window.parameters.set_parameters(GemParameters.preset("isometric", k=5000, iterations=2))
+    with qtbot.waitSignal(window.run_finished, timeout=RUN_TIMEOUT_MS) as outcome:
+        window.run_button.click()
+    qtbot.waitUntil(lambda: not window.busy)
+    assert outcome.args == ["failed"]
+    assert "k = 5000" in window.message_box.text()
+    window.message_box.close()
+    window.message_box = None
+    assert window.history == history and window.history_params == QUICK
+    window.parameters.set_parameters(QUICK)
+
+
+def test_parameters_round_trip_through_json(window, tmp_path):
+    path = tmp_path / "params.json"
+    params = GemParameters.preset("non-isometric", k=12)
+    window.parameters.set_parameters(params)
+    assert window.save_parameters(path)
+    window.parameters.set_parameters(QUICK)
+    assert window.load_parameters(path)
+    assert window.parameters.parameters() == params
+    assert window.parameters.lmd_mode.currentText() == "Schedule"
+    path.write_text('{"k": -1}')
+    assert not window.load_parameters(path)
+    assert "'k' parameter must be an int" in window.message_box.text()
+    window.message_box.close()
+    window.message_box = None
+    window.parameters.set_parameters(QUICK)
+
+
+def test_dropping_two_meshes_opens_them_as_a_pair(qtbot, window):
+    glued = sample_pair("creature-glued")
+    data = QtCore.QMimeData()
+    data.setUrls([QtCore.QUrl.fromLocalFile(str(glued.source)), QtCore.QUrl.fromLocalFile(str(glued.target))])
+    drop = QtGui.QDropEvent(QtCore.QPointF(100, 100), QtCore.Qt.CopyAction, data, QtCore.Qt.LeftButton,
+                            QtCore.Qt.NoModifier)
+    with qtbot.waitSignal(window.pair_loaded, timeout=30000):
+        window.dropEvent(drop)
+    assert window.pair.source.name == "creature_glued" and window.history == []
+    assert window.pair.truth is None and not window.export_action.isEnabled()
+    original = sample_pair("creature")
+    with qtbot.waitSignal(window.pair_loaded, timeout=30000):
+        window.open_pair(PairSpec(original.source, original.target, "identity"))
+    # One mesh dropped on the right half replaces the target; identity no longer fits, so it is dropped.
+    data.setUrls([QtCore.QUrl.fromLocalFile(str(glued.source))])
+    right = window.views.mapTo(window, QtCore.QPoint(3 * window.views.width() // 4, window.views.height() // 2))
+    drop = QtGui.QDropEvent(QtCore.QPointF(right), QtCore.Qt.CopyAction, data, QtCore.Qt.LeftButton,
+                            QtCore.Qt.NoModifier)
+    with qtbot.waitSignal(window.pair_loaded, timeout=30000):
+        window.dropEvent(drop)
+    assert (window.pair.source.name, window.pair.target.name) == ("creature_a", "creature_glued")
+    assert window.pair.truth is None
+    with qtbot.waitSignal(window.pair_loaded, timeout=30000):
+        window.open_pair(PairSpec(original.source, original.target, "identity"))
