@@ -24,7 +24,10 @@ from .match import UsageError, _Parser, add_parameter_arguments, parameters_from
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="gem-bench", formatter_class=argparse.RawDescriptionHelpFormatter,
                      description="Benchmark 2D-GEM against SHOT, SHOT + 2-hop, GRAMPA and ZoomOut on one dataset. "
-                                 "Writes results.json, results.md, curves_<dataset>.png and maps/ into --out.",
+                                 "Writes results.json, results.md, curves_<dataset>.png and maps/ into --out. "
+                                 "2D-GEM runs with the dataset's preset (non-isometric on TOPKIDS, else "
+                                 "isometric) unless the parameters below say otherwise, under both protocols "
+                                 "(methods gem and gem-released); --protocol keeps one of them.",
                      epilog=datasets.__doc__)
     parser.add_argument("--root", help="dataset root (default: $GEM_VIEWER_DATASETS, else ../shared/datasets "
                                        "beside the checkout, else /work/shared/datasets)")

@@ -1,0 +1,162 @@
+"""results.json (every pair and method), results.md (the table) and one PNG of curves per dataset.
+
+A run covers one dataset; its section replaces that dataset's in an existing results.json
+of the same folder, so that runs of several datasets into one folder make one table.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import platform
+from pathlib import Path
+
+from .. import __version__
+from ..engine.atomic import atomic_open
+from ..engine.evaluate import CURVE_THRESHOLDS
+from .datasets import DATASETS
+from .methods import DESCRIPTIONS, GRAMPA_MAX_VERTICES
+
+# Accuracy at geodesic error 0 (%) reported in the 2D-GEM paper (NeurIPS 2022). Its 2D-GEM
+# numbers come from the authors' code: on SCAPE and TOSCA that is the released-code protocol.
+PAPER = {
+    ("topkids", "gem"): "90.5", ("scape", "gem"): "84.9", ("tosca", "gem"): "92.5",
+    ("scape", "gem-released"): "84.9", ("tosca", "gem-released"): "92.5",
+    ("topkids", "grampa"): "84.6", ("scape", "grampa"): "~10",
+}
+MEMORY_NOTE = ("peak resident set size (ru_maxrss) of a fresh process that runs only that method; it includes "
+               "the interpreter, numpy/scipy and both meshes, which alone take the pair's baseline_memory_mb")
+SECONDS_NOTE = ("wall-clock seconds of the method in its process, from the loaded meshes to the map (mesh reading "
+                "and evaluation excluded); zoomout's and 2D-GEM's include those of the shared SHOT map they start "
+                "from; 2D-GEM's include its eigenpairs unless read from the disk cache (see the notes); shot's, "
+                "shot-2hop's and grampa's exclude the engine's unused eigenpair")
+
+
+def load_results(path: Path) -> dict:
+    """The results.json of an earlier run in the same folder, or a fresh one."""
+    fresh = {"datasets": {}}
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return fresh
+    return data if isinstance(data, dict) and isinstance(data.get("datasets"), dict) else fresh
+
+
+def update_results(results: dict, section: dict, machine: dict) -> dict:
+    results.update({
+        "gem_viewer": __version__, "machine": machine, "peak_memory": MEMORY_NOTE, "seconds": SECONDS_NOTE,
+        "curve_thresholds": [float(t) for t in CURVE_THRESHOLDS], "method_descriptions": DESCRIPTIONS,
+        "paper_accuracy_at_0_percent": {f"{d}/{m}": value for (d, m), value in PAPER.items()},
+    })
+    results["datasets"][section["dataset"]] = section
+    return results
+
+
+def machine_description() -> dict:
+    import os
+
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return {"platform": platform.platform(), "python": platform.python_version(), "cpus": cpus}
+
+
+def write_all(out_dir: Path, results: dict) -> None:
+    with atomic_open(out_dir / "results.json", "w") as stream:
+        json.dump(results, stream, indent=1)
+    for name, section in results["datasets"].items():
+        plot_curves(out_dir / f"curves_{name}.png", section)
+    with atomic_open(out_dir / "results.md", "w") as stream:
+        stream.write(markdown(results))
+
+
+def _percent(value: float | None) -> str:
+    return "—" if value is None else f"{100 * value:.1f}"
+
+
+def markdown(results: dict) -> str:
+    sections = [results["datasets"][name] for name in DATASETS if name in results["datasets"]]
+    lines = ["# gem-bench results", "",
+             "Accuracy: % of source vertices matched to exactly the right vertex (geodesic error 0), "
+             "averaged over the pairs a method ran on. Mean error: geodesic distance to the true vertex "
+             "/ sqrt(target area). Seconds: mean per pair. Peak memory: largest per pair.", "",
+             "| dataset | method | pairs | accuracy at 0 (%) | paper (%) | mean error | seconds | peak memory (MB) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for section in sections:
+        n_pairs = len(section["pairs"])
+        for method in section["methods"]:
+            row = section["averages"][method]
+            error = "—" if row["mean_error"] is None else f"{row['mean_error']:.4f}"
+            seconds = "—" if row["seconds"] is None else f"{row['seconds']:.1f}"
+            memory = "—" if row["peak_memory_mb"] is None else f"{row['peak_memory_mb']:.0f}"
+            lines.append(f"| {DATASETS[section['dataset']].folder} | {method} | {row['n_pairs']}/{n_pairs} | "
+                         f"{_percent(row['accuracy_at_0'])} | {PAPER.get((section['dataset'], method), '—')} | "
+                         f"{error} | {seconds} | {memory} |")
+    lines += ["", "## Methods", ""]
+    lines += [f"- `{name}`: {text}." for name, text in DESCRIPTIONS.items()]
+    lines += ["", "## How it was measured", "",
+              "- Paper: the 2D-GEM paper's accuracy at error 0; its 2D-GEM numbers come from the authors' "
+              "code, which on SCAPE and TOSCA is the released-code protocol (compare with `gem-released`).",
+              f"- Peak memory: {MEMORY_NOTE}.", f"- Seconds: {SECONDS_NOTE}.",
+              f"- GRAMPA is skipped above {GRAMPA_MAX_VERTICES} vertices (see gem_viewer/bench/methods.py).",
+              f"- Machine: {results['machine']['platform']}, Python {results['machine']['python']}, "
+              f"{results['machine']['cpus']} CPUs; gem_viewer {results['gem_viewer']}."]
+    for section in sections:
+        lines += ["", f"## {DATASETS[section['dataset']].folder}", "",
+                  f"Run {section['started']}, {section['wall_seconds']:.0f} s; load average "
+                  f"{_load(section['load_average_start'])} at the start, {_load(section['load_average_end'])} "
+                  f"at the end.", "", f"![accuracy curves](curves_{section['dataset']}.png)", "",
+                  "| pair | vertices | " + " | ".join(section["methods"]) + " |",
+                  "|---|---|" + "---|" * len(section["methods"])]
+        notes = []
+        for record in section["pairs"]:
+            cells = []
+            for method in section["methods"]:
+                entry = record["methods"][method]
+                cells.append(_percent(entry.get("accuracy_at_0")) if entry["status"] == "ok" else entry["status"])
+                if entry["status"] != "ok":
+                    notes.append(f"- {method} on {record['source']} -> {record['target']}: {entry['status']}, "
+                                 f"{entry['reason']}")
+                notes += [f"- {method} on {record['source']} -> {record['target']}: {note}"
+                          for note in entry.get("notes", [])]
+            lines.append(f"| {record['source']} -> {record['target']} | {record['n_source']} -> "
+                         f"{record['n_target']} | " + " | ".join(cells) + " |")
+        if notes:
+            lines += ["", "Notes:", "", *notes]
+    return "\n".join(lines) + "\n"
+
+
+def _count(number: int, noun: str) -> str:
+    return f"{number} {noun}{'' if number == 1 else 's'}"
+
+
+def _load(values: list[float] | None) -> str:
+    return "unknown" if values is None else " / ".join(f"{value:.2f}" for value in values)
+
+
+def plot_curves(path: Path, section: dict) -> None:
+    """Mean accuracy curve of each method over the pairs it ran on."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=(7, 4.5), dpi=120)
+    FigureCanvasAgg(figure)
+    axes = figure.add_subplot()
+    thresholds = [float(t) for t in CURVE_THRESHOLDS]
+    for index, method in enumerate(section["methods"]):
+        row = section["averages"][method]
+        if row["curve"] is not None:
+            # Styles vary as well as colours: curves at 100% lie on top of each other.
+            axes.plot(thresholds, [100 * value for value in row["curve"]], marker=".",
+                      linestyle=("-", "--", "-.", ":")[index % 4], linewidth=2.5 - 0.3 * index,
+                      label=f"{method} ({_count(row['n_pairs'], 'pair')})")
+    axes.set_xlabel("geodesic error / sqrt(area)")
+    axes.set_ylabel("% correspondences within the error")
+    axes.set_xlim(0, thresholds[-1])
+    axes.set_ylim(0, 101)
+    axes.grid(alpha=0.3)
+    axes.set_title(f"{DATASETS[section['dataset']].folder}: {_count(len(section['pairs']), 'pair')}")
+    axes.legend(loc="lower right", fontsize="small")
+    figure.tight_layout()
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png")
+    with atomic_open(path, "wb") as stream:
+        stream.write(buffer.getvalue())

@@ -1,0 +1,123 @@
+"""gem-bench as a user runs it, on fake dataset roots: the files it writes, and its one-line errors."""
+
+import json
+
+import numpy as np
+import pytest
+
+from gem_viewer.bench.methods import METHODS, zoomout_available
+from gem_viewer.cli.bench import main
+from gem_viewer.engine.correspondence import read_correspondence
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def test_every_method_end_to_end(small_root, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["--root", str(small_root), "--dataset", "faust", "--out", str(out)]) == 0
+    results = json.loads((out / "results.json").read_text())
+    section = results["datasets"]["faust"]
+    assert section["methods"] == list(METHODS)
+    (pair,) = section["pairs"]
+    assert (pair["source"], pair["target"], pair["ground_truth"]) == ("tr_reg_000", "tr_reg_001", "identity")
+    assert pair["baseline_memory_mb"] > 0
+    for method in METHODS:
+        entry = pair["methods"][method]
+        if method == "zoomout" and not zoomout_available():
+            assert entry["status"] == "skipped" and "pyFM" in entry["reason"]
+            continue
+        assert entry["status"] == "ok", entry
+        assert 0 <= entry["accuracy_at_0"] <= 1 and entry["mean_error"] >= 0
+        assert len(entry["curve"]) == len(results["curve_thresholds"]) == 26
+        assert entry["curve"] == sorted(entry["curve"]) and entry["curve"][0] == entry["accuracy_at_0"]
+        assert entry["seconds"] > 0 and entry["peak_memory_mb"] >= pair["baseline_memory_mb"] * 0.9
+        mapping = read_correspondence(out / entry["map"])
+        assert entry["map"] == f"maps/tr_reg_000__tr_reg_001__{method}.txt" and len(mapping) == 642
+        assert entry["accuracy_at_0"] == pytest.approx(np.mean(mapping == np.arange(642)))
+    assert pair["methods"]["gem-released"]["notes"][0] == "eigenpairs read from the disk cache"
+    assert "starts from the shared SHOT map" in pair["methods"]["gem"]["notes"][1]
+    assert pair["methods"]["gem"]["seconds"] > pair["methods"]["shot"]["seconds"]
+    table = (out / "results.md").read_text()
+    for method in METHODS:
+        assert f"| FAUST | {method} | " in table
+    assert (out / "curves_faust.png").read_bytes().startswith(PNG_SIGNATURE)
+    assert not list(out.glob(".gem-bench-*"))  # the scratch folder is gone
+    assert "[1/1] faust tr_reg_000 -> tr_reg_001" in capsys.readouterr().err
+
+
+def test_topkids_references_pairs_and_datasets_in_one_folder(sample_root, tmp_path):
+    out = tmp_path / "out"
+    common = ["--root", str(sample_root), "--out", str(out), "--quiet"]
+    assert main([*common, "--dataset", "topkids", "--methods", "shot,shot-2hop,gem", "--iterations", "3"]) == 0
+    section = json.loads((out / "results.json").read_text())["datasets"]["topkids"]
+    assert [(p["source"], p["target"]) for p in section["pairs"]] == [("kid01", "kid00"), ("kid02", "kid00")]
+    assert section["pairs"][0]["ground_truth"] == "reference kid01_ref.txt"
+    assert section["parameters"]["gem"]["k"] == 10 and section["parameters"]["gem"]["iterations"] == 3
+
+    assert main([*common, "--dataset", "topkids", "--pairs", "kid02:kid01", "--methods", "shot,gem,grampa",
+                 "--iterations", "3"]) == 0
+    assert main([*common, "--dataset", "scape", "--methods", "shot", "--limit", "1"]) == 0
+    results = json.loads((out / "results.json").read_text())
+    assert sorted(results["datasets"]) == ["scape", "topkids"]
+    (pair,) = results["datasets"]["topkids"]["pairs"]
+    assert pair["ground_truth"] == "references kid02_ref.txt -> kid01_ref.txt"
+    # The source (pose B, 3298 vertices) is the larger: each method maps the glued kid (3282) into it
+    # and gives the 16 source vertices left over the target of their nearest matched vertex.
+    for method in ("shot", "gem", "grampa"):
+        entry = pair["methods"][method]
+        assert entry["status"] == "ok" and any(note.startswith("16 source vertices") for note in entry["notes"])
+    assert not any("shared SHOT map" in note for note in pair["methods"]["gem"]["notes"])
+    table = (out / "results.md").read_text()
+    assert "| TOPKIDS | grampa | 1/1 |" in table and "84.6" in table and "| SCAPE | shot | 1/1 |" in table
+    assert (out / "curves_topkids.png").exists() and (out / "curves_scape.png").exists()
+
+
+def test_protocol_keeps_one_2d_gem_and_parameters_reach_it(small_root, tmp_path):
+    out = tmp_path / "out"
+    assert main(["--root", str(small_root), "--dataset", "faust", "--out", str(out), "--quiet",
+                 "--protocol", "released-code", "--methods", "gem-released,shot", "--k", "20", "--iterations", "2"]) == 0
+    section = json.loads((out / "results.json").read_text())["datasets"]["faust"]
+    assert section["parameters"] == {"gem-released": {**section["parameters"]["gem-released"], "k": 20,
+                                                      "iterations": 2, "protocol": "released-code"}}
+    assert [entry["status"] for entry in section["pairs"][0]["methods"].values()] == ["ok", "ok"]
+
+
+def test_a_failing_method_is_recorded_and_the_run_goes_on(sample_root, tmp_path):
+    out = tmp_path / "out"
+    assert main(["--root", str(sample_root), "--dataset", "scape", "--out", str(out), "--quiet",
+                 "--methods", "gem,shot", "--k", "5000"]) == 0
+    (pair,) = json.loads((out / "results.json").read_text())["datasets"]["scape"]["pairs"]
+    assert pair["methods"]["gem"]["status"] == "failed"
+    assert "k = 5000 eigenvectors need meshes of more than 5000" in pair["methods"]["gem"]["reason"]
+    assert pair["methods"]["shot"]["status"] == "ok"
+    assert "failed, k = 5000" in (out / "results.md").read_text()
+
+
+@pytest.mark.parametrize("arguments, message", [
+    (["--dataset", "nope"], "invalid choice: 'nope'"),
+    (["--dataset", "faust", "--pairs", "tr_reg_000"], "--pairs takes SOURCE:TARGET"),
+    (["--dataset", "faust", "--pairs", "tr_reg_000:tr_reg_999"], "no mesh named 'tr_reg_999'"),
+    (["--dataset", "faust", "--pairs", "tr_reg_000:tr_reg_000"], "source and target are the same mesh"),
+    (["--dataset", "faust", "--limit", "0"], "--limit must be at least 1"),
+    (["--dataset", "faust", "--methods", "gem,bogus"], "unknown method(s) bogus"),
+    (["--dataset", "faust", "--methods", "gem-released", "--protocol", "honest"], "contradicts --protocol honest"),
+    (["--dataset", "topkids", "--protocol", "released-code"], "needs the identity ground truth"),
+    (["--dataset", "topkids", "--pairs", "kid00:kid01"], "kid00 is the TOPKIDS null shape"),
+    (["--dataset", "tosca"], "TOSCA: not found"),
+    (["--dataset", "faust", "--k", "0"], "'k' parameter must be an int"),
+    (["--dataset", "faust", "--root", "{tmp}/nowhere"], "dataset root not found"),
+    (["--dataset", "faust", "--out", "{tmp}/file.txt"], "is not a folder"),
+    (["--root", "{root}", "--dataset", "faust"], "required: --out"),
+])
+def test_bad_arguments_end_with_one_line_and_code_2(sample_root, tmp_path, capsys, arguments, message):
+    (tmp_path / "file.txt").write_text("")
+    (sample_root / "FAUST").mkdir()
+    for name in ("tr_reg_000", "tr_reg_001"):
+        (sample_root / "FAUST" / f"{name}.off").write_bytes((sample_root / "SCAPE" / "mesh000.off").read_bytes())
+    values = {"tmp": tmp_path, "root": sample_root}
+    defaults = [] if "--out" in arguments or "required" in message else ["--out", str(tmp_path / "out")]
+    root = [] if "--root" in arguments else ["--root", str(sample_root)]
+    assert main([*root, *[a.format(**values) for a in arguments], *defaults]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and message in err and err.count("\n") == 1, err
+    assert not (tmp_path / "out").exists()
