@@ -42,6 +42,7 @@ DESCRIPTIONS = {
     "grampa": "GRAMPA (eta = 1, greedy rounding) + 60 rounds of the 2-hop step",
     "zoomout": "ZoomOut (pyFM), cotangent basis 20 -> 200 by 1, from the SHOT map",
 }
+EXPENSIVE = ("grampa", "zoomout")  # the methods --baselines-limit restricts
 TWO_HOP_ROUNDS = 60
 GRAMPA_ETA = 1.0
 # GRAMPA needs two dense eigendecompositions, O(n^3) time, and ~4.5 n^2 doubles (36 n^2 bytes).

@@ -11,6 +11,8 @@ import json
 import platform
 from pathlib import Path
 
+import numpy as np
+
 from .. import __version__
 from ..engine.atomic import atomic_open
 from ..engine.evaluate import CURVE_THRESHOLDS
@@ -90,6 +92,15 @@ def markdown(results: dict) -> str:
             lines.append(f"| {DATASETS[section['dataset']].folder} | {method} | {row['n_pairs']}/{n_pairs} | "
                          f"{_percent(row['accuracy_at_0'])} | {PAPER.get((section['dataset'], method), '—')} | "
                          f"{error} | {seconds} | {memory} |")
+    common = [(section, *_common_pairs(section)) for section in sections]
+    if any(methods_ for _, methods_, records in common if records):
+        lines += ["", "On the pairs where every method ran (the fair comparison when some skipped pairs):", "",
+                  "| dataset | pairs | " + " | ".join(DESCRIPTIONS) + " |", "|---|---|" + "---|" * len(DESCRIPTIONS)]
+        for section, methods_, records in common:
+            if records:
+                cells = [_percent(np.mean([r["methods"][m]["accuracy_at_0"] for r in records])) if m in methods_
+                         else "—" for m in DESCRIPTIONS]
+                lines.append(f"| {DATASETS[section['dataset']].folder} | {len(records)} | " + " | ".join(cells) + " |")
     lines += ["", "## Methods", ""]
     lines += [f"- `{name}`: {text}." for name, text in DESCRIPTIONS.items()]
     lines += ["", "## How it was measured", "",
@@ -122,6 +133,12 @@ def markdown(results: dict) -> str:
         if notes:
             lines += ["", "Notes:", "", *notes]
     return "\n".join(lines) + "\n"
+
+
+def _common_pairs(section: dict) -> tuple[list[str], list[dict]]:
+    """The methods that ran somewhere, and the pairs on which all of them ran."""
+    ran = [m for m in section["methods"] if any(r["methods"][m]["status"] == "ok" for r in section["pairs"])]
+    return ran, [r for r in section["pairs"] if all(r["methods"][m]["status"] == "ok" for m in ran)]
 
 
 def _count(number: int, noun: str) -> str:

@@ -36,6 +36,7 @@ class Plan:
     pairs: tuple[Pair, ...]
     methods: tuple[str, ...]
     gem_params: GemParameters  # protocol set per method
+    baseline_pairs: frozenset[int] | None = None  # pair indices where GRAMPA and ZoomOut run (None: all)
 
     def parameters(self, method: str) -> GemParameters:
         return replace(self.gem_params, protocol="released-code" if method == "gem-released" else "honest")
@@ -67,8 +68,9 @@ class Worker:
         return json.loads(job_path.with_suffix(".result.json").read_text())
 
 
-def run_pair(plan: Plan, pair: Pair, worker: Worker, maps_dir: Path, say: Say) -> dict:
-    """Every method of the plan on one pair: maps written, each evaluated; the pair's record."""
+def run_pair(plan: Plan, index: int, worker: Worker, maps_dir: Path, say: Say) -> dict:
+    """Every method of the plan on pair `index`: maps written, each evaluated; the pair's record."""
+    pair = plan.pairs[index]
     source_mesh, target_mesh = load_mesh(pair.source_path), load_mesh(pair.target_path)
     truth = pair.ground_truth(source_mesh.n_vertices, target_mesh.n_vertices)
     record = {"source": pair.source, "target": pair.target,
@@ -81,6 +83,9 @@ def run_pair(plan: Plan, pair: Pair, worker: Worker, maps_dir: Path, say: Say) -
     wanted = []
     for method in plan.methods:
         reason = methods.skip_reason(method, pair.identity, source_mesh.n_vertices, target_mesh.n_vertices)
+        if not reason and method in methods.EXPENSIVE and plan.baseline_pairs is not None \
+                and index not in plan.baseline_pairs:
+            reason = f"run on the {len(plan.baseline_pairs)} smallest pairs only (--baselines-limit)"
         if reason:
             results[method] = {"status": "skipped", "reason": reason}
         else:
@@ -162,11 +167,17 @@ def run_dataset(plan: Plan, out_dir: Path, on_pair: Callable[[dict], None], say:
         worker = Worker(Path(scratch))
         for index, pair in enumerate(plan.pairs, 1):
             say(f"[{index}/{len(plan.pairs)}] {plan.dataset} {pair.label}")
-            section["pairs"].append(run_pair(plan, pair, worker, maps_dir, say))
+            section["pairs"].append(run_pair(plan, index - 1, worker, maps_dir, say))
             section.update(wall_seconds=round(time.perf_counter() - started, 1), load_average_end=_load_average(),
                            averages=averages(section["pairs"], plan.methods))
             on_pair(section)
     return section
+
+
+def smallest_pairs(pairs: tuple[Pair, ...], count: int) -> frozenset[int]:
+    """Indices of the `count` pairs with the fewest vertices (ties: list order)."""
+    sizes = [load_mesh(pair.source_path).n_vertices + load_mesh(pair.target_path).n_vertices for pair in pairs]
+    return frozenset(sorted(range(len(pairs)), key=lambda i: (sizes[i], i))[:count])
 
 
 def averages(records: list[dict], method_names: tuple[str, ...]) -> dict:

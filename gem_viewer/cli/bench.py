@@ -16,7 +16,7 @@ from .. import __version__
 from ..bench import datasets
 from ..bench.methods import METHODS, select_methods
 from ..bench.report import load_results, machine_description, update_results, write_all
-from ..bench.runner import Plan, run_dataset
+from ..bench.runner import Plan, run_dataset, smallest_pairs
 from ..engine.errors import GemError
 from .match import UsageError, _Parser, add_parameter_arguments, parameters_from_arguments
 
@@ -34,6 +34,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--dataset", required=True, choices=sorted(datasets.DATASETS))
     parser.add_argument("--pairs", nargs="+", metavar="SRC:TGT", help="pairs of shape names instead of the defaults")
     parser.add_argument("--limit", type=int, help="only the first N pairs")
+    parser.add_argument("--baselines-limit", type=int, metavar="N",
+                        help="run GRAMPA and ZoomOut only on the N pairs with the fewest vertices (they take "
+                             "minutes to an hour per pair here; the other methods run on every pair)")
     parser.add_argument("--methods", help=f"comma-separated, among {','.join(METHODS)} (default: all that apply)")
     parser.add_argument("--out", required=True, help="output folder (created if needed; results of other "
                                                      "datasets already there are kept)")
@@ -78,7 +81,11 @@ def _run(args: argparse.Namespace) -> int:
         raise UsageError(f"{out}: cannot create the folder ({error.strerror})") from error
 
     say = (lambda text: None) if args.quiet else (lambda text: print(text, file=sys.stderr, flush=True))
-    plan = Plan(args.dataset, tuple(pairs[:args.limit]), chosen, params)
+    if args.baselines_limit is not None and args.baselines_limit < 0:
+        raise UsageError(f"--baselines-limit must be at least 0, got {args.baselines_limit}")
+    pairs = tuple(pairs[:args.limit])
+    baseline_pairs = None if args.baselines_limit is None else smallest_pairs(pairs, args.baselines_limit)
+    plan = Plan(args.dataset, pairs, chosen, params, baseline_pairs)
     results = load_results(out / "results.json")
     machine = machine_description()
     run_dataset(plan, out, lambda section: write_all(out, update_results(results, section, machine)), say)

@@ -121,3 +121,18 @@ def test_bad_arguments_end_with_one_line_and_code_2(sample_root, tmp_path, capsy
     err = capsys.readouterr().err
     assert err.startswith("error: ") and message in err and err.count("\n") == 1, err
     assert not (tmp_path / "out").exists()
+
+
+def test_baselines_limit_runs_grampa_on_the_smallest_pairs_only(sample_root, tmp_path):
+    out = tmp_path / "out"
+    assert main(["--root", str(sample_root), "--out", str(out), "--quiet", "--dataset", "topkids",
+                 "--methods", "shot,grampa", "--baselines-limit", "1"]) == 0
+    section = json.loads((out / "results.json").read_text())["datasets"]["topkids"]
+    statuses = [p["methods"]["grampa"]["status"] for p in section["pairs"]]
+    assert sorted(statuses) == ["ok", "skipped"]
+    skipped = next(p for p in section["pairs"] if p["methods"]["grampa"]["status"] == "skipped")
+    ran = next(p for p in section["pairs"] if p["methods"]["grampa"]["status"] == "ok")
+    assert "smallest pairs only" in skipped["methods"]["grampa"]["reason"]
+    assert ran["n_source"] + ran["n_target"] <= skipped["n_source"] + skipped["n_target"]
+    table = (out / "results.md").read_text()
+    assert "On the pairs where every method ran" in table and "| TOPKIDS | 1 |" in table
