@@ -15,7 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .. import __version__
-from ..cli.match import UsageError, add_parameter_arguments, parameters_from_arguments
+from ..cli.match import (ErrorRaisingParser, UsageError, add_parameter_arguments, check_output_path,
+                         parameters_from_arguments)
 from ..engine.correspondence import CORRESPONDENCE_EXTENSIONS
 from ..engine.errors import GemError
 from ..engine.params import GemParameters
@@ -36,13 +37,8 @@ class ScriptOptions:
     exit_after_run: bool = False
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # argparse would print usage and exit itself
-        raise UsageError(message)
-
-
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="gem-viewer", description="Desktop viewer for 2D-GEM shape correspondence: "
+    parser = ErrorRaisingParser(prog="gem-viewer", description="Desktop viewer for 2D-GEM shape correspondence: "
                      "opens SOURCE and TARGET (or the bundled sample pair), runs and replays the matching.")
     parser.add_argument("source", nargs="?", help="source mesh (.off, .ply, .obj, .stl)")
     parser.add_argument("target", nargs="?", help="target mesh")
@@ -80,24 +76,14 @@ def plan(args: argparse.Namespace) -> tuple[PairSpec, GemParameters, ScriptOptio
     if args.export:
         if not args.run:
             raise UsageError("--export writes the map of a run: add --run")
-        _check_output(Path(args.export), CORRESPONDENCE_EXTENSIONS)
+        check_output_path(Path(args.export), CORRESPONDENCE_EXTENSIONS)
     if args.screenshot:
-        _check_output(Path(args.screenshot), SCREENSHOT_EXTENSIONS)
+        check_output_path(Path(args.screenshot), SCREENSHOT_EXTENSIONS)
     scripted = args.run or args.screenshot or args.export or args.exit_after_run
     script = ScriptOptions(run=args.run, screenshot=Path(args.screenshot) if args.screenshot else None,
                            export=Path(args.export) if args.export else None,
                            exit_after_run=args.exit_after_run) if scripted else None
     return spec, params, script
-
-
-def _check_output(path: Path, extensions: tuple[str, ...]) -> None:
-    """Refuse a bad output path before the run, not after it."""
-    if path.suffix.lower() not in extensions:
-        raise UsageError(f"{path}: unsupported format '{path.suffix}' (expected {', '.join(extensions)})")
-    if not path.parent.is_dir():
-        raise UsageError(f"{path}: folder {path.parent} does not exist")
-    if path.is_dir():
-        raise UsageError(f"{path}: is a directory")
 
 
 def display_problem() -> str | None:

@@ -14,31 +14,26 @@ import numpy as np
 from PyQt5 import QtCore, QtGui, QtWidgets
 
 from ..engine.evaluate import CURVE_THRESHOLDS
+from ..engine.gem import filter_weights
 
 FLAT_FILTER = 0.999  # a filter whose every weight is above this filters nothing visible
-MARGINS = QtCore.QMargins(46, 8, 12, 34)
-UNDEFINED = np.array([160, 160, 160], dtype=np.uint8)  # a filter weight that is nan  # room for tick labels (left, bottom) and the axis labels
+MARGINS = QtCore.QMargins(46, 8, 12, 34)  # room for tick labels (left, bottom) and the axis labels
 
 
-def filter_weights(source_values: np.ndarray, target_values: np.ndarray, e: float) -> np.ndarray:
-    """w(l_i, m_j) = 1 / ((l_i^e - m_j^e)^2 + 1), rows source eigenvalues, columns target ones."""
-    return 1.0 / ((source_values[:, None] ** e - target_values[None, :] ** e) ** 2 + 1.0)
+def source_by_target_filter(source_values: np.ndarray, target_values: np.ndarray, e: float) -> np.ndarray:
+    """The engine's filter w(l_i, m_j), rows source eigenvalues, columns target ones (as plotted)."""
+    return filter_weights(target_values, source_values, e).T
 
 
 def filter_summary(source_values: np.ndarray, target_values: np.ndarray, e: float) -> str:
     """What the filter does at this e, in words (why a change of e may change nothing)."""
-    with np.errstate(invalid="ignore"):
-        weights = filter_weights(source_values, target_values, e)
+    weights = source_by_target_filter(source_values, target_values, e)
     largest = float(max(source_values.max(), target_values.max()))
     smallest = float(min(source_values.min(), target_values.min()))
-    defined = weights[np.isfinite(weights)]
-    text = (f"k = {len(source_values)}, eigenvalues {smallest:.2g} to {largest:.3g}; "
-            f"w from {defined.min():.7f} to {defined.max():.7f}.")
-    if len(defined) < weights.size:
-        text += (f" w is undefined (grey) in {weights.size - len(defined)} entries: the smallest eigenvalue is "
-                 f"{smallest:.1e}, below 0 by rounding, and a negative number has no real power e = {e:g}.")
-    if defined.min() > FLAT_FILTER:
-        gap = 1 - defined.min()
+    text = (f"k = {len(source_values)}, eigenvalues {max(smallest, 0.0):.2g} to {largest:.3g}; "
+            f"w from {weights.min():.7f} to {weights.max():.7f}.")
+    if weights.min() > FLAT_FILTER:
+        gap = 1 - weights.min()
         closeness = f"within {gap:.0e} of 1" if gap > 0 else "1 to double precision"
         text += (f" The filter is flat: every eigenvalue is below 1, so at e = {e:g} all l^e and m^e are at most "
                  f"{largest ** e:.1e} and w is {closeness}. A larger e changes nothing; "
@@ -259,10 +254,8 @@ class Heatmap(QtWidgets.QWidget):
         if values is None:
             self.image, self.shape = None, (0, 0)
         else:
-            defined = np.isfinite(values)
-            indices = np.round(np.clip(np.where(defined, values, 0), 0, 1) * 255).astype(np.int64)
+            indices = np.round(np.clip(values, 0, 1) * 255).astype(np.int64)
             pixels = self.TABLE[indices]
-            pixels[~defined] = UNDEFINED
             pixels = np.ascontiguousarray(pixels[::-1])  # row 0 at the bottom
             height, width = values.shape
             self.image = QtGui.QImage(pixels.data, width, height, 3 * width, QtGui.QImage.Format_RGB888).copy()
@@ -353,7 +346,7 @@ class FilterPlot(QtWidgets.QWidget):
 
     def show_filter(self, source_values: np.ndarray, target_values: np.ndarray, e: float) -> None:
         with np.errstate(invalid="ignore"):  # undefined entries are shown, and explained in the caption
-            self.heatmap.set_values(filter_weights(source_values, target_values, e))
+            self.heatmap.set_values(source_by_target_filter(source_values, target_values, e))
         self.title.setText(f"2D filter w(l_i, m_j), e = {e:g}")
         self.caption.setText("w(l_i, m_j) = 1 / ((l_i^e - m_j^e)^2 + 1) weighs the landmarks' spectral "
                              "coefficients (eq. 9).\n\n" + filter_summary(source_values, target_values, e))

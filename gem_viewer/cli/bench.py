@@ -18,11 +18,11 @@ from ..bench.methods import METHODS, select_methods
 from ..bench.report import load_results, machine_description, update_results, write_all
 from ..bench.runner import Plan, run_dataset, smallest_pairs
 from ..engine.errors import GemError
-from .match import UsageError, _Parser, add_parameter_arguments, parameters_from_arguments
+from .match import ErrorRaisingParser, UsageError, add_parameter_arguments, parameters_from_arguments
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="gem-bench", formatter_class=argparse.RawDescriptionHelpFormatter,
+    parser = ErrorRaisingParser(prog="gem-bench", formatter_class=argparse.RawDescriptionHelpFormatter,
                      description="Benchmark 2D-GEM against SHOT, SHOT + 2-hop, GRAMPA and ZoomOut on one dataset. "
                                  "Writes results.json, results.md, curves_<dataset>.png and maps/ into --out. "
                                  "2D-GEM runs with the dataset's preset (non-isometric on TOPKIDS, else "

@@ -33,13 +33,13 @@ class UsageError(GemError):
     """A command line that cannot be run."""
 
 
-class _Parser(argparse.ArgumentParser):
+class ErrorRaisingParser(argparse.ArgumentParser):
     def error(self, message: str):  # argparse would print usage and exit itself
         raise UsageError(message)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="gem-match", description="Exact 3D shape correspondence with 2D-GEM "
+    parser = ErrorRaisingParser(prog="gem-match", description="Exact 3D shape correspondence with 2D-GEM "
                      "(Kamhoua et al., NeurIPS 2022). Writes, for every source vertex, its target vertex.")
     parser.add_argument("source", nargs="?", help="source mesh (.off, .ply, .obj, .stl)")
     parser.add_argument("target", nargs="?", help="target mesh")
@@ -137,9 +137,9 @@ def _run(args: argparse.Namespace) -> int:
         source_path, target_path, preset = Path(args.source), Path(args.target), "isometric"
     params = parameters_from_arguments(args, preset)
     output = Path(args.output)
-    _check_output(output, CORRESPONDENCE_EXTENSIONS)
+    check_output_path(output, CORRESPONDENCE_EXTENSIONS)
     if args.report:
-        _check_output(Path(args.report), (".json",))
+        check_output_path(Path(args.report), (".json",))
 
     say = (lambda text: None) if args.quiet else (lambda text: print(text, file=sys.stderr))
     source_mesh, target_mesh = load_mesh(source_path), load_mesh(target_path)
@@ -215,10 +215,10 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check_output(path: Path, extensions: tuple[str, ...]) -> None:
+def check_output_path(path: Path, extensions: tuple[str, ...]) -> None:
     """Refuse a bad output path before the run, not after it."""
     if path.suffix.lower() not in extensions:
-        raise UsageError(f"{path}: unsupported output format '{path.suffix}' (expected {', '.join(extensions)})")
+        raise UsageError(f"{path}: unsupported format '{path.suffix}' (expected {', '.join(extensions)})")
     if not path.parent.is_dir():
         raise UsageError(f"{path}: folder {path.parent} does not exist")
     if path.is_dir():

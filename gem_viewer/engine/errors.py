@@ -17,6 +17,9 @@ class MeshError(GemError, ValueError):
         self.problem = problem
         super().__init__(f"{self.source}: {problem}")
 
+    def __reduce__(self):  # picklable, so that errors cross process boundaries whole
+        return type(self), (self.source, self.problem)
+
 
 class ParameterError(GemError, ValueError):
     """A parameter outside its valid range, or a combination that cannot run."""
@@ -29,6 +32,9 @@ class CorrespondenceFileError(GemError, ValueError):
         self.path = str(path)
         self.problem = problem
         super().__init__(f"{self.path}: {problem}")
+
+    def __reduce__(self):
+        return type(self), (self.path, self.problem)
 
 
 class MemoryLimitError(GemError, MemoryError):

@@ -81,11 +81,11 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
     `identity_ground_truth` must be True for the "released-code" protocol.
     `start_map` (target per source vertex, -1 for none) replaces the SHOT initial map.
     """
-    params.validate()
     clock = time.perf_counter()
     swapped = source.n_vertices > target.n_vertices
     shape_m, shape_n = (target, source) if swapped else (source, target)
-    _check(params, shape_m, shape_n, identity_ground_truth)
+    check_run(params, source.n_vertices, target.n_vertices, identity_ground_truth=identity_ground_truth,
+              smaller_label=shape_m.mesh.label)
     require_memory(estimated_bytes(shape_m.n_vertices, shape_n.n_vertices, params),
                    f"2D-GEM with k = {params.k} on {shape_m.n_vertices} and {shape_n.n_vertices} vertices")
     if start_map is not None:
@@ -106,22 +106,22 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
                                                     cancel=check_cancel) for shape in (shape_m, shape_n)}
     yield stage("operators", "adjacency and strict 2-rings")
     two_ring_m, two_ring_n = shape_m.two_ring, shape_n.two_ring
-    for role, shape in (("source", shape_m), ("target", shape_n)):
-        yield stage("eigenvectors", f"{params.k} eigenvectors of the {role if not swapped else _other(role)} "
-                                    f"({shape.n_vertices} vertices)")
-        shape.eigenpairs(params.k, cancel=check_cancel)
-    values_n, vectors_n = shape_n.eigenpairs(params.k)
-    values_m, vectors_m = shape_m.eigenpairs(params.k)
-    target_scale = _lmd_scale(shape_m, shape_n)
-    if lmd_on and target_scale != 1.0:
-        yield stage("note", f"the shapes' sizes differ {max(target_scale, 1 / target_scale):.1f}-fold: "
-                            "target distances are rescaled to the source's size for the LMD")
-    if lmd_on:
+    if lmd_on:  # with the LMD off every pair is a landmark: the spectral step never runs
+        for role, shape in (("source", shape_m), ("target", shape_n)):
+            yield stage("eigenvectors", f"{params.k} eigenvectors of the {role if not swapped else _other(role)} "
+                                        f"({shape.n_vertices} vertices)")
+            shape.eigenpairs(params.k, cancel=check_cancel)
+        values_n, vectors_n = shape_n.eigenpairs(params.k)
+        values_m, vectors_m = shape_m.eigenpairs(params.k)
+        weights = filter_weights(values_n, values_m, params.e)
+        target_scale = _lmd_scale(shape_m, shape_n)
+        if target_scale != 1.0:
+            yield stage("note", f"the shapes' sizes differ {max(target_scale, 1 / target_scale):.1f}-fold: "
+                                "target distances are rescaled to the source's size for the LMD")
         yield stage("geodesics", "local geodesic distances")
         balls_m = shape_m.geodesic_balls(params.source_ball, cancel=check_cancel)
         balls_n = shape_n.geodesic_balls(params.target_ball, cancel=check_cancel)
         areas_m = shape_m.vertex_areas
-    filter_2d = 1.0 / ((values_n[:, None] ** params.e - values_m[None, :] ** params.e) ** 2 + 1.0)
     output = _Output(shape_m, shape_n, swapped, params.iterations, clock)
 
     yield stage("initial map", "greedy matching of SHOT descriptors" if start_map is None else "the given start map")
@@ -155,7 +155,7 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
 
         if not landmarks.all() and landmarks.any():
             started = time.perf_counter()
-            mapping = spectral_update(vectors_n, vectors_m, filter_2d, mapping, landmarks, cancel=check_cancel)
+            mapping = spectral_update(vectors_n, vectors_m, weights, mapping, landmarks, cancel=check_cancel)
             timings["spectral"] = time.perf_counter() - started
         yield output.state(iteration, mapping, landmarks, lmd, threshold, timings)
 
@@ -164,14 +164,17 @@ def _other(role: str) -> str:
     return "target" if role == "source" else "source"
 
 
-def _check(params: GemParameters, shape_m: Shape, shape_n: Shape, identity_ground_truth: bool) -> None:
-    smaller = min(shape_m.n_vertices, shape_n.n_vertices)
-    if params.k >= smaller:
-        label = shape_m.mesh.label if shape_m.n_vertices <= shape_n.n_vertices else shape_n.mesh.label
+def check_run(params: GemParameters, n_source: int, n_target: int, *, identity_ground_truth: bool = False,
+              smaller_label: str = "the smaller mesh") -> None:
+    """Raise ParameterError if these parameters cannot run on meshes of these sizes
+    (what `run_gem` checks first; the app calls it before offering Run)."""
+    params.validate()
+    smaller = min(n_source, n_target)
+    if params.thresholds is not None and params.k >= smaller:
         raise ParameterError(f"k = {params.k} eigenvectors need meshes of more than {params.k} vertices; "
-                             f"{label} has {smaller}")
+                             f"{smaller_label} has {smaller}")
     if params.protocol == "released-code":
-        if not identity_ground_truth or shape_m.n_vertices != shape_n.n_vertices:
+        if not identity_ground_truth or n_source != n_target:
             raise ParameterError("the released-code protocol looks neighbours up by vertex index, which is the "
                                  "ground truth only when it is the identity: it needs '--gt identity' and two "
                                  "meshes with the same number of vertices")
@@ -184,7 +187,7 @@ def estimated_bytes(n_m: int, n_n: int, params: GemParameters) -> float:
     from .matching import BLOCK_BYTES
 
     larger = max(n_m, n_n)
-    eigen = 8 * params.k * (n_m + n_n) + 8 * (params.k + 500) * larger
+    eigen = 8 * params.k * (n_m + n_n) + 8 * (params.k + 500) * larger if params.thresholds is not None else 0
     shot = 8 * 32 * (params.shot_bins + 1) * (n_m + n_n)
     balls = 16 * (params.source_ball * n_m + params.target_ball * n_n) if params.thresholds is not None else 0
     per_vertex = 2400 + 512  # 2-hop scores (~150 per column) and greedy candidates
@@ -250,6 +253,16 @@ def local_mapping_distortion(balls_m: LocalGeodesics, balls_n: LocalGeodesics, a
     with np.errstate(invalid="ignore", divide="ignore"):
         distortion = (weights * np.abs(d_m - d_n)).sum(axis=1) / radius / weights.sum(axis=1)
     return np.where(radius > 0, distortion, np.nan)
+
+
+def filter_weights(values_n: np.ndarray, values_m: np.ndarray, e: float) -> np.ndarray:
+    """The 2D filter w(l_i, m_j) = 1 / ((l_i^e - m_j^e)^2 + 1), (k target values) x (k source values).
+
+    The Laplacian is positive semi-definite: eigenvalues a rounding error below zero are
+    taken as zero, so that a fractional e stays defined."""
+    target_powers = np.maximum(values_n, 0.0) ** e
+    source_powers = np.maximum(values_m, 0.0) ** e
+    return 1.0 / ((target_powers[:, None] - source_powers[None, :]) ** 2 + 1.0)
 
 
 def spectral_update(vectors_n: np.ndarray, vectors_m: np.ndarray, filter_2d: np.ndarray, mapping: np.ndarray,

@@ -54,8 +54,8 @@ def test_the_filter_summary_says_why_e_changes_nothing():
     values = np.linspace(0, 0.4, 50)
     assert "The filter is flat" in filter_summary(values, values, 10.0)
     assert "The filter is flat" not in filter_summary(values, values, 0.1)
-    negative = np.r_[-1e-16, values[1:]]
-    assert "undefined" in filter_summary(negative, negative, 2.5)
+    negative = np.r_[-1e-16, values[1:]]  # the engine takes a rounding error below 0 as 0
+    assert "w from" in filter_summary(negative, negative, 2.5) and "nan" not in filter_summary(negative, negative, 2.5)
 
 
 def test_the_errors_service_gives_the_evaluators_errors(sample_shapes):

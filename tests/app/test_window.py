@@ -251,9 +251,8 @@ def test_the_2d_filter_is_shown_for_the_loaded_eigenvalues(finished_run):
     assert "The filter is flat" in window.filter_plot.caption.text()
     window.parameters.e.spin.setValue(0.2)
     assert "The filter is flat" not in window.filter_plot.caption.text()
-    # The engine's smallest eigenvalue is about -1e-16: a fractional power of it is undefined, and said so.
-    if min(window._spectra[30].source_values.min(), window._spectra[30].target_values.min()) < 0:
-        assert "undefined" in window.filter_plot.caption.text()
+    # The smallest eigenvalue can be a rounding error below 0: the filter stays defined at fractional e.
+    assert "nan" not in window.filter_plot.caption.text()
     window.parameters.set_parameters(QUICK)
 
 

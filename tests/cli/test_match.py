@@ -40,7 +40,7 @@ def test_meshes_parameters_and_formats(tmp_path, capsys):
 
 @pytest.mark.parametrize("arguments, message", [
     (["missing.off", "{b}", "-o", "{out}"], "missing.off: file not found"),
-    (["{a}", "{b}", "-o", "{tmp}/map.json"], "unsupported output format"),
+    (["{a}", "{b}", "-o", "{tmp}/map.json"], "unsupported format"),
     (["{a}", "{b}", "-o", "{tmp}/nowhere/map.txt"], "does not exist"),
     (["{a}", "{b}", "-o", "{out}", "--thresholds", "0.5,x"], "--thresholds must be numbers"),
     (["{a}", "{b}", "-o", "{out}", "--k", "0"], "'k' parameter must be an int"),

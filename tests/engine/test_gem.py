@@ -77,9 +77,9 @@ def test_larger_source_is_matched_through_the_smaller_shape(glued):
     assert np.all(backward.correspondence >= 0)
 
 
-def test_lmd_off_skips_geodesics(sample_shapes):
-    states, stages = _states(*sample_shapes, GemParameters.preset("isometric", thresholds=None, iterations=2))
-    assert "geodesics" not in {s.stage for s in stages}
+def test_lmd_off_skips_geodesics_and_eigenvectors(sample_shapes):
+    states, stages = _states(*sample_shapes, GemParameters.preset("isometric", thresholds=None, iterations=2, k=9999))
+    assert not {"geodesics", "eigenvectors"} & {s.stage for s in stages}
     assert all(s.landmarks.all() and s.threshold is None for s in states[1:])
 
 
@@ -158,3 +158,24 @@ def test_a_run_that_cannot_fit_in_memory_is_refused_before_it_starts(sample_shap
     monkeypatch.setenv("GEM_VIEWER_MEMORY_LIMIT", str(int(needed // 2)))
     with pytest.raises(MemoryLimitError, match=r"needs about \d+ MB, only \d+ MB is available"):
         next(run_gem(*sample_shapes, params))
+
+
+def test_fractional_e_and_the_filter(sample_shapes):
+    from gem_viewer.engine.gem import filter_weights
+
+    weights = filter_weights(np.array([-1e-16, 0.5]), np.array([0.0, 0.5, 0.25]), 2.6)
+    assert weights.shape == (2, 3) and np.isfinite(weights).all() and weights[1, 1] == 1.0
+    assert np.all(filter_weights(np.array([0.1, 0.14]), np.array([0.12]), 10.0) == 1.0)  # numerically flat
+    states, _ = _states(*sample_shapes, GemParameters.preset("isometric", k=25, e=2.6, iterations=2))
+    assert len(states) == 3
+
+
+def test_check_run_is_what_run_gem_checks():
+    from gem_viewer.engine.gem import check_run
+
+    check_run(GemParameters.preset("isometric"), 3000, 3000)
+    with pytest.raises(ParameterError, match="k = 500 .* tiny.off has 400"):
+        check_run(GemParameters.preset("isometric"), 400, 3000, smaller_label="tiny.off")
+    check_run(GemParameters.preset("isometric", thresholds=None), 400, 3000)  # no eigenvectors needed
+    with pytest.raises(ParameterError, match="released-code"):
+        check_run(GemParameters.preset("isometric", protocol="released-code"), 3000, 3000)

@@ -106,3 +106,13 @@ def test_dataset_meshes_keep_their_vertex_counts():
     assert load_mesh(dataset("SCAPE", "mesh000.off")).n_vertices == 12500
     assert load_mesh(dataset("FAUST", "tr_reg_003.ply")).n_vertices == 6890
     assert load_mesh(dataset("TOPKIDS", "kid01.off")).n_vertices == 8608
+
+
+def test_errors_survive_pickling():
+    import pickle
+
+    from gem_viewer.engine.errors import CorrespondenceFileError
+
+    for error in (MeshError("a.off", "file is empty"), CorrespondenceFileError("m.txt", "holds no pairs")):
+        copy = pickle.loads(pickle.dumps(error))
+        assert type(copy) is type(error) and str(copy) == str(error)
