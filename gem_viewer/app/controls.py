@@ -8,6 +8,7 @@ silently. Ranges in tooltips repeat what the engine checks, for reading only.
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import Callable
 
 import numpy as np
 from PyQt5 import QtCore, QtWidgets
@@ -90,6 +91,7 @@ class ParameterPanel(QtWidgets.QWidget):
 
     def __init__(self, parent: QtWidgets.QWidget | None = None):
         super().__init__(parent)
+        self.pair_check: Callable[[GemParameters], None] | None = None
         self._base = GemParameters.preset("isometric")
         self._updating = False
 
@@ -194,12 +196,20 @@ class ParameterPanel(QtWidgets.QWidget):
                        target_ball=self.target_ball.value(), protocol=self.protocol.currentText())
 
     def problem_text(self) -> str:
-        """Empty when the parameters are valid, else the engine's explanation."""
+        """Empty when the parameters are valid (for the loaded pair too, see `pair_check`),
+        else the engine's explanation."""
         try:
-            self.parameters()
+            params = self.parameters()
+            if self.pair_check is not None:
+                self.pair_check(params)
         except ParameterError as error:
             return str(error)
         return ""
+
+    def set_pair_check(self, check: Callable[[GemParameters], None] | None) -> None:
+        """What the engine will check against the loaded meshes (k, protocol); re-evaluated now."""
+        self.pair_check = check
+        self._edited()
 
     # ---------------------------------------------------------------- writing
     def set_parameters(self, params: GemParameters) -> None:

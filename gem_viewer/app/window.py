@@ -25,7 +25,7 @@ from .. import __version__
 from ..engine.correspondence import CORRESPONDENCE_EXTENSIONS, write_correspondence
 from ..engine.errors import GemError
 from ..engine.evaluate import GroundTruth, load_ground_truth, summarize
-from ..engine.gem import IterationState, StageEvent
+from ..engine.gem import IterationState, StageEvent, check_run
 from ..engine.mesh import MESH_EXTENSIONS, Mesh
 from ..engine.params import GemParameters
 from ..engine.samples import SAMPLE_PAIRS
@@ -344,6 +344,13 @@ class MainWindow(QtWidgets.QMainWindow):
         self.progress.setRange(0, 0)  # busy: preprocessing has no measurable fraction
         self.stage_label.setText(f"{event.stage}: {event.detail} ({event.elapsed:.1f} s)")
 
+    def _update_pair_check(self) -> None:
+        pair = self.pair
+        smaller = min((pair.source, pair.target), key=lambda mesh: mesh.n_vertices)
+        self.parameters.set_pair_check(lambda params: check_run(
+            params, pair.source.n_vertices, pair.target.n_vertices, identity_ground_truth=pair.identity_truth,
+            smaller_label=smaller.label))
+
     def _update_actions(self) -> None:
         problem = self.parameters.problem_text()
         self.run_button.setEnabled(self.pair is not None and not self.busy and not problem)
@@ -372,6 +379,7 @@ class MainWindow(QtWidgets.QMainWindow):
                          colors.position_colors(loaded.target.vertices))
         if loaded.spec.preset is not None:
             self.parameters.set_parameters(GemParameters.preset(loaded.spec.preset))
+        self._update_pair_check()
         self._clear_history()
         self.views.set_pair(loaded.source, loaded.target)
         self.source_label.setText(f"Source: {loaded.source.name} ({loaded.source.n_vertices:,} vertices)")
@@ -401,6 +409,7 @@ class MainWindow(QtWidgets.QMainWindow):
             self._report_error("Ground truth not loaded", str(error), 2)
             return False
         self.pair.truth = truth
+        self._update_pair_check()
         self.pair.spec = replace(self.pair.spec, ground_truth=spec,
                                  references=tuple(references) if references else None)
         self.errors.clear()

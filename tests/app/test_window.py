@@ -5,6 +5,7 @@ in real use); small k and few iterations keep each run to a second or two.
 """
 
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -352,3 +353,11 @@ def test_dropping_two_meshes_opens_them_as_a_pair(qtbot, window):
     assert window.pair.truth is None
     with qtbot.waitSignal(window.pair_loaded, timeout=30000):
         window.open_pair(PairSpec(original.source, original.target, "identity"))
+
+
+def test_a_k_the_meshes_cannot_take_is_explained_before_run(window):
+    window.parameters.set_parameters(replace(QUICK, k=5000))
+    assert "k = 5000 eigenvectors need meshes of more than 5000 vertices" in window.parameters.problem.text()
+    assert not window.run_button.isEnabled()
+    window.parameters.set_parameters(QUICK)
+    assert window.parameters.problem.text() == "" and window.run_button.isEnabled()
