@@ -13,7 +13,7 @@ from typing import Callable
 import numpy as np
 from PyQt5 import QtCore, QtWidgets
 
-from ..cli.match import parse_thresholds
+from ..cli.common import parse_thresholds
 from ..engine.errors import ParameterError
 from ..engine.params import PRESETS, PROTOCOLS, GemParameters
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .. import __version__
-from ..cli.match import (ErrorRaisingParser, UsageError, add_parameter_arguments, check_output_path,
+from ..cli.common import (ErrorRaisingParser, UsageError, add_parameter_arguments, check_output_path,
                          parameters_from_arguments)
 from ..engine.correspondence import CORRESPONDENCE_EXTENSIONS
 from ..engine.errors import GemError

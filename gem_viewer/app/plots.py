@@ -41,6 +41,19 @@ def filter_summary(source_values: np.ndarray, target_values: np.ndarray, e: floa
     return text
 
 
+def _axis_labels(painter: QtGui.QPainter, rect: QtCore.QRectF, metrics: QtGui.QFontMetrics,
+                 xlabel: str, ylabel: str) -> None:
+    """The x label under the plot, the y label turned along its left side."""
+    painter.drawText(QtCore.QRectF(rect.left(), rect.bottom() + metrics.height() + 2, rect.width(),
+                                   metrics.height()), QtCore.Qt.AlignCenter, xlabel)
+    painter.save()
+    painter.translate(4, rect.center().y())
+    painter.rotate(-90)
+    painter.drawText(QtCore.QRectF(-rect.height() / 2, 0, rect.height(), metrics.height()),
+                     QtCore.Qt.AlignCenter, ylabel)
+    painter.restore()
+
+
 def nice_ticks(low: float, high: float, count: int = 5, integer: bool = False) -> np.ndarray:
     """Round tick values covering [low, high], about `count` of them (whole numbers if `integer`)."""
     if high <= low:
@@ -137,14 +150,7 @@ class LineChart(QtWidgets.QWidget):
         painter.setPen(QtGui.QPen(QtGui.QColor(120, 120, 120)))
         painter.drawRect(rect)
         painter.setPen(text)
-        painter.drawText(QtCore.QRectF(rect.left(), rect.bottom() + metrics.height() + 2, rect.width(),
-                                       metrics.height()), QtCore.Qt.AlignCenter, self.xlabel)
-        painter.save()
-        painter.translate(4, rect.center().y())
-        painter.rotate(-90)
-        painter.drawText(QtCore.QRectF(-rect.height() / 2, 0, rect.height(), metrics.height()),
-                         QtCore.Qt.AlignCenter, self.ylabel)
-        painter.restore()
+        _axis_labels(painter, rect, metrics, self.xlabel, self.ylabel)
 
     def _paint_series(self, painter: QtGui.QPainter, rect: QtCore.QRectF, series: Series) -> None:
         if len(series.x) == 0:
@@ -292,14 +298,7 @@ class Heatmap(QtWidgets.QWidget):
                     y = rect.bottom() - fraction * rect.height()
                     painter.drawText(QtCore.QRectF(0, y - metrics.height() / 2, rect.left() - 4, metrics.height()),
                                      QtCore.Qt.AlignRight | QtCore.Qt.AlignVCenter, f"{value:.0f}")
-        painter.drawText(QtCore.QRectF(rect.left(), rect.bottom() + metrics.height() + 2, rect.width(),
-                                       metrics.height()), QtCore.Qt.AlignCenter, self.xlabel)
-        painter.save()
-        painter.translate(4, rect.center().y())
-        painter.rotate(-90)
-        painter.drawText(QtCore.QRectF(-rect.height() / 2, 0, rect.height(), metrics.height()),
-                         QtCore.Qt.AlignCenter, self.ylabel)
-        painter.restore()
+        _axis_labels(painter, rect, metrics, self.xlabel, self.ylabel)
         bar = QtCore.QRectF(rect.right() + 8, rect.top(), bar_width, rect.height())
         gradient = QtGui.QLinearGradient(bar.bottomLeft(), bar.topLeft())
         for stop in np.linspace(0, 1, 9):

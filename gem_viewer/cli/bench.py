@@ -17,8 +17,7 @@ from ..bench import datasets
 from ..bench.methods import METHODS, select_methods
 from ..bench.report import load_results, machine_description, update_results, write_all
 from ..bench.runner import Plan, run_dataset, smallest_pairs
-from ..engine.errors import GemError
-from .match import ErrorRaisingParser, UsageError, add_parameter_arguments, parameters_from_arguments
+from .common import ErrorRaisingParser, UsageError, add_parameter_arguments, parameters_from_arguments, run_command
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -47,17 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
-        return _run(build_parser().parse_args(argv))
-    except GemError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
-        return 130
-    except Exception as error:  # a bug: one line, not a traceback
-        print(f"error: internal error ({type(error).__name__}: {error}); please report it", file=sys.stderr)
-        return 1
+    return run_command(build_parser, _run, argv)
 
 
 def _run(args: argparse.Namespace) -> int:

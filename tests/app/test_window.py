@@ -300,9 +300,9 @@ def test_an_unreadable_mesh_gives_a_message_and_keeps_the_result(qtbot, finished
 def test_a_failed_run_gives_a_message_and_keeps_the_previous_result(qtbot, finished_run):
     window = finished_run
     history = list(window.history)
-    window.parameters.set_parameters(GemParameters.preset("isometric", k=5000, iterations=2))
+    # The panel would disable Run for this k; a script (or a race) can still start it.
     with qtbot.waitSignal(window.run_finished, timeout=RUN_TIMEOUT_MS) as outcome:
-        window.run_button.click()
+        window.start_run(GemParameters.preset("isometric", k=5000, iterations=2))
     qtbot.waitUntil(lambda: not window.busy)
     assert outcome.args == ["failed"]
     assert "k = 5000" in window.message_box.text()

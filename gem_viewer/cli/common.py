@@ -1,0 +1,95 @@
+"""What gem-match, gem-bench and gem-viewer share on the command line: the parameter flags,
+one-line errors with exit codes, and output-path checks."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Callable
+
+from ..engine.errors import GemError, ParameterError
+from ..engine.params import PRESETS, PROTOCOLS, GemParameters
+
+
+class UsageError(GemError):
+    """A command line that cannot be run."""
+
+
+class ErrorRaisingParser(argparse.ArgumentParser):
+    def error(self, message: str):  # argparse would print usage and exit itself
+        raise UsageError(message)
+
+
+def add_parameter_arguments(parser: argparse.ArgumentParser) -> None:
+    """The 2D-GEM parameters, shared with gem-viewer and gem-bench."""
+    group = parser.add_argument_group("2D-GEM parameters (defaults: the preset's)")
+    group.add_argument("--preset", choices=PRESETS, help="paper section 5.5 (default: isometric)")
+    group.add_argument("--params", help="a parameters JSON file (as the app saves them); flags override it")
+    group.add_argument("--k", type=int, help="Laplacian eigenvectors per shape")
+    group.add_argument("--e", type=float, help="exponent of the 2D filter")
+    group.add_argument("--iterations", type=int, help="2D-GEM iterations")
+    group.add_argument("--thresholds", help="LMD thresholds a,b,... (the last repeats), or 'off'")
+    group.add_argument("--source-ball", type=int, help="geodesic neighbours per vertex on the shape mapped from")
+    group.add_argument("--target-ball", type=int, help="geodesic neighbours per vertex on the shape mapped to")
+    group.add_argument("--protocol", choices=PROTOCOLS,
+                       help="'released-code' reproduces the authors' ground-truth use in the LMD (needs --gt identity)")
+
+
+def parameters_from_arguments(args: argparse.Namespace, default_preset: str = "isometric") -> GemParameters:
+    if args.params:
+        path = Path(args.params)
+        try:
+            params = GemParameters.from_json(path.read_text())
+        except OSError as error:
+            raise ParameterError(f"{path}: cannot read ({error.strerror})") from error
+        except ParameterError as error:
+            raise ParameterError(f"{path}: {error}") from error
+        if args.preset:
+            raise UsageError("give either --preset or --params, not both")
+    else:
+        params = GemParameters.preset(args.preset or default_preset)
+    overrides = {name: getattr(args, name) for name in ("k", "e", "iterations", "source_ball", "target_ball", "protocol")
+                 if getattr(args, name) is not None}
+    if args.thresholds is not None:
+        overrides["thresholds"] = parse_thresholds(args.thresholds)
+    return GemParameters.from_dict({**params.to_dict(), **overrides})
+
+
+def parse_thresholds(text: str) -> tuple[float, ...] | None:
+    if text.strip().lower() == "off":
+        return None
+    try:
+        return tuple(float(part) for part in text.split(",") if part.strip())
+    except ValueError as error:
+        raise ParameterError(f"--thresholds must be numbers separated by commas, or 'off'; got {text!r}") from error
+
+
+def run_command(build_parser: Callable[[], argparse.ArgumentParser],
+                run: Callable[[argparse.Namespace], int], argv: list[str] | None) -> int:
+    """Parse and run; exit status 0, 2 with one line `error: ...` on bad input or usage,
+    1 with one line for an internal failure, 130 when interrupted. Never a traceback."""
+    try:
+        return run(build_parser().parse_args(argv))
+    except GemError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+    except MemoryError:
+        print("error: out of memory (try a smaller k, or smaller meshes)", file=sys.stderr)
+        return 2
+    except Exception as error:  # a bug: one line, not a traceback
+        print(f"error: internal error ({type(error).__name__}: {error}); please report it", file=sys.stderr)
+        return 1
+
+
+def check_output_path(path: Path, extensions: tuple[str, ...]) -> None:
+    """Refuse a bad output path before the run, not after it."""
+    if path.suffix.lower() not in extensions:
+        raise UsageError(f"{path}: unsupported format '{path.suffix}' (expected {', '.join(extensions)})")
+    if not path.parent.is_dir():
+        raise UsageError(f"{path}: folder {path.parent} does not exist")
+    if path.is_dir():
+        raise UsageError(f"{path}: is a directory")
