@@ -200,6 +200,8 @@ def _read_with_trimesh(path: Path, suffix: str) -> tuple[np.ndarray, np.ndarray]
             loaded = trimesh.load(str(path), file_type=suffix[1:], process=False, maintain_order=True)
     except MemoryError as error:
         raise MeshError(str(path), "too large to read into memory") from error
+    except IndexError as error:  # what trimesh's OBJ reader raises for a face past the last vertex
+        raise MeshError(str(path), f"a face refers to a vertex that does not exist ({error})") from error
     except Exception as error:  # trimesh raises many types for malformed files
         reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
         raise MeshError(str(path), f"cannot be read as {suffix[1:].upper()}: {reason}") from error

@@ -282,14 +282,34 @@ def test_a_screenshot_shows_both_meshes_in_colour(finished_run, tmp_path):
         assert coloured.mean() > 0.05, "a mesh is missing from its view"
 
 
-def test_an_unreadable_mesh_gives_a_message_and_keeps_the_result(qtbot, finished_run, tmp_path):
+BAD_MESHES = {
+    "missing.off": (None, "file not found"),
+    "folder.off": ("folder", "is a directory"),
+    "empty.off": ("", "file is empty"),
+    "broken.off": ("OFF\n3 1 0\n0 0 0\n1 0 nonsense\n", "cannot be read as OFF"),
+    "junk.ply": (bytes(range(256)) * 4, "cannot be read as PLY"),
+    "nan.off": ("OFF\n3 1 0\n0 0 0\nnan 0 0\n0 1 0\n3 0 1 2\n", "non-finite coordinates"),
+    "range.obj": ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n", "refers to a vertex that does not exist"),
+    "range.ply": ("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+                  "element face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 -2\n",
+                  "refers to vertex"),
+    "cloud.off": ("OFF\n3 0 0\n0 0 0\n1 0 0\n0 1 0\n", "no faces (a point cloud)"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BAD_MESHES))
+def test_a_bad_mesh_gives_a_message_and_keeps_the_result(qtbot, finished_run, tmp_path, name):
     window = finished_run
     history, pair = list(window.history), window.pair
-    bad = tmp_path / "broken.off"
-    bad.write_text("OFF\n3 1 0\n0 0 0\n1 0 nonsense\n")
+    content, problem = BAD_MESHES[name]
+    bad = tmp_path / name
+    if content == "folder":
+        bad.mkdir()
+    elif content is not None:
+        bad.write_bytes(content if isinstance(content, bytes) else content.encode())
     window.open_pair(PairSpec(bad, pair.spec.target))
     qtbot.waitUntil(lambda: window.message_box is not None and window.message_box.isVisible(), timeout=10000)
-    assert "broken.off" in window.message_box.text()
+    assert name in window.message_box.text() and problem in window.message_box.text()
     window.message_box.close()
     qtbot.waitUntil(lambda: not window.busy)
     assert window.pair is pair and window.history == history
