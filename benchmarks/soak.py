@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import os
 import random
+import statistics
 import sys
 import time
 import traceback
@@ -139,7 +140,7 @@ def soak_app(cycles: int, seed: int) -> int:
             time.sleep(0.005)
         return True
 
-    failures, memory = [], []
+    failures, memory, cancel_seconds = [], [], []
     wait(lambda: window.pair is not None and not window.busy, 60)
     for cycle in range(cycles):
         params = GemParameters.preset("isometric", k=rng.choice([20, 50, 100, 200]), iterations=rng.randint(2, 8),
@@ -147,22 +148,24 @@ def soak_app(cycles: int, seed: int) -> int:
         outcome.clear()
         cancel_after = rng.choice([None, 0.2, 1.0, 3.0])
         if not window.start_run(params):
-            failures.append(f"cycle {cycle}: the window refused to start a run")
+            failures.append(f"cycle {cycle + 1}: the window refused to start a run")
             continue
         if cancel_after is not None:
             wait(lambda: False, cancel_after)
             window.cancel()
         cancel_started = time.perf_counter()
         if not wait(lambda: bool(outcome) and not window.busy, 120):
-            failures.append(f"cycle {cycle}: the run did not end")
+            failures.append(f"cycle {cycle + 1}: the run did not end")
             continue
         ended = outcome[-1]
-        if cancel_after is not None and ended == "cancelled" and time.perf_counter() - cancel_started > 1.0:
-            failures.append(f"cycle {cycle}: cancel took {time.perf_counter() - cancel_started:.2f} s")
+        if cancel_after is not None and ended == "cancelled":
+            cancel_seconds.append(time.perf_counter() - cancel_started)
+            if cancel_seconds[-1] > 1.0:
+                failures.append(f"cycle {cycle + 1}: cancel took {cancel_seconds[-1]:.2f} s")
         if ended == "failed" or (cancel_after is None and ended != "finished"):
-            failures.append(f"cycle {cycle}: run ended '{ended}'")
+            failures.append(f"cycle {cycle + 1}: run ended '{ended}'")
         if window.history and window.history[-1].correspondence.shape != (window.pair.source.n_vertices,):
-            failures.append(f"cycle {cycle}: the shown map is incomplete")
+            failures.append(f"cycle {cycle + 1}: the shown map is incomplete")
         engine = sum(rss_mb(child) for child in children(os.getpid()))
         memory.append((rss_mb(), engine))
         print(f"cycle {cycle + 1}/{cycles}: {ended}{'' if cancel_after is None else f' (cancel at {cancel_after} s)'}"
@@ -173,6 +176,9 @@ def soak_app(cycles: int, seed: int) -> int:
     print(f"\napp soak: {cycles} cycles, {len(failures)} failures; window process {first[0]:.0f} -> {last[0]:.0f} MB "
           f"(from cycle 3), engine processes {first[1]:.0f} -> {last[1]:.0f} MB, peak window "
           f"{max(m[0] for m in memory):.0f} MB")
+    if cancel_seconds:
+        print(f"cancel to idle: median {statistics.median(cancel_seconds):.2f} s, longest {max(cancel_seconds):.2f} s "
+              f"over {len(cancel_seconds)} cancels")
     for failure in failures:
         print(failure)
     return 1 if failures else 0

@@ -26,7 +26,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra, reverse_cuthill
 from .errors import Cancelled, ParameterError
 from .mesh import Mesh
 
-BATCH_SOURCES = 2048  # sources per wavefront batch: more sources per numpy call, larger tables
+BATCH_SOURCES = 1024  # sources per wavefront batch: as fast as 2048 on SCAPE, and a cancel waits half as long
 RANK_MARGIN = 1.45  # Dijkstra-ordered vertices refined per ball vertex (2.5 gives the same balls on SCAPE)
 
 

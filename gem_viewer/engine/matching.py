@@ -27,7 +27,7 @@ import scipy.sparse as sp
 
 from .errors import Cancelled
 
-BLOCK_BYTES = 64 * 2**20  # one block of float64 scores; bounds memory whatever the size
+BLOCK_BYTES = 16 * 2**20  # one block of float64 scores: bounds memory, and a cancel is seen between blocks
 CANDIDATES_PER_ROW = 32
 REFRESH_ROWS = 256
 SAMPLE_PER_CANDIDATE = 32  # sampled columns per candidate when estimating a row's threshold
