@@ -67,15 +67,17 @@ def random_parameters(rng: random.Random, smaller: int):
                                 source_ball=rng.randint(5, 40), target_ball=rng.randint(20, 150))
 
 
-def soak_engine(runs: int, root: Path, seed: int) -> int:
+def soak_engine(runs: int, root: Path | None, seed: int) -> int:
     import numpy as np
 
+    from gem_viewer.bench.datasets import default_root
     from gem_viewer.engine.gem import IterationState, run_gem
     from gem_viewer.engine.mesh import load_mesh
     from gem_viewer.engine.shape import Shape
 
     rng = random.Random(seed)
-    pairs = candidate_pairs(root)
+    pairs = candidate_pairs(root or default_root() or Path("absent"))
+    print(f"{len(pairs)} candidate pairs: {', '.join(f'{a.stem}->{b.stem}' for a, b in pairs)}", flush=True)
     shapes: dict[Path, Shape] = {}
     failures, memory = [], []
     started = time.perf_counter()
@@ -190,7 +192,7 @@ def main() -> int:
     parser.add_argument("--runs", type=int, default=50)
     parser.add_argument("--cycles", type=int, default=20)
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--root", type=Path, default=REPO.parent / "shared" / "datasets")
+    parser.add_argument("--root", type=Path, default=None, help="dataset root (default: as gem-bench finds it)")
     args = parser.parse_args()
     print(f"load average at the start: {os.getloadavg()[0]:.2f}", flush=True)
     code = soak_engine(args.runs, args.root, args.seed) if args.part == "engine" else soak_app(args.cycles, args.seed)

@@ -84,6 +84,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self.history: list[IterationState] = []
         self.history_params: GemParameters | None = None
         self.exact: list[float] = []  # accuracy at error 0 per iteration (with ground truth)
+        self.mesh_notes: list[str] = []  # shown in the status bar (see _show_status)
+        self.run_notes: list[str] = []
         self.errors: dict[int, np.ndarray] = {}
         self.shown = 0
         self.picked: int | None = None
@@ -341,8 +343,19 @@ class MainWindow(QtWidgets.QMainWindow):
             action()
 
     def _show_stage(self, event: StageEvent) -> None:
+        if event.stage == "note":  # about the input: kept in the status bar, not overwritten by the next stage
+            self.run_notes.append(event.detail)
+            self._show_status()
+            return
         self.progress.setRange(0, 0)  # busy: preprocessing has no measurable fraction
         self.stage_label.setText(f"{event.stage}: {event.detail} ({event.elapsed:.1f} s)")
+
+    def _show_status(self) -> None:
+        """The ground truth, then what is unusual about the meshes and the last run."""
+        truth = self.pair.truth if self.pair is not None else None
+        parts = [f"ground truth: {truth.description}" if truth else "no ground truth", *self.mesh_notes,
+                 *(f"note: {note}" for note in self.run_notes)]
+        self.statusBar().showMessage("; ".join(parts))
 
     def _update_pair_check(self) -> None:
         pair = self.pair
@@ -385,9 +398,9 @@ class MainWindow(QtWidgets.QMainWindow):
         self.source_label.setText(f"Source: {loaded.source.name} ({loaded.source.n_vertices:,} vertices)")
         self.target_label.setText(f"Target: {loaded.target.name} ({loaded.target.n_vertices:,} vertices)")
         self.setWindowTitle(f"gem-viewer: {loaded.source.name} → {loaded.target.name}")
-        notes = [f"{mesh.name}: {note}" for mesh in (loaded.source, loaded.target) for note in mesh.notes]
-        truth = f"ground truth: {loaded.truth.description}" if loaded.truth else "no ground truth"
-        self.statusBar().showMessage("; ".join([truth, *notes]))
+        self.mesh_notes = [f"{mesh.name}: {note}" for mesh in (loaded.source, loaded.target) for note in mesh.notes]
+        self.run_notes = []
+        self._show_status()
         self.stage_label.setText("ready")
         if loaded.truth is None and self.coloring.currentText() == ERROR:
             self.coloring.setCurrentText(TRANSFERRED)
@@ -416,7 +429,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.error_thread.discard_pending()
         self._run_id += 1  # errors still being computed belong to the old truth
         self.exact = [self._exact_fraction(state) for state in self.history]
-        self.statusBar().showMessage(f"ground truth: {truth.description}" if truth else "no ground truth")
+        self._show_status()
         self._update_actions()
         self._redraw()
         return True
@@ -439,6 +452,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self._first_iteration_at = None
         self.error_thread.discard_pending()
         self.operators_reused = None
+        self.run_notes = []
         self._start_job("run", lambda cancel: self.engine.run(pair.source, pair.target, params,
                                                               pair.identity_truth, cancel))
         self.stage_label.setText("starting…")

@@ -76,10 +76,14 @@ def _run(args: argparse.Namespace) -> int:
         check_output_path(Path(args.report), (".json",))
 
     say = (lambda text: None) if args.quiet else (lambda text: print(text, file=sys.stderr))
+
+    def note(text: str) -> None:  # about the input: shown even with --quiet
+        print(f"note: {text}", file=sys.stderr)
+
     source_mesh, target_mesh = load_mesh(source_path), load_mesh(target_path)
     for mesh in (source_mesh, target_mesh):
-        for note in mesh.notes:
-            say(f"note: {mesh.label}: {note}")
+        for text in mesh.notes:
+            note(f"{mesh.label}: {text}")
     truth = load_ground_truth(args.gt, args.gt_refs, source_mesh.n_vertices, target_mesh.n_vertices)
     identity = truth is not None and truth.description == "identity"
     start_map = (read_correspondence(args.start_map, n_source=source_mesh.n_vertices, n_target=target_mesh.n_vertices)
@@ -87,12 +91,16 @@ def _run(args: argparse.Namespace) -> int:
     evaluator = Evaluator(target_mesh) if truth is not None else None
     progress = None if args.quiet else ProgressBar()
 
-    history = []
+    history, run_notes = [], []
     preprocess_seconds = 0.0
     final: IterationState | None = None
     for event in run_gem(Shape(source_mesh), Shape(target_mesh), params, identity_ground_truth=identity,
                          start_map=start_map):
         if isinstance(event, StageEvent):
+            if event.stage == "note":
+                run_notes.append(event.detail)
+                note(event.detail)
+                continue
             if event.stage == "initial map":
                 preprocess_seconds = event.elapsed
         else:
@@ -138,6 +146,7 @@ def _run(args: argparse.Namespace) -> int:
             "landmarks_per_iteration": [entry["landmarks"] for entry in history],
             "iterations": history,
             "filled_source_vertices": int(final.filled.sum()),
+            "run_notes": run_notes,
             "ground_truth": truth.description if truth is not None else None,
             "evaluation": evaluation,
             "machine": {"platform": platform.platform(), "python": platform.python_version(),

@@ -100,6 +100,10 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
         return StageEvent(name, detail, time.perf_counter() - clock)
 
     lmd_on = params.thresholds is not None
+    if swapped:
+        yield stage("note", f"the source has more vertices than the target: the target is matched into it and the "
+                            f"{source.n_vertices - target.n_vertices} source vertices left over are filled by the "
+                            "target of their nearest matched vertex")
     if start_map is None:
         yield stage("descriptors", "SHOT descriptors")
         descriptor = {id(shape): shape.descriptors(params.shot_radius, params.shot_bins, params.shot_min_neighbors,

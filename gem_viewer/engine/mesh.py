@@ -157,6 +157,15 @@ def _observe(vertices: np.ndarray, faces: np.ndarray) -> list[str]:
     n_components -= int((~referenced).sum())
     if n_components > 1:
         notes.append(f"has {n_components} connected components")
+    corners = vertices[faces]
+    sides = corners - np.roll(corners, 1, axis=1)
+    longest = (sides**2).sum(axis=2).max(axis=1)
+    flat = np.linalg.norm(np.cross(sides[:, 0], sides[:, 1]), axis=1) <= 1e-12 * longest
+    if flat.any():
+        notes.append(f"{int(flat.sum())} faces have zero area (kept: they add edges, no area)")
+    _, per_edge = np.unique(np.sort(edges, axis=1), axis=0, return_counts=True)
+    if (per_edge > 2).any():
+        notes.append(f"{int((per_edge > 2).sum())} edges are shared by more than two faces (non-manifold, kept)")
     return notes
 
 
@@ -205,14 +214,39 @@ def _read_with_trimesh(path: Path, suffix: str) -> tuple[np.ndarray, np.ndarray]
     except Exception as error:  # trimesh raises many types for malformed files
         reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
         raise MeshError(str(path), f"cannot be read as {suffix[1:].upper()}: {reason}") from error
+    unreadable = f"cannot be read as {suffix[1:].upper()}"
     if isinstance(loaded, trimesh.Scene):
         geometries = [g for g in loaded.geometry.values() if isinstance(g, trimesh.Trimesh)]
-        if len(geometries) != 1:
+        if not geometries:
+            raise MeshError(str(path), f"{unreadable}: no mesh found in it")
+        if len(geometries) > 1:
             raise MeshError(str(path), f"holds {len(geometries)} separate meshes; save it as a single mesh")
         loaded = geometries[0]
     vertices = np.asarray(getattr(loaded, "vertices", np.empty((0, 3))))
     faces = np.asarray(getattr(loaded, "faces", np.empty((0, 3))) if hasattr(loaded, "faces") else np.empty((0, 3)))
-    return vertices, faces.reshape(-1, 3) if faces.size else np.empty((0, 3), dtype=np.int64)
+    if vertices.size and (vertices.ndim != 2 or vertices.shape[1] != 3):
+        raise MeshError(str(path), f"{unreadable}: vertices do not have three coordinates each")
+    faces = faces.reshape(-1, 3) if faces.size else np.empty((0, 3), dtype=np.int64)
+    if suffix == ".ply":
+        _check_ply_counts(path, len(vertices), len(faces))
+    return vertices, faces
+
+
+def _check_ply_counts(path: Path, n_vertices: int, n_faces: int) -> None:
+    """A truncated PLY reads as fewer elements than its header declares; say so, rather
+    than report what is left (say, a point cloud)."""
+    with open(path, "rb") as stream:
+        header = stream.read(1 << 16).split(b"end_header", 1)[0].decode("ascii", "replace")
+    declared = {}
+    for line in header.splitlines():
+        words = line.split()
+        if len(words) == 3 and words[0] == "element" and words[2].isdigit():
+            declared[words[1]] = int(words[2])
+    # Polygons split into several triangles, so only fewer faces than declared is a loss.
+    if n_vertices < declared.get("vertex", 0) or n_faces < declared.get("face", 0):
+        raise MeshError(str(path), f"cannot be read as PLY: the header declares {declared.get('vertex', 0)} vertices "
+                                   f"and {declared.get('face', 0)} faces, the file holds {n_vertices} and {n_faces} "
+                                   "(truncated?)")
 
 
 def _weld_by_position(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

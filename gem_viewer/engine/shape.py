@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import threading
+from collections import OrderedDict
 from functools import cached_property
 from pathlib import Path
 from typing import Callable
@@ -23,6 +24,9 @@ from .geodesics import LocalGeodesics, local_geodesics
 from .mesh import Mesh
 
 EIGEN_CACHE_VERSION = 2  # bump when the eigensolver's output changes
+# In memory, per operator, the results of this many parameter values (the current and the
+# previous run's, so that going back is free); the disk keeps the eigenpairs of every k.
+KEPT_IN_MEMORY = 2
 
 
 def default_cache_dir() -> Path | None:
@@ -40,9 +44,9 @@ class Shape:
     def __init__(self, mesh: Mesh, cache_dir: Path | None | str = "default"):
         self.mesh = mesh
         self.cache_dir = default_cache_dir() if cache_dir == "default" else (Path(cache_dir) if cache_dir else None)
-        self._eigen: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        self._descriptors: dict[tuple, np.ndarray] = {}
-        self._balls: dict[int, LocalGeodesics] = {}
+        self._eigen = _Recent()
+        self._descriptors = _Recent()
+        self._balls = _Recent()
         self._lock = threading.Lock()
 
     @property
@@ -71,31 +75,29 @@ class Shape:
         if k >= self.n_vertices:
             raise ParameterError(f"k = {k} eigenvectors need a mesh of more than {k} vertices; "
                                  f"{self.mesh.label} has {self.n_vertices}")
+        def load_or_compute() -> tuple[np.ndarray, np.ndarray]:
+            pair = self._load_eigen(k)
+            if pair is None:
+                pair = smallest_eigenpairs(normalized_laplacian(self.adjacency), k, cancel=cancel)
+                self._store_eigen(k, pair)
+            return pair
+
         with self._lock:
-            if k not in self._eigen:
-                pair = self._load_eigen(k)
-                if pair is None:
-                    pair = smallest_eigenpairs(normalized_laplacian(self.adjacency), k, cancel=cancel)
-                    self._store_eigen(k, pair)
-                self._eigen[k] = pair
-            return self._eigen[k]
+            return self._eigen.get_or_make(k, load_or_compute)
 
     def descriptors(self, radius: float, n_bins: int, min_neighbors: int,
                     cancel: Callable[[], bool] | None = None) -> np.ndarray:
         from .shot import shot_descriptors
 
-        key = (radius, n_bins, min_neighbors)
         with self._lock:
-            if key not in self._descriptors:
-                self._descriptors[key] = shot_descriptors(self.mesh, radius_fraction=radius, n_bins=n_bins,
-                                                          min_neighbors=min_neighbors, cancel=cancel)
-            return self._descriptors[key]
+            return self._descriptors.get_or_make(
+                (radius, n_bins, min_neighbors),
+                lambda: shot_descriptors(self.mesh, radius_fraction=radius, n_bins=n_bins,
+                                         min_neighbors=min_neighbors, cancel=cancel))
 
     def geodesic_balls(self, size: int, cancel: Callable[[], bool] | None = None) -> LocalGeodesics:
         with self._lock:
-            if size not in self._balls:
-                self._balls[size] = local_geodesics(self.mesh, size, cancel=cancel)
-            return self._balls[size]
+            return self._balls.get_or_make(size, lambda: local_geodesics(self.mesh, size, cancel=cancel))
 
     def _cache_file(self, k: int) -> Path | None:
         if self.cache_dir is None:
@@ -125,3 +127,17 @@ class Shape:
                 np.savez(stream, values=pair[0], vectors=pair[1])
         except OSError:
             pass  # the cache is an optimisation: a read-only or full disk must not stop a run
+
+
+class _Recent(OrderedDict):
+    """Results by parameter value, the KEPT_IN_MEMORY most recently used ones."""
+
+    def get_or_make(self, key, make: Callable):
+        if key in self:
+            self.move_to_end(key)
+            return self[key]
+        value = make()  # a Cancelled or other error stores nothing
+        self[key] = value
+        while len(self) > KEPT_IN_MEMORY:
+            self.popitem(last=False)
+        return value

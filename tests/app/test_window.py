@@ -18,6 +18,7 @@ from gem_viewer.app.window import ERROR, LANDMARKS, TRANSFERRED, MainWindow
 from gem_viewer.engine.correspondence import read_correspondence
 from gem_viewer.engine.params import GemParameters
 from gem_viewer.engine.samples import sample_pair
+from tests.catalogue import HANDLED, REFUSED, case_ids
 
 QUICK = GemParameters.preset("isometric", k=30, iterations=3)
 RUN_TIMEOUT_MS = 60000
@@ -282,39 +283,54 @@ def test_a_screenshot_shows_both_meshes_in_colour(finished_run, tmp_path):
         assert coloured.mean() > 0.05, "a mesh is missing from its view"
 
 
-BAD_MESHES = {
-    "missing.off": (None, "file not found"),
-    "folder.off": ("folder", "is a directory"),
-    "empty.off": ("", "file is empty"),
-    "broken.off": ("OFF\n3 1 0\n0 0 0\n1 0 nonsense\n", "cannot be read as OFF"),
-    "junk.ply": (bytes(range(256)) * 4, "cannot be read as PLY"),
-    "nan.off": ("OFF\n3 1 0\n0 0 0\nnan 0 0\n0 1 0\n3 0 1 2\n", "non-finite coordinates"),
-    "range.obj": ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n", "refers to a vertex that does not exist"),
-    "range.ply": ("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
-                  "element face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 -2\n",
-                  "refers to vertex"),
-    "cloud.off": ("OFF\n3 0 0\n0 0 0\n1 0 0\n0 1 0\n", "no faces (a point cloud)"),
-}
+REFUSED_FILES = [case for case in REFUSED if case.error == "MeshError"]
+REFUSED_RUNS = [case for case in REFUSED if case.error == "ParameterError"]
 
 
-@pytest.mark.parametrize("name", sorted(BAD_MESHES))
-def test_a_bad_mesh_gives_a_message_and_keeps_the_result(qtbot, finished_run, tmp_path, name):
+@pytest.mark.parametrize("case", REFUSED_FILES, ids=case_ids(REFUSED_FILES))
+def test_a_bad_mesh_gives_a_message_and_keeps_the_result(qtbot, finished_run, tmp_path, case):
     window = finished_run
     history, pair = list(window.history), window.pair
-    content, problem = BAD_MESHES[name]
-    bad = tmp_path / name
-    if content == "folder":
-        bad.mkdir()
-    elif content is not None:
-        bad.write_bytes(content if isinstance(content, bytes) else content.encode())
-    window.open_pair(PairSpec(bad, pair.spec.target))
+    bad, target = case.write(tmp_path)
+    window.open_pair(PairSpec(bad, target))
     qtbot.waitUntil(lambda: window.message_box is not None and window.message_box.isVisible(), timeout=10000)
-    assert name in window.message_box.text() and problem in window.message_box.text()
+    assert str(bad) in window.message_box.text() and case.problem in window.message_box.text()
     window.message_box.close()
     qtbot.waitUntil(lambda: not window.busy)
     assert window.pair is pair and window.history == history
     assert window.export_action.isEnabled() and window.run_button.isEnabled()
     window.message_box = None
+
+
+@pytest.fixture()
+def restore_sample_pair(qtbot, window):
+    yield
+    original = sample_pair("creature")
+    with qtbot.waitSignal(window.pair_loaded, timeout=30000):
+        window.open_pair(PairSpec(original.source, original.target, "identity"))
+    window.parameters.set_parameters(QUICK)
+
+
+@pytest.mark.parametrize("case", REFUSED_RUNS, ids=case_ids(REFUSED_RUNS))
+def test_a_run_the_meshes_cannot_take_is_explained_before_run(qtbot, window, tmp_path, restore_sample_pair, case):
+    source, target = case.write(tmp_path)
+    with qtbot.waitSignal(window.pair_loaded, timeout=30000):
+        window.open_pair(PairSpec(source, target))
+    window.parameters.set_parameters(case.parameters())
+    assert case.problem in window.parameters.problem.text() and str(source) in window.parameters.problem.text()
+    assert not window.run_button.isEnabled()
+
+
+@pytest.mark.parametrize("case", HANDLED, ids=case_ids(HANDLED))
+def test_an_awkward_pair_opens_runs_and_says_what_is_unusual(qtbot, window, tmp_path, restore_sample_pair, case):
+    source, target = case.write(tmp_path)
+    with qtbot.waitSignal(window.pair_loaded, timeout=30000):
+        window.open_pair(PairSpec(source, target))
+    assert _run(qtbot, window, case.parameters()) == "finished"
+    assert window.message_box is None
+    case.check(source, target, window.history[-1].correspondence)
+    if case.note is not None:
+        assert case.note in window.statusBar().currentMessage()
 
 
 def test_a_failed_run_gives_a_message_and_keeps_the_previous_result(qtbot, finished_run):

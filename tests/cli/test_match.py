@@ -10,6 +10,7 @@ import pytest
 from gem_viewer.cli.match import main
 from gem_viewer.engine.correspondence import read_correspondence
 from gem_viewer.engine.samples import sample_pair
+from tests.catalogue import CASES, case_ids
 
 
 def test_demo_writes_the_map_and_a_report(tmp_path, capsys):
@@ -67,3 +68,20 @@ def test_console_script_exit_code_and_no_traceback(tmp_path):
                              str(tmp_path / "m.txt")], capture_output=True, text=True)
     assert result.returncode == 2
     assert result.stderr.startswith(f"error: {bad}: ") and "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize("case", CASES, ids=case_ids(CASES))
+def test_the_catalogue_of_bad_and_awkward_inputs(tmp_path, capsys, case):
+    source, target = case.write(tmp_path)
+    output = tmp_path / "map.txt"
+    code = main([str(source), str(target), "-o", str(output), "--quiet", *case.cli_arguments()])
+    err = capsys.readouterr().err
+    if case.refused:
+        assert code == 2 and err.startswith("error: ") and err.count("\n") == 1
+        assert case.problem in err and str(source) in err and not output.exists()
+        return
+    assert code == 0
+    # With --quiet only the notes about the input remain.
+    assert all(line.startswith("note: ") for line in err.splitlines())
+    assert (case.note is None and err == "") or (case.note is not None and case.note in err)
+    case.check(source, target, read_correspondence(output))
