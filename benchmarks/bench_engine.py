@@ -6,6 +6,8 @@ reuses the cache of the cold run. Also times the greedy matcher against the plai
 sort-everything reference at n = 10k on SHOT scores.
 
     python benchmarks/bench_engine.py [--root ../shared/datasets] [--runs 3] [--only scape,topkids,cat,greedy]
+
+Prints each line as it is measured and writes them all to benchmarks/results/engine.md.
 """
 
 from __future__ import annotations
@@ -21,6 +23,12 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+LINES: list[str] = []
+
+
+def report(line: str) -> None:
+    print(line, flush=True)
+    LINES.append(line)
 
 CASES = {
     "scape": ("SCAPE/mesh000.off", "SCAPE/mesh001.off", ["--preset", "isometric", "--gt", "identity"]),
@@ -52,10 +60,10 @@ def bench_case(root: Path, case: str, runs: int) -> None:
             rows["warm"].append(run_match(root, case, Path(cache)))
     for mode, results in rows.items():
         median = {key: statistics.median(r[key] for r in results) for key in ("wall", "preprocess", "iterations", "peak_mb")}
-        print(f"{case:8s} {mode:5s} wall {median['wall']:6.1f}s  preprocess {median['preprocess']:6.1f}s  "
+        report(f"{case:8s} {mode:5s} wall {median['wall']:6.1f}s  preprocess {median['preprocess']:6.1f}s  "
               f"iterations {median['iterations']:5.1f}s  peak {median['peak_mb']:6.0f} MB  "
               f"accuracy@0 {results[0]['accuracy'] * 100:5.1f}%  (median of {len(results)}; "
-              "walls " + ", ".join(f"{r['wall']:.1f}" for r in results) + ")", flush=True)
+              "walls " + ", ".join(f"{r['wall']:.1f}" for r in results) + ")")
 
 
 def bench_greedy(root: Path, runs: int) -> None:
@@ -77,9 +85,9 @@ def bench_greedy(root: Path, runs: int) -> None:
         reference = greedy_dense_reference(left @ right)
         dense.append(time.perf_counter() - started)
         assert np.array_equal(result, reference), "fast greedy differs from the reference"
-    print(f"greedy n=10000 SHOT scores: fast {statistics.median(fast):.2f}s, dense sort-all "
+    report(f"greedy n=10000 SHOT scores: fast {statistics.median(fast):.2f}s, dense sort-all "
           f"{statistics.median(dense):.1f}s, speed-up {statistics.median(dense) / statistics.median(fast):.0f}x, "
-          f"identical output", flush=True)
+          "identical output")
 
 
 def main() -> None:
@@ -88,13 +96,16 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--only", default="scape,topkids,cat,greedy")
     args = parser.parse_args()
-    print(f"load before: {os.getloadavg()[0]:.2f}", flush=True)
+    report(f"{time.strftime('%Y-%m-%d %H:%M')}, {os.cpu_count()} CPUs, load average before: {os.getloadavg()[0]:.2f}")
     for name in args.only.split(","):
         if name == "greedy":
             bench_greedy(args.root, args.runs)
         else:
             bench_case(args.root, name, args.runs)
-    print(f"load after: {os.getloadavg()[0]:.2f}")
+    report(f"load average after: {os.getloadavg()[0]:.2f}")
+    out = REPO / "benchmarks" / "results" / "engine.md"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("# Engine speed (benchmarks/bench_engine.py)\n\n```\n" + "\n".join(LINES) + "\n```\n")
 
 
 if __name__ == "__main__":

@@ -45,9 +45,9 @@ class LocalGeodesics:
     def size(self) -> int:
         return self.indices.shape[1]
 
-    @property
+    @cached_property
     def radius(self) -> np.ndarray:
-        """The largest known distance around each vertex (its ball's radius)."""
+        """The largest known distance around each vertex (its ball's radius); the LMD reads it every iteration."""
         finite = np.where(np.isfinite(self.distances), self.distances, -np.inf)
         return finite.max(axis=1)
 
