@@ -128,8 +128,11 @@ def _filled_note(state: IterationState) -> list[str]:
 def run_gem_method(source: Shape, target: Shape, params: GemParameters, identity: bool,
                    shot_map: np.ndarray | None, shot_seconds: float, peak_memory: PeakMemory) -> Output:
     """2D-GEM, from the shared SHOT map when given (its seconds are then added)."""
-    cached = source.has_eigenpairs(params.k) and target.has_eigenpairs(params.k)
-    notes = ["eigenpairs read from the disk cache" if cached else "eigenpairs computed"]
+    if params.thresholds is None:
+        notes = ["LMD off: no eigenpairs or geodesics needed"]
+    else:
+        cached = source.has_eigenpairs(params.k) and target.has_eigenpairs(params.k)
+        notes = ["eigenpairs read from the disk cache" if cached else "eigenpairs computed"]
     if shot_map is not None:
         notes.append(f"starts from the shared SHOT map; seconds include its {shot_seconds:.1f} s")
     final: IterationState | None = None

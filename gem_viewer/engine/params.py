@@ -54,7 +54,9 @@ class GemParameters:
         if name == "isometric":
             base = cls()
         elif name == "non-isometric":
-            base = cls(k=10, iterations=60, thresholds=(100.0,))
+            # The reference's threshold of 100 makes every pair a landmark (an LMD stays near 1):
+            # that is the LMD off, which needs neither geodesics nor eigenvectors.
+            base = cls(k=10, iterations=60, thresholds=None)
         else:
             raise ParameterError(f"unknown preset '{name}' (expected one of {', '.join(PRESETS)})")
         return replace(base, **overrides) if overrides else base

@@ -350,13 +350,14 @@ def test_a_failed_run_gives_a_message_and_keeps_the_previous_result(qtbot, finis
 
 def test_parameters_round_trip_through_json(window, tmp_path):
     path = tmp_path / "params.json"
-    params = GemParameters.preset("non-isometric", k=12)
-    window.parameters.set_parameters(params)
-    assert window.save_parameters(path)
-    window.parameters.set_parameters(QUICK)
-    assert window.load_parameters(path)
-    assert window.parameters.parameters() == params
-    assert window.parameters.lmd_mode.currentText() == "Schedule"
+    for params, mode in ((GemParameters.preset("non-isometric", k=12), "LMD off"),
+                         (GemParameters.preset("non-isometric", k=12, thresholds=(100.0,)), "Schedule")):
+        window.parameters.set_parameters(params)
+        assert window.save_parameters(path)
+        window.parameters.set_parameters(QUICK)
+        assert window.load_parameters(path)
+        assert window.parameters.parameters() == params
+        assert window.parameters.lmd_mode.currentText() == mode
     path.write_text('{"k": -1}')
     assert not window.load_parameters(path)
     assert "'k' parameter must be an int" in window.message_box.text()

@@ -62,7 +62,16 @@ def test_non_isometric_preset_on_the_glued_pair(glued):
     known = truth.targets >= 0
     accuracy = [np.mean(s.correspondence[known] == truth.targets[known]) for s in states]
     assert accuracy[-1] > 0.8
-    assert all(s.n_landmarks == source.n_vertices for s in states[1:])  # threshold 100: all landmarks
+    assert all(s.n_landmarks == source.n_vertices for s in states[1:])  # LMD off: all landmarks
+
+
+def test_the_references_threshold_of_100_is_the_lmd_off(glued):
+    source, target, _ = glued
+    off, off_stages = _states(source, target, GemParameters.preset("non-isometric", iterations=8))
+    literal, _ = _states(source, target, GemParameters.preset("non-isometric", iterations=8, thresholds=(100.0,)))
+    assert all(np.array_equal(a.correspondence, b.correspondence) for a, b in zip(off, literal, strict=True))
+    assert all(state.landmarks.all() and np.nanmax(state.lmd) < 5 for state in literal[1:])
+    assert "geodesics" not in {stage.stage for stage in off_stages}
 
 
 def test_larger_source_is_matched_through_the_smaller_shape(glued):

@@ -11,7 +11,7 @@ def test_presets_are_the_papers():
     assert (iso.k, iso.e, iso.iterations) == (500, 10.0, 10)
     assert [iso.threshold(i) for i in range(1, 11)] == [0.528, 0.456, 0.384, 0.312, 0.24] + [0.168] * 5
     non = GemParameters.preset("non-isometric")
-    assert (non.k, non.iterations, non.threshold(1), non.threshold(60)) == (10, 60, 100.0, 100.0)
+    assert (non.k, non.iterations, non.threshold(1), non.threshold(60)) == (10, 60, None, None)
     assert GemParameters.preset("isometric", k=50).k == 50
 
 
