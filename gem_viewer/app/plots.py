@@ -193,14 +193,21 @@ class LineChart(QtWidgets.QWidget):
             painter.drawText(QtCore.QPointF(box.left() + 28, y + metrics.ascent() / 2 - 1), series.label)
 
 
+def _title(text: str = "") -> QtWidgets.QLabel:
+    """A bold heading that wraps, so that a long one never widens the window."""
+    label = QtWidgets.QLabel(text)
+    label.setStyleSheet("font-weight: bold;")
+    label.setWordWrap(True)
+    return label
+
+
 class AccuracyPlot(QtWidgets.QWidget):
     """Left: % of vertices within each geodesic error (iteration 0 dashed, the shown one solid).
     Right: % exact (error 0) per iteration, the shown one marked."""
 
     def __init__(self, parent: QtWidgets.QWidget | None = None):
         super().__init__(parent)
-        self.title = QtWidgets.QLabel("no ground truth")
-        self.title.setStyleSheet("font-weight: bold;")
+        self.title = _title("no ground truth")
         self.curve = LineChart("geodesic error (fraction of sqrt(area))", "% of vertices within",
                                (0.0, float(CURVE_THRESHOLDS[-1])), (0.0, 100.0))
         self.by_iteration = LineChart("iteration", "% exact", (0.0, 1.0), (0.0, 100.0), integer_x=True)
@@ -316,20 +323,26 @@ class FilterPlot(QtWidgets.QWidget):
 
     def __init__(self, parent: QtWidgets.QWidget | None = None):
         super().__init__(parent)
-        self.title = QtWidgets.QLabel()
-        self.title.setStyleSheet("font-weight: bold;")
+        self.title = _title()
         self.heatmap = Heatmap("target eigenvalue j", "source eigenvalue i")
         self.caption = QtWidgets.QLabel()
         self.caption.setWordWrap(True)
         self.caption.setAlignment(QtCore.Qt.AlignTop | QtCore.Qt.AlignLeft)
         self.compute_button = QtWidgets.QPushButton("Compute eigenvalues")
         self.compute_button.setToolTip("Compute the k eigenpairs of both meshes now (a run reuses them).")
+        # A long explanation scrolls rather than taking height from the 3D views.
+        caption_area = QtWidgets.QScrollArea()
+        caption_area.setWidget(self.caption)
+        caption_area.setWidgetResizable(True)
+        caption_area.setFrameShape(QtWidgets.QFrame.NoFrame)
+        caption_area.setHorizontalScrollBarPolicy(QtCore.Qt.ScrollBarAlwaysOff)
+        caption_area.setMinimumWidth(28 * self.caption.fontMetrics().averageCharWidth())  # ~28 characters a line
         side = QtWidgets.QVBoxLayout()
-        side.addWidget(self.caption, 1)
+        side.addWidget(caption_area, 1)
         side.addWidget(self.compute_button)
         body = QtWidgets.QHBoxLayout()
-        body.addWidget(self.heatmap, 3)
-        body.addLayout(side, 2)
+        body.addWidget(self.heatmap, 1)
+        body.addLayout(side, 1)
         layout = QtWidgets.QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
         layout.addWidget(self.title)

@@ -22,6 +22,7 @@ import numpy as np
 from PyQt5 import QtCore, QtGui, QtWidgets
 
 from .. import __version__
+from ..engine.atomic import atomic_open
 from ..engine.correspondence import CORRESPONDENCE_EXTENSIONS, write_correspondence
 from ..engine.errors import GemError
 from ..engine.evaluate import GroundTruth, load_ground_truth, summarize
@@ -41,6 +42,8 @@ if TYPE_CHECKING:
     from .main import ScriptOptions
 
 REDRAW_INTERVAL_MS = 40
+PLOT_ROW_HEIGHT = 260  # the curves and the filter; the 3D views take the rest of the height
+IMAGE_FORMATS = {".png": "PNG", ".jpg": "JPG", ".jpeg": "JPG"}
 PICKED = np.array([230, 20, 20], dtype=np.uint8)   # the clicked source vertex and its match
 TRUE = np.array([0, 190, 255], dtype=np.uint8)     # where the ground truth says it should go
 TRANSFERRED, ERROR, LANDMARKS = "Transferred colour", "Geodesic error", "Landmarks"
@@ -146,7 +149,10 @@ class MainWindow(QtWidgets.QMainWindow):
         self.accuracy_plot = AccuracyPlot()
         self.filter_plot = FilterPlot()
         self.filter_plot.compute_button.clicked.connect(self.compute_eigenvalues)
-        plots = QtWidgets.QHBoxLayout()
+        plot_row = QtWidgets.QWidget()
+        plot_row.setMaximumHeight(PLOT_ROW_HEIGHT)
+        plots = QtWidgets.QHBoxLayout(plot_row)
+        plots.setContentsMargins(0, 0, 0, 0)
         plots.addWidget(self.accuracy_plot, 3)
         plots.addWidget(self.filter_plot, 2)
         central = QtWidgets.QWidget()
@@ -157,7 +163,7 @@ class MainWindow(QtWidgets.QMainWindow):
         layout.addWidget(self.legend)
         layout.addLayout(history)
         layout.addWidget(self.iteration_label)
-        layout.addLayout(plots)
+        layout.addWidget(plot_row)
         self.setCentralWidget(central)
 
     def _build_panel(self) -> None:
@@ -792,9 +798,19 @@ class MainWindow(QtWidgets.QMainWindow):
             self.views.set_anti_aliasing(False)
 
     def save_screenshot(self, path: str | Path) -> bool:
-        if not self.grab_window().save(str(path)):
-            self._report_error("Screenshot", f"{path}: cannot write the image (use .png or .jpg in an existing "
-                                             "folder)", 2)
+        """Encode in memory, then write atomically (a failed save leaves an earlier file whole)."""
+        image_format = IMAGE_FORMATS.get(Path(path).suffix.lower())
+        encoded = QtCore.QByteArray()
+        buffer = QtCore.QBuffer(encoded)
+        buffer.open(QtCore.QIODevice.WriteOnly)
+        if image_format is None or not self.grab_window().save(buffer, image_format):
+            self._report_error("Screenshot", f"{path}: cannot save an image of this type (use .png or .jpg)", 2)
+            return False
+        try:
+            with atomic_open(path, "wb") as stream:
+                stream.write(bytes(encoded))
+        except OSError as error:
+            self._report_error("Screenshot", f"{path}: cannot write ({error.strerror})", 2)
             return False
         self.statusBar().showMessage(f"saved {path}")
         return True
@@ -832,7 +848,8 @@ class MainWindow(QtWidgets.QMainWindow):
             if not path:
                 return False
         try:
-            Path(path).write_text(params.to_json() + "\n")
+            with atomic_open(path, "w") as stream:
+                stream.write(params.to_json() + "\n")
         except OSError as error:
             self._report_error("Parameters not saved", f"{path}: cannot write ({error.strerror})", 2)
             return False

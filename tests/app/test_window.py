@@ -51,6 +51,8 @@ def _wait(qapp, condition, seconds):
 
 def _run(qtbot, window, params=QUICK) -> str:
     window.parameters.set_parameters(params)
+    # A job that just announced its result (a loaded pair) may still be finishing: Run waits for it.
+    qtbot.waitUntil(lambda: not window.busy and window.run_button.isEnabled())
     with qtbot.waitSignal(window.run_finished, timeout=RUN_TIMEOUT_MS) as finished:
         window.run_button.click()
     qtbot.waitUntil(lambda: not window.busy)
@@ -281,6 +283,24 @@ def test_a_screenshot_shows_both_meshes_in_colour(finished_run, tmp_path):
         view = pixels[top_left.y():top_left.y() + window.views.height(), left:left + half].astype(int)
         coloured = (view.max(axis=2) - view.min(axis=2)) > 40  # saturated: a mesh, not the white background
         assert coloured.mean() > 0.05, "a mesh is missing from its view"
+
+
+def test_a_failed_screenshot_says_why_and_keeps_the_earlier_file(finished_run, tmp_path, monkeypatch):
+    window = finished_run
+    earlier = tmp_path / "shot.png"
+    earlier.write_bytes(b"the earlier screenshot")
+
+    def disk_full(_):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr("gem_viewer.engine.atomic.os.fsync", disk_full)
+    for path, problem in ((earlier, "No space left on device"), (tmp_path / "shot.tiff", "cannot save an image"),
+                          (tmp_path / "missing" / "shot.png", "cannot write")):
+        assert not window.save_screenshot(path)
+        assert str(path) in window.message_box.text() and problem in window.message_box.text()
+        window.message_box.close()
+        window.message_box = None
+    assert earlier.read_bytes() == b"the earlier screenshot" and sorted(tmp_path.iterdir()) == [earlier]
 
 
 REFUSED_FILES = [case for case in REFUSED if case.error == "MeshError"]
