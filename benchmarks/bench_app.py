@@ -175,17 +175,21 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{name}: {n} vertices, {args.runs} runs", file=sys.stderr)
             rows.append((name, n, measure(app, source, target, params, args.runs, args.verbose, args.engine)))
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"\nengine in a {args.engine}; k = {args.k}, {args.iterations} iterations; medians of {args.runs} runs; "
-          f"load average {load:.1f} on {os.cpu_count()} cores at the end\n"
-          f"(stall: longest gap of a {TICK_MS} ms QTimer during a run, beyond its period; update: one iteration "
-          f"redrawn and rendered; cancel: Cancel during iteration 2 until idle)\n")
-    print("| pair | vertices | run s | view update ms (median / max) | longest stall ms (median / worst run) "
-          "| worst stall during | cancel s | exact |")
-    print("|---|---|---|---|---|---|---|---|")
+    lines = [f"engine in a {args.engine}; k = {args.k}, {args.iterations} iterations; medians of {args.runs} runs; "
+             f"load average {load:.1f} on {os.cpu_count()} cores at the end, {time.strftime('%Y-%m-%d %H:%M')}",
+             f"(stall: longest gap of a {TICK_MS} ms QTimer during a run, beyond its period; update: one iteration "
+             "redrawn and rendered; cancel: Cancel during iteration 2 until idle)", "",
+             "| pair | vertices | run s | view update ms (median / max) | longest stall ms (median / worst run) "
+             "| worst stall during | cancel s | exact |",
+             "|---|---|---|---|---|---|---|---|"]
     for name, n, r in rows:
-        print(f"| {name} | {n:,} | {r['seconds']:.1f} | {r['update_ms']:.0f} / {r['update_max_ms']:.0f} | "
-              f"{r['stall_ms']:.0f} / {r['worst_stall_ms']:.0f} | {r['worst_stall_during']} | {r['cancel_s']:.2f} | "
-              f"{100 * r['accuracy']:.1f}% |")
+        lines.append(f"| {name} | {n:,} | {r['seconds']:.1f} | {r['update_ms']:.0f} / {r['update_max_ms']:.0f} | "
+                     f"{r['stall_ms']:.0f} / {r['worst_stall_ms']:.0f} | {r['worst_stall_during']} | "
+                     f"{r['cancel_s']:.2f} | {100 * r['accuracy']:.1f}% |")
+    print("\n" + "\n".join(lines))
+    out = REPO / "benchmarks" / "results" / "app.md"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("# Viewer responsiveness (benchmarks/bench_app.py)\n\n" + "\n".join(lines) + "\n")
     return 0
 
 
