@@ -548,7 +548,12 @@ class MainWindow(QtWidgets.QMainWindow):
         if 0 not in self.errors and iteration != 0 and not self.busy:
             self._request_errors(0)  # the reference curve
         if iteration == self.shown:
-            self._schedule_redraw()
+            # The 3D views show errors only in the error colouring and for a picked vertex;
+            # otherwise the plot alone changes, and a render (the costly part) is spared.
+            if self.coloring.currentText() == ERROR or self.picked is not None:
+                self._schedule_redraw()
+            else:
+                self._update_accuracy_plot()
         if self._waiting_for_final_errors and iteration == len(self.history) - 1:
             self._waiting_for_final_errors = False
             self._finish_script()
