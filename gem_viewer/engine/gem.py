@@ -153,6 +153,8 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
                                            released_code=params.protocol == "released-code")
             landmarks = lmd < threshold
             timings["LMD"] = time.perf_counter() - started
+            if check_cancel():
+                raise Cancelled("cancelled")
         else:
             lmd = np.full(n_m, np.nan)
             landmarks = np.ones(n_m, dtype=bool)
@@ -278,6 +280,8 @@ def spectral_update(vectors_n: np.ndarray, vectors_m: np.ndarray, filter_2d: np.
     used[mapping[landmark_sources]] = True
     free_targets = np.flatnonzero(~used)
     spectrum = filter_2d * (vectors_n[mapping[landmark_sources]].T @ vectors_m[landmark_sources])
+    if cancel is not None and cancel():
+        raise Cancelled("cancelled")
     row_of_col = greedy_lowrank(vectors_n[free_targets], spectrum @ vectors_m[others].T, cancel=cancel)
     updated = mapping.copy()
     updated[others] = free_targets[_targets(row_of_col)]

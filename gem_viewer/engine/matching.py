@@ -148,8 +148,10 @@ def greedy_lowrank(left: np.ndarray, right: np.ndarray, *, candidates: int = CAN
     `greedy_dense_reference` on the matrix of those exact scores.
     """
     left, right = exact_factors(left, right)
-    return _greedy_candidates(_ScreenedProduct(left, right), left.shape[0], right.shape[1],
-                              candidates=candidates, cancel=cancel)
+    _check_cancel(cancel)  # each step here takes ~0.3 s at 50k vertices and k = 500
+    scores = _ScreenedProduct(left, right)
+    _check_cancel(cancel)
+    return _greedy_candidates(scores, left.shape[0], right.shape[1], candidates=candidates, cancel=cancel)
 
 
 class _ScreenedProduct:
