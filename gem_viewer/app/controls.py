@@ -101,7 +101,8 @@ class ParameterPanel(QtWidgets.QWidget):
         self.preset_state = QtWidgets.QLabel()
         self.k = _SliderSpin(_int_spin(0, 100000), (1, 1000), 1,
                              "k: Laplacian eigenvectors per shape. Valid: an integer >= 1 and below the number "
-                             "of vertices of the smaller mesh. Isometric preset 500, non-isometric 10. "
+                             "of vertices of the smaller mesh. Isometric preset 500, non-isometric 10 (unused there: "
+                             "with the LMD off the spectral step never runs). "
                              "Changing k computes new eigenvectors (cached per k).")
         self.e = _SliderSpin(_float_spin(0.0, 1000.0, 2, 0.5), (0.1, 40.0), 10,
                              "e: exponent of the 2D filter w = 1 / ((l^e - m^e)^2 + 1). Valid: a number > 0. "
