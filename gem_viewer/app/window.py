@@ -24,7 +24,7 @@ from PyQt5 import QtCore, QtGui, QtWidgets
 from .. import __version__
 from ..engine.atomic import atomic_open
 from ..engine.correspondence import CORRESPONDENCE_EXTENSIONS, write_correspondence
-from ..engine.errors import GemError
+from ..engine.errors import GemError, describe_error
 from ..engine.evaluate import GroundTruth, load_ground_truth, summarize
 from ..engine.gem import IterationState, StageEvent, check_run
 from ..engine.mesh import MESH_EXTENSIONS, Mesh
@@ -62,15 +62,6 @@ class Pair:
     @property
     def identity_truth(self) -> bool:
         return self.truth is not None and self.truth.description == "identity"
-
-
-def describe_error(error: BaseException) -> tuple[str, int]:
-    """One line for the user, and the exit status of a scripted run (2: bad input, 1: a bug)."""
-    if isinstance(error, GemError):
-        return str(error), 2
-    if isinstance(error, MemoryError):
-        return "out of memory (try a smaller k, or smaller meshes)", 2
-    return f"internal error ({type(error).__name__}: {error}); please report it", 1
 
 
 class MainWindow(QtWidgets.QMainWindow):

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..engine.atomic import atomic_open
-from ..engine.errors import GemError
+from ..engine.errors import describe_error
 from ..engine.mesh import load_mesh
 from ..engine.params import GemParameters
 from ..engine.shape import Shape
@@ -61,14 +61,8 @@ def main(argv: list[str] | None = None) -> int:
                                        "peak_memory_mb": output.peak_memory_mb, "notes": output.notes}
         with atomic_open(job_path.with_suffix(".result.json"), "w") as stream:
             json.dump(result, stream)
-    except GemError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 1
-    except MemoryError:
-        print("error: out of memory", file=sys.stderr)
-        return 1
     except Exception as error:  # reported as the method's failure, one line
-        print(f"error: {type(error).__name__}: {error}", file=sys.stderr)
+        print(f"error: {describe_error(error)[0]}", file=sys.stderr)
         return 1
     return 0
 

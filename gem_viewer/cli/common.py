@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Callable
 
-from ..engine.errors import GemError, ParameterError
+from ..engine.errors import GemError, ParameterError, describe_error
 from ..engine.params import PRESETS, PROTOCOLS, GemParameters
 
 
@@ -71,18 +71,13 @@ def run_command(build_parser: Callable[[], argparse.ArgumentParser],
     1 with one line for an internal failure, 130 when interrupted. Never a traceback."""
     try:
         return run(build_parser().parse_args(argv))
-    except GemError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
         return 130
-    except MemoryError:
-        print("error: out of memory (try a smaller k, or smaller meshes)", file=sys.stderr)
-        return 2
-    except Exception as error:  # a bug: one line, not a traceback
-        print(f"error: internal error ({type(error).__name__}: {error}); please report it", file=sys.stderr)
-        return 1
+    except Exception as error:  # bad input or a bug: one line, not a traceback
+        message, status = describe_error(error)
+        print(f"error: {message}", file=sys.stderr)
+        return status
 
 
 def check_output_path(path: Path, extensions: tuple[str, ...]) -> None:

@@ -43,3 +43,13 @@ class MemoryLimitError(GemError, MemoryError):
 
 class Cancelled(GemError):
     """The caller asked the running computation to stop."""
+
+
+def describe_error(error: BaseException) -> tuple[str, int]:
+    """One line for the user and an exit status: 2 for bad input (a GemError, or memory the
+    input needs), 1 for a bug. The CLI, the app and the benchmark worker all report this way."""
+    if isinstance(error, GemError):
+        return str(error), 2
+    if isinstance(error, MemoryError):
+        return "out of memory (try a smaller k, or smaller meshes)", 2
+    return f"internal error ({type(error).__name__}: {error}); please report it", 1
