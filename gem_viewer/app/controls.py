@@ -15,7 +15,7 @@ from PyQt5 import QtCore, QtWidgets
 
 from ..cli.common import parse_thresholds
 from ..engine.errors import ParameterError
-from ..engine.params import PRESETS, PROTOCOLS, GemParameters
+from ..engine.params import LANDMARK_TESTS, PRESETS, PROTOCOLS, GemParameters
 
 THRESHOLD_DECIMALS = 9  # schedule values are rounded so that a preset's list round-trips exactly
 SCHEDULE, LIST, OFF = "Schedule", "List", "LMD off"
@@ -59,10 +59,12 @@ class _SliderSpin(QtWidgets.QWidget):
         self.valueChanged.emit()
 
 
-def _int_spin(low: int, high: int) -> QtWidgets.QSpinBox:
+def _int_spin(low: int, high: int, prefix: str = "", tooltip: str = "") -> QtWidgets.QSpinBox:
     spin = QtWidgets.QSpinBox()
     spin.setRange(low, high)
     spin.setKeyboardTracking(False)
+    spin.setPrefix(prefix)
+    spin.setToolTip(tooltip)
     return spin
 
 
@@ -92,31 +94,56 @@ class ParameterPanel(QtWidgets.QWidget):
     def __init__(self, parent: QtWidgets.QWidget | None = None):
         super().__init__(parent)
         self.pair_check: Callable[[GemParameters], None] | None = None
-        self._base = GemParameters.preset("isometric")
+        self._base = GemParameters.preset("rigid-landmarks")
         self._updating = False
 
         self.preset = QtWidgets.QComboBox()
         self.preset.addItems(PRESETS)
-        self.preset.setToolTip("The paper's parameters (section 5.5). Choosing one sets every field below.")
+        self.preset.setToolTip("rigid-landmarks: this project's method for near-isometric pairs (the default; "
+                               "docs/method.md). isometric, non-isometric: the paper's parameters (section 5.5). "
+                               "Choosing one sets every field below.")
         self.preset_state = QtWidgets.QLabel()
         self.k = _SliderSpin(_int_spin(0, 100000), (1, 1000), 1,
                              "k: Laplacian eigenvectors per shape. Valid: an integer >= 1 and below the number "
                              "of vertices of the smaller mesh. Isometric preset 500, non-isometric 10 (unused there: "
-                             "with the LMD off the spectral step never runs). "
+                             "with the LMD off the spectral step never runs; rigid-landmarks: unused, no spectral "
+                             "step). "
                              "Changing k computes new eigenvectors (cached per k).")
         self.e = _SliderSpin(_float_spin(0.0, 1000.0, 2, 0.5), (0.1, 40.0), 10,
                              "e: exponent of the 2D filter w = 1 / ((l^e - m^e)^2 + 1). Valid: a number > 0. "
                              "See the Filter tab for what it does to the loaded eigenvalues. Changing e "
                              "recomputes nothing.")
         self.iterations = _SliderSpin(_int_spin(0, 100000), (0, 100), 1,
-                                      "Iterations of (2-hop step, LMD landmarks, spectral update). Valid: an "
-                                      "integer >= 0 (0: only the initial SHOT map).")
+                                      "Iterations of (2-hop step, landmark test, spectral update and/or rigid "
+                                      "re-placement), after the 2-hop warm-up. Valid: an integer >= 0.")
+        self.two_hop_rounds = _int_spin(0, 100000)
+        self.two_hop_rounds.setToolTip("Rounds of the 2-hop step alone between the SHOT map and iteration 1 "
+                                       "(rigid-landmarks: 60; the paper's presets: 0). Valid: an integer >= 0.")
+        self.landmark_test = QtWidgets.QComboBox()
+        self.landmark_test.addItems(LANDMARK_TESTS)
+        self.landmark_test.setToolTip("lmd: the paper's local mapping distortion (thresholds in LMD units). rigid: "
+                                      "the residual of a rigid fit of each vertex's nearest neighbours onto their "
+                                      "images, in mean edge lengths; a patch that slid by a vertex keeps its "
+                                      "distances (the LMD passes it) but fits no rigid motion.")
+        self.rigid_neighbours = _int_spin(0, 100000, "neighbours ", (
+            "Neighbours per rigid fit (test and re-placement). Valid: an integer >= 4 and below the ball."))
+        self.rigid_passes = _int_spin(0, 100000, "passes ", (
+            "At most this many re-placement passes per iteration: each non-landmark goes where the rigid fit of "
+            "its landmark neighbours carries it; surely placed vertices anchor the next pass. 0: none (the "
+            "paper). Needs the rigid test."))
+        self.rigid_ball = _int_spin(0, 100000, "ball ", (
+            "Geodesic neighbours of each source vertex among which the fits find their anchors. Valid: an "
+            "integer >= 5."))
+        self.spectral = QtWidgets.QCheckBox("spectral update")
+        self.spectral.setToolTip("The paper's spectral update (eqs. 9, 10) re-matches the non-landmarks. Off: "
+                                 "the rigid re-placement alone does (no eigenvectors needed; on SCAPE tuning "
+                                 "pairs as accurate and several times faster).")
 
         self.lmd_mode = QtWidgets.QComboBox()
         self.lmd_mode.addItems([SCHEDULE, LIST, OFF])
-        self.lmd_mode.setToolTip("LMD thresholds, one per iteration, the last one repeating. Schedule: evenly "
-                                 "spaced from start to end; List: any values; LMD off: every pair is a landmark "
-                                 "(the spectral step then changes nothing).")
+        self.lmd_mode.setToolTip("Landmark-test thresholds (LMD units, or edge lengths for the rigid test), one "
+                                 "per iteration, the last one repeating. Schedule: evenly spaced from start to "
+                                 "end; List: any values; LMD off: no test, every pair is a landmark.")
         self.start = _float_spin(0.0, 1000.0, 3, 0.01)
         self.end = _float_spin(0.0, 1000.0, 3, 0.01)
         self.steps = _int_spin(0, 1000)
@@ -130,13 +157,11 @@ class ParameterPanel(QtWidgets.QWidget):
         self.threshold_list.setToolTip("LMD thresholds separated by commas (the last repeats), or 'off'. "
                                        "Valid: numbers > 0.")
 
-        self.source_ball = _int_spin(0, 100000)
-        self.source_ball.setPrefix("source ")
-        self.source_ball.setToolTip("Geodesic neighbours per vertex for the LMD on the shape mapped from "
-                                    "(the one with fewer vertices). Valid: an integer >= 2.")
-        self.target_ball = _int_spin(0, 100000)
-        self.target_ball.setPrefix("target ")
-        self.target_ball.setToolTip("Geodesic neighbours per vertex on the shape mapped to. Valid: an integer >= 2.")
+        self.source_ball = _int_spin(0, 100000, "source ", (
+            "Geodesic neighbours per vertex for the LMD on the shape mapped from (the one with fewer vertices). "
+            "Valid: an integer >= 2."))
+        self.target_ball = _int_spin(0, 100000, "target ", (
+            "Geodesic neighbours per vertex on the shape mapped to. Valid: an integer >= 2."))
         self.protocol = QtWidgets.QComboBox()
         self.protocol.addItems(PROTOCOLS)
         self.protocol.setToolTip("honest: the LMD compares d_M(i, j) with d_N(T(i), T(j)). released-code: with "
@@ -156,26 +181,36 @@ class ParameterPanel(QtWidgets.QWidget):
         form.addRow("Preset", preset_row)
         form.addRow("k", self.k)
         form.addRow("e", self.e)
+        form.addRow("Warm-up", self.two_hop_rounds)
         form.addRow("Iterations", self.iterations)
-        form.addRow("LMD", self.lmd_mode)
+        form.addRow("Landmark test", self.landmark_test)
+        form.addRow("Thresholds", self.lmd_mode)
         schedule_row = QtWidgets.QHBoxLayout()
         for spin in (self.start, self.end, self.steps):
             schedule_row.addWidget(spin, 1)
         form.addRow("", schedule_row)
-        form.addRow("Thresholds", self.threshold_list)
+        form.addRow("", self.threshold_list)
         balls = QtWidgets.QHBoxLayout()
         balls.addWidget(self.source_ball, 1)
         balls.addWidget(self.target_ball, 1)
         form.addRow("Balls", balls)
+        rigid_row = QtWidgets.QHBoxLayout()
+        for spin in (self.rigid_neighbours, self.rigid_passes, self.rigid_ball):
+            rigid_row.addWidget(spin, 1)
+        form.addRow("Rigid fits", rigid_row)
+        form.addRow("", self.spectral)
         form.addRow("Protocol", self.protocol)
         form.addRow(self.problem)
 
         self.preset.activated.connect(lambda index: self.set_parameters(GemParameters.preset(PRESETS[index])))
         for widget in (self.k, self.e, self.iterations):
             widget.valueChanged.connect(self._edited)
-        for spin in (self.start, self.end, self.steps, self.source_ball, self.target_ball):
+        for spin in (self.start, self.end, self.steps, self.source_ball, self.target_ball, self.two_hop_rounds,
+                     self.rigid_neighbours, self.rigid_passes, self.rigid_ball):
             spin.valueChanged.connect(self._edited)
         self.protocol.currentIndexChanged.connect(self._edited)
+        self.landmark_test.currentIndexChanged.connect(self._edited)
+        self.spectral.toggled.connect(self._edited)
         self.lmd_mode.currentIndexChanged.connect(self._mode_changed)
         self.threshold_list.editingFinished.connect(self._list_edited)
         self.set_parameters(self._base)
@@ -194,7 +229,10 @@ class ParameterPanel(QtWidgets.QWidget):
         """The parameters the widgets show; raises ParameterError (the engine's message) if invalid."""
         return replace(self._base, k=self.k.value(), e=float(self.e.value()), iterations=self.iterations.value(),
                        thresholds=self.thresholds(), source_ball=self.source_ball.value(),
-                       target_ball=self.target_ball.value(), protocol=self.protocol.currentText())
+                       target_ball=self.target_ball.value(), protocol=self.protocol.currentText(),
+                       two_hop_rounds=self.two_hop_rounds.value(), landmark_test=self.landmark_test.currentText(),
+                       rigid_neighbours=self.rigid_neighbours.value(), rigid_passes=self.rigid_passes.value(),
+                       rigid_ball=self.rigid_ball.value(), spectral=self.spectral.isChecked())
 
     def problem_text(self) -> str:
         """Empty when the parameters are valid (for the loaded pair too, see `pair_check`),
@@ -217,12 +255,12 @@ class ParameterPanel(QtWidgets.QWidget):
         self._updating = True
         try:
             self._base = params
-            self.k.setValue(params.k)
-            self.e.setValue(params.e)
-            self.iterations.setValue(params.iterations)
-            self.source_ball.setValue(params.source_ball)
-            self.target_ball.setValue(params.target_ball)
+            for name in ("k", "e", "iterations", "source_ball", "target_ball", "two_hop_rounds", "rigid_neighbours",
+                         "rigid_passes", "rigid_ball"):
+                getattr(self, name).setValue(getattr(params, name))
             self.protocol.setCurrentText(params.protocol)
+            self.landmark_test.setCurrentText(params.landmark_test)
+            self.spectral.setChecked(params.spectral)
             self._show_thresholds(params.thresholds)
         finally:
             self._updating = False

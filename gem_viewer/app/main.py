@@ -66,7 +66,7 @@ def plan(args: argparse.Namespace) -> tuple[PairSpec, GemParameters, ScriptOptio
         raise UsageError("give both SOURCE and TARGET meshes, or neither (the sample pair)")
     if args.source:
         spec = PairSpec(Path(args.source), Path(args.target), args.gt, tuple(args.gt_refs) if args.gt_refs else None)
-        default_preset = "isometric"
+        default_preset = "rigid-landmarks"
     else:
         sample = sample_pair("creature")
         truth = args.gt if (args.gt or args.gt_refs) else str(sample.ground_truth)

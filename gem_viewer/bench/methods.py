@@ -7,7 +7,9 @@ engine's on-disk eigenpair cache (`gem-released` reuses the eigenpairs `gem` com
 
 - gem: 2D-GEM, honest protocol, the dataset's preset (isometric on SCAPE/TOSCA/FAUST,
   non-isometric on TOPKIDS), or the parameters given on the command line.
-- gem-released: the same with the released-code protocol (the LMD looks neighbours up by
+- gem-rigid: the rigid-landmarks preset (this project's method, the default of gem-match
+  and the viewer; docs/method.md), honest, on every dataset.
+- gem-released: the same as gem with the released-code protocol (the LMD looks neighbours up by
   vertex index, i.e. uses the ground truth when it is the identity); identity pairs only.
 - shot: the SHOT initial map (iteration 0 of every 2D-GEM run).
 - shot-2hop: SHOT, then 60 rounds of the 2-hop step (2D-GEM with the LMD off).
@@ -33,9 +35,10 @@ from ..engine.memory import require
 from ..engine.params import GemParameters
 from ..engine.shape import Shape
 
-METHODS = ("gem", "gem-released", "shot", "shot-2hop", "grampa", "zoomout")
+METHODS = ("gem", "gem-rigid", "gem-released", "shot", "shot-2hop", "grampa", "zoomout")
 DESCRIPTIONS = {
-    "gem": "2D-GEM, honest protocol (the product)",
+    "gem": "2D-GEM, the paper's preset for the dataset, honest protocol",
+    "gem-rigid": "2D-GEM, rigid-landmarks preset (2-hop warm-up, rigid-fit landmarks and re-placement), honest",
     "gem-released": "2D-GEM, released-code protocol (ground truth inside the LMD; identity pairs only)",
     "shot": "SHOT initial map (2D-GEM iteration 0)",
     "shot-2hop": "SHOT + 60 rounds of the 2-hop step (LMD off)",
@@ -105,7 +108,7 @@ def _two_hop_rounds(source: Shape, target: Shape, params: GemParameters, rounds:
     The engine computes eigenpairs even when the LMD is off; k = 1 keeps that small, and its
     time is not counted (nothing uses them). Without the LMD the protocol plays no part.
     """
-    baseline = replace(params, k=1, iterations=rounds, thresholds=None, protocol="honest")
+    baseline = replace(params, k=1, iterations=rounds, thresholds=None, protocol="honest", two_hop_rounds=0)
     unused, stage_started, stage = 0.0, 0.0, None
     outputs = []
     for event in run_gem(source, target, baseline, start_map=start_map):
@@ -177,7 +180,8 @@ def run_grampa(source: Shape, target: Shape, peak_memory: PeakMemory, share_deco
     same = share_decomposition and _same_graph(source, target)
     start_map = greedy_dense(grampa_scores(target.adjacency, None if same else source.adjacency))
     rounding_seconds = time.perf_counter() - started
-    _, final = _two_hop_rounds(source, target, GemParameters(), TWO_HOP_ROUNDS, start_map, peak_memory)
+    _, final = _two_hop_rounds(source, target, GemParameters.preset("non-isometric"), TWO_HOP_ROUNDS, start_map,
+                               peak_memory)
     final.seconds += rounding_seconds
     if same:
         final.notes.append("same connectivity: one eigendecomposition for both meshes")
@@ -213,18 +217,19 @@ def run_zoomout(source: Shape, target: Shape, shot_map: np.ndarray, shot_seconds
 
 def select_methods(spec: str | None, protocol: str | None, identity: bool) -> tuple[str, ...]:
     """The methods of `--methods a,b,...` (default: all that apply), narrowed by `--protocol`."""
-    excluded = {"honest": "gem-released", "released-code": "gem"}.get(protocol)
+    excluded = {"honest": ("gem-released",), "released-code": ("gem", "gem-rigid")}.get(protocol, ())
     if protocol == "released-code" and not identity:
         raise ParameterError("--protocol released-code needs the identity ground truth, which this dataset lacks")
     if spec is None:
-        return tuple(name for name in METHODS if name != excluded and (identity or name != "gem-released"))
+        return tuple(name for name in METHODS if name not in excluded and (identity or name != "gem-released"))
     names = list(dict.fromkeys(part.strip() for part in spec.split(",") if part.strip()))
     unknown = [name for name in names if name not in METHODS]
     if unknown or not names:
         raise ParameterError(f"--methods: unknown method(s) {', '.join(unknown) or '(none given)'}; "
                              f"choose among {', '.join(METHODS)}")
-    if excluded in names:
-        raise ParameterError(f"--methods {excluded} contradicts --protocol {protocol}")
+    contradicting = [name for name in names if name in excluded]
+    if contradicting:
+        raise ParameterError(f"--methods {', '.join(contradicting)} contradicts --protocol {protocol}")
     if "zoomout" in names and not zoomout_available():
         raise ParameterError("--methods zoomout needs pyFM: pip install 'gem-viewer[bench]'")
     return tuple(names)

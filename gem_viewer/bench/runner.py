@@ -24,6 +24,7 @@ from ..engine.correspondence import write_correspondence
 from ..engine.evaluate import Evaluator, GroundTruth, summarize
 from ..engine.mesh import load_mesh
 from ..engine.params import GemParameters
+from ..engine.shuffle import shuffled_mesh, shuffled_truth
 from . import methods
 from .datasets import Pair
 
@@ -37,8 +38,11 @@ class Plan:
     methods: tuple[str, ...]
     gem_params: GemParameters  # protocol set per method
     baseline_pairs: frozenset[int] | None = None  # pair indices where GRAMPA and ZoomOut run (None: all)
+    shuffle_seed: int | None = None  # targets' vertices and faces shuffled with this seed (None: as read)
 
     def parameters(self, method: str) -> GemParameters:
+        if method == "gem-rigid":
+            return GemParameters.preset("rigid-landmarks")
         return replace(self.gem_params, protocol="released-code" if method == "gem-released" else "honest")
 
 
@@ -73,16 +77,21 @@ def run_pair(plan: Plan, index: int, worker: Worker, maps_dir: Path, say: Say) -
     pair = plan.pairs[index]
     source_mesh, target_mesh = load_mesh(pair.source_path), load_mesh(pair.target_path)
     truth = pair.ground_truth(source_mesh.n_vertices, target_mesh.n_vertices)
+    identity = pair.identity and plan.shuffle_seed is None  # a shuffled target's truth is no identity
+    if plan.shuffle_seed is not None:
+        target_mesh, new_index = shuffled_mesh(target_mesh, plan.shuffle_seed)
+        truth = shuffled_truth(truth, new_index, plan.shuffle_seed)
     record = {"source": pair.source, "target": pair.target,
               "source_file": str(pair.source_path), "target_file": str(pair.target_path),
               "n_source": source_mesh.n_vertices, "n_target": target_mesh.n_vertices,
               "ground_truth": truth.description, "n_evaluated": truth.n_known,
               "mesh_notes": [f"{mesh.name}: {note}" for mesh in (source_mesh, target_mesh) for note in mesh.notes]}
-    job_base = {"source": str(pair.source_path), "target": str(pair.target_path), "identity": pair.identity}
+    job_base = {"source": str(pair.source_path), "target": str(pair.target_path), "identity": identity,
+                "shuffle_target": plan.shuffle_seed}
     results: dict[str, dict] = {}
     wanted = []
     for method in plan.methods:
-        reason = methods.skip_reason(method, pair.identity, source_mesh.n_vertices, target_mesh.n_vertices)
+        reason = methods.skip_reason(method, identity, source_mesh.n_vertices, target_mesh.n_vertices)
         if not reason and method in methods.EXPENSIVE and plan.baseline_pairs is not None \
                 and index not in plan.baseline_pairs:
             reason = f"run on the {len(plan.baseline_pairs)} smallest pairs only (--baselines-limit)"
@@ -117,7 +126,7 @@ def run_pair(plan: Plan, index: int, worker: Worker, maps_dir: Path, say: Say) -
     # When the source is the larger shape, the SHOT map as stored (inverted, gaps filled) is
     # not the one 2D-GEM builds internally: 2D-GEM then computes its own.
     gem_start = shot_map_file if source_mesh.n_vertices <= target_mesh.n_vertices else None
-    for method in ("zoomout", "gem", "gem-released", "grampa"):
+    for method in ("zoomout", "gem", "gem-rigid", "gem-released", "grampa"):
         if method not in wanted:
             continue
         job = {**job_base, "job": method, "shot_map": shot_map_file, "shot_seconds": shot_seconds}
@@ -158,8 +167,9 @@ def run_dataset(plan: Plan, out_dir: Path, on_pair: Callable[[dict], None], say:
     maps_dir = out_dir / "maps"
     maps_dir.mkdir(parents=True, exist_ok=True)
     section = {"dataset": plan.dataset, "methods": list(plan.methods),
-               "parameters": {name: plan.parameters(name).to_dict() for name in ("gem", "gem-released")
+               "parameters": {name: plan.parameters(name).to_dict() for name in ("gem", "gem-rigid", "gem-released")
                               if name in plan.methods},
+               "shuffle_target": plan.shuffle_seed,
                "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "load_average_start": _load_average(),
                "pairs": []}
     started = time.perf_counter()

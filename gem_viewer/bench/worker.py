@@ -20,6 +20,7 @@ from ..engine.errors import describe_error
 from ..engine.mesh import load_mesh
 from ..engine.params import GemParameters
 from ..engine.shape import Shape
+from ..engine.shuffle import shuffled_mesh
 from . import methods
 
 
@@ -30,7 +31,10 @@ def peak_memory_mb() -> float:
 
 
 def run_job(job: dict) -> dict[str, methods.Output]:
-    source, target = (Shape(load_mesh(job[role])) for role in ("source", "target"))
+    source_mesh, target_mesh = (load_mesh(job[role]) for role in ("source", "target"))
+    if job.get("shuffle_target") is not None:
+        target_mesh = shuffled_mesh(target_mesh, job["shuffle_target"])[0]
+    source, target = Shape(source_mesh), Shape(target_mesh)
     kind = job["job"]
     shot_map = np.load(job["shot_map"]) if job.get("shot_map") else None
     if kind == "baseline":
@@ -38,7 +42,7 @@ def run_job(job: dict) -> dict[str, methods.Output]:
     if kind == "shot":
         return methods.run_shot(source, target, GemParameters.from_dict(job["params"]), job["with_rounds"],
                                 peak_memory_mb)
-    if kind in ("gem", "gem-released"):
+    if kind in ("gem", "gem-rigid", "gem-released"):
         return {kind: methods.run_gem_method(source, target, GemParameters.from_dict(job["params"]),
                                              job["identity"], shot_map, job["shot_seconds"], peak_memory_mb)}
     if kind == "grampa":

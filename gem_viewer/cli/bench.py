@@ -37,6 +37,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="run GRAMPA and ZoomOut only on the N pairs with the fewest vertices (they take "
                              "minutes to an hour per pair here; the other methods run on every pair)")
     parser.add_argument("--methods", help=f"comma-separated, among {','.join(METHODS)} (default: all that apply)")
+    parser.add_argument("--shuffle-target", type=int, metavar="SEED",
+                        help="shuffle each target's vertices, faces and face corners with this seed (the ground "
+                             "truth follows): a method blind to vertex order scores the same")
     parser.add_argument("--out", required=True, help="output folder (created if needed; results of other "
                                                      "datasets already there are kept)")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -74,7 +77,9 @@ def _run(args: argparse.Namespace) -> int:
         raise UsageError(f"--baselines-limit must be at least 0, got {args.baselines_limit}")
     pairs = tuple(pairs[:args.limit])
     baseline_pairs = None if args.baselines_limit is None else smallest_pairs(pairs, args.baselines_limit)
-    plan = Plan(args.dataset, pairs, chosen, params, baseline_pairs)
+    if args.shuffle_target is not None and args.shuffle_target < 0:
+        raise UsageError(f"--shuffle-target must be at least 0, got {args.shuffle_target}")
+    plan = Plan(args.dataset, pairs, chosen, params, baseline_pairs, args.shuffle_target)
     results = load_results(out / "results.json")
     machine = machine_description()
     run_dataset(plan, out, lambda section: write_all(out, update_results(results, section, machine)), say)

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Callable
 
 from ..engine.errors import GemError, ParameterError, describe_error
-from ..engine.params import PRESETS, PROTOCOLS, GemParameters
+from ..engine.params import LANDMARK_TESTS, PRESETS, PROTOCOLS, GemParameters
 
 
 class UsageError(GemError):
@@ -24,19 +24,27 @@ class ErrorRaisingParser(argparse.ArgumentParser):
 def add_parameter_arguments(parser: argparse.ArgumentParser) -> None:
     """The 2D-GEM parameters, shared with gem-viewer and gem-bench."""
     group = parser.add_argument_group("2D-GEM parameters (defaults: the preset's)")
-    group.add_argument("--preset", choices=PRESETS, help="paper section 5.5 (default: isometric)")
+    group.add_argument("--preset", choices=PRESETS,
+                       help="rigid-landmarks (the default: this project's method for near-isometric pairs, "
+                            "docs/method.md), or the paper's isometric and non-isometric (section 5.5)")
     group.add_argument("--params", help="a parameters JSON file (as the app saves them); flags override it")
     group.add_argument("--k", type=int, help="Laplacian eigenvectors per shape")
     group.add_argument("--e", type=float, help="exponent of the 2D filter")
     group.add_argument("--iterations", type=int, help="2D-GEM iterations")
-    group.add_argument("--thresholds", help="LMD thresholds a,b,... (the last repeats), or 'off'")
+    group.add_argument("--thresholds", help="landmark-test thresholds a,b,... (the last repeats), or 'off'")
     group.add_argument("--source-ball", type=int, help="geodesic neighbours per vertex on the shape mapped from")
     group.add_argument("--target-ball", type=int, help="geodesic neighbours per vertex on the shape mapped to")
+    group.add_argument("--two-hop-rounds", type=int, help="rounds of the 2-hop step alone before iteration 1")
+    group.add_argument("--landmark-test", choices=LANDMARK_TESTS,
+                       help="'lmd' (the paper's) or 'rigid' (local rigid-fit residual, in edge lengths)")
+    group.add_argument("--rigid-neighbours", type=int, help="neighbours per local rigid fit")
+    group.add_argument("--rigid-passes", type=int, help="rigid re-placement passes after each spectral update (0: none)")
+    group.add_argument("--rigid-ball", type=int, help="geodesic neighbours in which the rigid fits find anchors")
     group.add_argument("--protocol", choices=PROTOCOLS,
                        help="'released-code' reproduces the authors' ground-truth use in the LMD (needs --gt identity)")
 
 
-def parameters_from_arguments(args: argparse.Namespace, default_preset: str = "isometric") -> GemParameters:
+def parameters_from_arguments(args: argparse.Namespace, default_preset: str = "rigid-landmarks") -> GemParameters:
     if args.params:
         path = Path(args.params)
         try:
@@ -49,7 +57,9 @@ def parameters_from_arguments(args: argparse.Namespace, default_preset: str = "i
             raise UsageError("give either --preset or --params, not both")
     else:
         params = GemParameters.preset(args.preset or default_preset)
-    overrides = {name: getattr(args, name) for name in ("k", "e", "iterations", "source_ball", "target_ball", "protocol")
+    overrides = {name: getattr(args, name) for name in ("k", "e", "iterations", "source_ball", "target_ball", "protocol",
+                                                        "two_hop_rounds", "landmark_test", "rigid_neighbours",
+                                                        "rigid_passes", "rigid_ball")
                  if getattr(args, name) is not None}
     if args.thresholds is not None:
         overrides["thresholds"] = parse_thresholds(args.thresholds)

@@ -68,7 +68,7 @@ def _run(args: argparse.Namespace) -> int:
     else:
         if not (args.source and args.target):
             raise UsageError("give SOURCE and TARGET meshes, or --demo")
-        source_path, target_path, preset = Path(args.source), Path(args.target), "isometric"
+        source_path, target_path, preset = Path(args.source), Path(args.target), "rigid-landmarks"
     params = parameters_from_arguments(args, preset)
     output = Path(args.output)
     check_output_path(output, CORRESPONDENCE_EXTENSIONS)

@@ -15,6 +15,11 @@ Per iteration, with T the current map M -> N:
      re-matched among the targets landmarks do not use by greedy(U[free] Z V[p]^T).
 Rows of every score matrix are targets (N), columns sources (M), as in the
 reference, so ties go to the lowest source index, then the lowest target index.
+
+This project's additions (GemParameters, docs/method.md), all off in the paper's presets:
+`two_hop_rounds` rounds of step 1 alone before iteration 1; the "rigid" landmark test
+(rigid.py) in place of step 2; after step 3, `rigid_passes` passes that re-place the
+non-landmarks by rigid fits of their landmark neighbours.
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ from .geodesics import LocalGeodesics, edge_graph
 from .matching import greedy_lowrank, greedy_sparse
 from .memory import require as require_memory
 from .params import GemParameters
+from .rigid import RigidFrame
 from .shape import Shape
 
 
@@ -100,6 +106,8 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
         return StageEvent(name, detail, time.perf_counter() - clock)
 
     lmd_on = params.thresholds is not None
+    rigid = lmd_on and params.landmark_test == "rigid"
+    spectral = lmd_on and params.spectral  # with the test off every pair is a landmark: the step never runs
     if swapped:
         yield stage("note", f"the source has more vertices than the target: the target is matched into it and the "
                             f"{source.n_vertices - target.n_vertices} source vertices left over are filled by the "
@@ -110,7 +118,7 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
                                                     cancel=check_cancel) for shape in (shape_m, shape_n)}
     yield stage("operators", "adjacency and strict 2-rings")
     two_ring_m, two_ring_n = shape_m.two_ring, shape_n.two_ring
-    if lmd_on:  # with the LMD off every pair is a landmark: the spectral step never runs
+    if spectral:
         for role, shape in (("source", shape_m), ("target", shape_n)):
             yield stage("eigenvectors", f"{params.k} eigenvectors of the {role if not swapped else _other(role)} "
                                         f"({shape.n_vertices} vertices)")
@@ -118,15 +126,19 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
         values_n, vectors_n = shape_n.eigenpairs(params.k)
         values_m, vectors_m = shape_m.eigenpairs(params.k)
         weights = filter_weights(values_n, values_m, params.e)
+    if lmd_on:
         target_scale = _lmd_scale(shape_m, shape_n)
         if target_scale != 1.0:
             yield stage("note", f"the shapes' sizes differ {max(target_scale, 1 / target_scale):.1f}-fold: "
                                 "target distances are rescaled to the source's size for the LMD")
         yield stage("geodesics", "local geodesic distances")
-        balls_m = shape_m.geodesic_balls(params.source_ball, cancel=check_cancel)
-        balls_n = shape_n.geodesic_balls(params.target_ball, cancel=check_cancel)
-        areas_m = shape_m.vertex_areas
-    output = _Output(shape_m, shape_n, swapped, params.iterations, clock)
+        if rigid:  # the fits need the source's neighbourhoods only
+            frame = RigidFrame(shape_m.mesh, shape_n.mesh, shape_m.geodesic_balls(params.rigid_ball, cancel=check_cancel))
+        else:
+            balls_m = shape_m.geodesic_balls(params.source_ball, cancel=check_cancel)
+            balls_n = shape_n.geodesic_balls(params.target_ball, cancel=check_cancel)
+            areas_m = shape_m.vertex_areas
+    output = _Output(shape_m, shape_n, swapped, params.two_hop_rounds + params.iterations, clock)
 
     yield stage("initial map", "greedy matching of SHOT descriptors" if start_map is None else "the given start map")
     started = time.perf_counter()
@@ -137,6 +149,12 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
     n_m = shape_m.n_vertices
     yield output.state(0, mapping, np.zeros(n_m, dtype=bool), np.full(n_m, np.nan), None,
                        {"initial map": time.perf_counter() - started})
+
+    all_landmarks, no_test = np.ones(n_m, dtype=bool), np.full(n_m, np.nan)
+    for round_ in range(1, params.two_hop_rounds + 1):
+        started = time.perf_counter()
+        mapping = two_hop_step(two_ring_n, two_ring_m, mapping, cancel=check_cancel)
+        yield output.state(round_, mapping, all_landmarks, no_test, None, {"2-hop": time.perf_counter() - started})
 
     for iteration in range(1, params.iterations + 1):
         timings = {}
@@ -149,21 +167,43 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
         threshold = params.threshold(iteration)
         if lmd_on:
             started = time.perf_counter()
-            lmd = local_mapping_distortion(balls_m, balls_n, areas_m, mapping, target_scale=target_scale,
-                                           released_code=params.protocol == "released-code")
+            if rigid:
+                lmd = frame.residuals(mapping, params.rigid_neighbours, cancel=check_cancel)
+            else:
+                lmd = local_mapping_distortion(balls_m, balls_n, areas_m, mapping, target_scale=target_scale,
+                                               released_code=params.protocol == "released-code")
             landmarks = lmd < threshold
-            timings["LMD"] = time.perf_counter() - started
+            timings["rigid test" if rigid else "LMD"] = time.perf_counter() - started
             if check_cancel():
                 raise Cancelled("cancelled")
         else:
-            lmd = np.full(n_m, np.nan)
-            landmarks = np.ones(n_m, dtype=bool)
+            lmd, landmarks = no_test, all_landmarks
 
         if not landmarks.all() and landmarks.any():
-            started = time.perf_counter()
-            mapping = spectral_update(vectors_n, vectors_m, weights, mapping, landmarks, cancel=check_cancel)
-            timings["spectral"] = time.perf_counter() - started
-        yield output.state(iteration, mapping, landmarks, lmd, threshold, timings)
+            if spectral:
+                started = time.perf_counter()
+                mapping = spectral_update(vectors_n, vectors_m, weights, mapping, landmarks, cancel=check_cancel)
+                timings["spectral"] = time.perf_counter() - started
+            if params.rigid_passes and rigid:
+                started = time.perf_counter()
+                mapping = rigid_replacement(frame, mapping, landmarks, params, threshold, check_cancel)
+                timings["rigid re-placement"] = time.perf_counter() - started
+        yield output.state(params.two_hop_rounds + iteration, mapping, landmarks, lmd, threshold, timings)
+
+
+def rigid_replacement(frame: RigidFrame, mapping: np.ndarray, landmarks: np.ndarray, params: GemParameters,
+                      threshold: float, cancel: Callable[[], bool] | None = None) -> np.ndarray:
+    """Up to `params.rigid_passes` passes of RigidFrame.replace: the first anchored on the
+    landmarks, each next one also on the vertices the previous passes placed surely, so that
+    each pass reaches a ring further into a patch the landmark test refused; they stop when
+    a pass adds no anchor."""
+    anchors = landmarks
+    for _ in range(params.rigid_passes):
+        mapping, sure = frame.replace(mapping, anchors, params.rigid_neighbours, threshold, cancel=cancel)
+        if not (sure & ~anchors).any():
+            break
+        anchors = anchors | sure
+    return mapping
 
 
 def _other(role: str) -> str:
@@ -176,7 +216,7 @@ def check_run(params: GemParameters, n_source: int, n_target: int, *, identity_g
     (what `run_gem` checks first; the app calls it before offering Run)."""
     params.validate()
     smaller = min(n_source, n_target)
-    if params.thresholds is not None and params.k >= smaller:
+    if params.thresholds is not None and params.spectral and params.k >= smaller:
         raise ParameterError(f"k = {params.k} eigenvectors need meshes of more than {params.k} vertices; "
                              f"{smaller_label} has {smaller}")
     if params.protocol == "released-code":
@@ -193,9 +233,16 @@ def estimated_bytes(n_m: int, n_n: int, params: GemParameters) -> float:
     from .matching import BLOCK_BYTES
 
     larger = max(n_m, n_n)
-    eigen = 8 * params.k * (n_m + n_n) + 8 * (params.k + 500) * larger if params.thresholds is not None else 0
+    eigen = 8 * params.k * (n_m + n_n) + 8 * (params.k + 500) * larger if params.thresholds is not None and params.spectral else 0
     shot = 8 * 32 * (params.shot_bins + 1) * (n_m + n_n)
-    balls = 16 * (params.source_ball * n_m + params.target_ball * n_n) if params.thresholds is not None else 0
+    if params.thresholds is None:
+        balls = 0
+    elif params.landmark_test == "rigid":  # the source's balls, its positions, the target's k-d tree, one fit chunk
+        from .rigid import CHUNK, SNAP_CANDIDATES
+        balls = 16 * params.rigid_ball * n_m + 64 * (n_m + n_n) + 24 * CHUNK * (params.rigid_ball + 16 * params.rigid_neighbours) \
+            + 24 * SNAP_CANDIDATES * n_m
+    else:
+        balls = 16 * (params.source_ball * n_m + params.target_ball * n_n)
     per_vertex = 2400 + 512  # 2-hop scores (~150 per column) and greedy candidates
     return eigen + shot + balls + per_vertex * larger + BLOCK_BYTES
 

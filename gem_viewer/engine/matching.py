@@ -96,7 +96,7 @@ def greedy_sparse(scores: sp.spmatrix, cancel: Callable[[], bool] | None = None)
         # A round costs a pass over the remaining pairs; once rounds take few pairs
         # (long chains of dominance), one sequential scan of what is left is cheaper.
         if dominant.sum() * ROUND_YIELD < len(rows):
-            _scan_sequentially(rows, cols, row_of_col, col_of_row)
+            take_in_order(rows, cols, row_of_col, col_of_row)
             break
         row_of_col[cols[dominant]] = rows[dominant]
         col_of_row[rows[dominant]] = cols[dominant]
@@ -110,8 +110,9 @@ def greedy_sparse(scores: sp.spmatrix, cancel: Callable[[], bool] | None = None)
     return row_of_col
 
 
-def _scan_sequentially(rows: np.ndarray, cols: np.ndarray, row_of_col: np.ndarray, col_of_row: np.ndarray) -> None:
-    """The reference's scan over pairs already in order; used when rounds stop paying off."""
+def take_in_order(rows: np.ndarray, cols: np.ndarray, row_of_col: np.ndarray, col_of_row: np.ndarray) -> None:
+    """The reference's scan over pairs already in order: take a pair when its row and its
+    column are both free (-1), in place. greedy_sparse ends with it when rounds stop paying off."""
     row_used = (col_of_row >= 0).tolist()
     col_used = (row_of_col >= 0).tolist()
     for row, col in zip(rows.tolist(), cols.tolist()):

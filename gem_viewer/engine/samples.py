@@ -44,12 +44,12 @@ class SamplePair:
     source: Path
     target: Path
     ground_truth: str | Path
-    preset: str  # "isometric" | "non-isometric"
+    preset: str  # a GemParameters preset name
 
 
 SAMPLE_PAIRS: dict[str, SamplePair] = {
     "creature": SamplePair("creature", ASSETS_DIR / "creature_a.off", ASSETS_DIR / "creature_b.off",
-                           "identity", "isometric"),
+                           "identity", "rigid-landmarks"),
     "creature-glued": SamplePair("creature-glued", ASSETS_DIR / "creature_glued.off", ASSETS_DIR / "creature_a.off",
                                  ASSETS_DIR / "creature_glued_to_a.txt", "non-isometric"),
 }

@@ -1,0 +1,188 @@
+"""Local rigid fits: an extrinsic landmark test and re-placement for near-isometric pairs.
+
+Not in the paper. A map that is right around a source vertex carries the vertex's
+nearest geodesic neighbours onto the target by nearly a rigid motion: poses bend at
+joints, but a handful of neighbours moves as one piece. A patch that slid by a vertex
+or two, the typical error of the 2-hop step on shapes that share vertices but not
+triangulations (SCAPE), keeps its distances, so the LMD (which compares the map with
+itself) passes it; but a slid patch's images are the neighbours' *neighbours*, whose
+offsets vary with the irregular triangulation, and no rigid motion fits them. The
+residual of the fit, in mean target edge lengths, tells the two apart (the landmark
+test). To put a vertex back, its well-placed neighbours are fitted again, the nearest
+weighing most, with a small affine correction on top of the rigid motion (skin
+stretches by up to a third between SCAPE poses); the vertex goes where that carries it,
+snapped to the nearest target vertex: with its neighbours right, 98% of SCAPE vertices
+land on their true vertex (97.6% with the rigid motion alone, measured on a tuning pair).
+
+Everything here reads positions and geodesic neighbourhoods only, never vertex
+indices as such: shuffling a mesh's vertices shuffles the result with them.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .errors import Cancelled
+from .geodesics import LocalGeodesics
+from .matching import take_in_order
+from .mesh import Mesh
+
+MIN_ANCHORS = 4  # a rigid motion from fewer, nearly coplanar points is not determined well enough
+DISTANCE_POWER = 2  # re-placement fits weigh each anchor by 1 / (geodesic distance)^2
+AFFINE_RIDGE = 0.01  # pull of the affine correction towards none (per unit weight; edge-length units)
+SNAP_CANDIDATES = 16  # nearest target vertices considered for a re-placed source vertex
+SURE_LANDING = 0.5  # edge lengths: a prediction this close to a vertex names it unambiguously
+CHUNK = 4096  # source vertices fitted together (bounds the (chunk, ball, 3) arrays)
+
+
+class RigidFrame:
+    """The two shapes' positions in common units and what the fits need of them.
+
+    Source positions are scaled by sqrt(target area / source area), so that shapes of
+    one class in other units still fit rigidly; residuals are in mean target edge lengths.
+    """
+
+    def __init__(self, mesh_m: Mesh, mesh_n: Mesh, balls_m: LocalGeodesics):
+        scale = float(np.sqrt(mesh_n.area / mesh_m.area)) if mesh_m.area > 0 and mesh_n.area > 0 else 1.0
+        self.source = mesh_m.vertices * scale
+        self.target = mesh_n.vertices
+        self.neighbours = balls_m.indices[:, 1:]  # the ball without the vertex itself, nearest first
+        self.distances = balls_m.distances[:, 1:] * scale
+        self.tree = cKDTree(self.target)
+        edges = mesh_n.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+        lengths = np.linalg.norm(self.target[edges[:, 0]] - self.target[edges[:, 1]], axis=1)
+        self.unit = float(lengths.mean()) if len(lengths) and lengths.mean() > 0 else 1.0
+
+    def fit(self, vertices: np.ndarray, mapping: np.ndarray, anchors: np.ndarray, size: int, *,
+            place: bool = False, cancel: Callable[[], bool] | None = None
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Fit, for each of `vertices`, the rigid motion that carries its `size` nearest anchor
+        neighbours onto their images. Returns (fitted: bool per vertex, residual of each fit in
+        edge lengths, and with `place` the position each fitted vertex is carried to: from a
+        fit weighted by closeness, with the affine correction)."""
+        fitted = np.zeros(len(vertices), dtype=bool)
+        residual = np.empty(len(vertices))
+        predicted = np.empty((len(vertices), 3))
+        for start in range(0, len(vertices), CHUNK):
+            if cancel is not None and cancel():
+                raise Cancelled("cancelled")
+            rows = vertices[start:start + CHUNK]
+            neighbours = self.neighbours[rows]
+            usable = (neighbours >= 0) & anchors[np.maximum(neighbours, 0)]
+            nearest = np.argsort(~usable, axis=1, kind="stable")[:, :size]  # the `size` nearest usable ones
+            weights = np.take_along_axis(usable, nearest, axis=1)
+            enough = weights.sum(axis=1) >= MIN_ANCHORS
+            rows, nearest, weights = rows[enough], nearest[enough], weights[enough].astype(np.float64)
+            chosen = np.maximum(np.take_along_axis(self.neighbours[rows], nearest, axis=1), 0)
+            points, images = self.source[chosen], self.target[mapping[chosen]]
+            _, _, rms = _rigid_motions(points, images, weights)
+            at = np.flatnonzero(enough) + start
+            fitted[at] = True
+            residual[at] = rms / self.unit
+            if place:
+                closeness = weights / np.maximum(np.take_along_axis(self.distances[rows], nearest, axis=1),
+                                                 1e-12 * self.unit) ** DISTANCE_POWER
+                predicted[at] = self._carry(self.source[rows], points, images, closeness)
+        return fitted, residual[fitted], predicted[fitted]
+
+    def _carry(self, vertex: np.ndarray, points: np.ndarray, images: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        """Where the weighted rigid motion of points -> images, corrected by the affine map that
+        best fits what is left (ridge towards none), carries each vertex."""
+        rotation, translation, _ = _rigid_motions(points, images, weights)
+        carried = np.einsum("mij,mj->mi", rotation, vertex) + translation
+        # In edge lengths around the carried vertex: residual images ~ M @ moved points + b.
+        moved = (np.einsum("mij,mkj->mki", rotation, points) + translation[:, None] - carried[:, None]) / self.unit
+        left = (images - carried[:, None]) / self.unit
+        design = np.concatenate([moved, np.ones(moved.shape[:2] + (1,))], axis=2)
+        ridge = AFFINE_RIDGE * weights.sum(axis=1)[:, None, None] * np.diag([1.0, 1.0, 1.0, 0.0])
+        gram = np.einsum("mk,mki,mkj->mij", weights, design, design) + ridge
+        rhs = np.einsum("mk,mki,mkj->mij", weights, design, left) + ridge[:, :, :3]
+        coefficients = np.linalg.solve(gram, rhs)
+        return carried + coefficients[:, 3, :] * self.unit  # the vertex itself sits at 0: only b moves it
+
+    def residuals(self, mapping: np.ndarray, size: int, cancel: Callable[[], bool] | None = None) -> np.ndarray:
+        """The landmark test: each source vertex's fit residual under the map (inf where too
+        few neighbours are mapped to fit)."""
+        vertices = np.arange(len(mapping))
+        fitted, residual, _ = self.fit(vertices, mapping, mapping >= 0, size, cancel=cancel)
+        result = np.full(len(mapping), np.inf)
+        result[fitted] = residual
+        return result
+
+    def replace(self, mapping: np.ndarray, anchors: np.ndarray, size: int, threshold: float,
+                cancel: Callable[[], bool] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Re-place the vertices that are not anchors: each goes to the target vertex nearest
+        to where its anchor neighbours' rigid motion carries it, in order of that distance
+        plus the fit's residual (the surest first), among the targets anchors do not use.
+        Vertices with too few anchor neighbours, and those whose candidates are all taken,
+        keep their target when it is still free; the rest share the free targets left, nearest first.
+
+        Also returns which vertices were placed surely: a fit within `threshold` that lands
+        within half an edge of the chosen vertex (anchors for a next pass)."""
+        movable = np.flatnonzero(~anchors)
+        fitted, residual, predicted = self.fit(movable, mapping, anchors, size, place=True, cancel=cancel)
+        taken = np.zeros(len(self.target), dtype=bool)
+        taken[mapping[anchors]] = True
+        sources = movable[fitted]
+        count = min(SNAP_CANDIDATES, len(self.target))
+        distance, candidates = self.tree.query(predicted, k=count)
+        distance, candidates = distance.reshape(len(sources), count), candidates.reshape(len(sources), count)
+        cost = distance / self.unit + residual[:, None]
+        rows, cols = candidates.ravel(), np.repeat(sources, count)
+        open_rows = ~taken[rows]
+        rows, cols, cost = rows[open_rows], cols[open_rows], cost.ravel()[open_rows]
+        order = np.lexsort((rows, cost))  # exact ties (measure zero) by target index
+        updated = np.full(len(mapping), -1, dtype=np.int64)
+        updated[anchors] = mapping[anchors]
+        col_of_row = np.full(len(self.target), -1, dtype=np.int64)
+        col_of_row[mapping[anchors]] = np.flatnonzero(anchors)
+        take_in_order(rows[order], cols[order], updated, col_of_row)
+        placed = updated[sources] >= 0
+        landing = np.linalg.norm(self.target[updated[sources[placed]]] - predicted[placed], axis=1) / self.unit
+        sure = np.zeros(len(mapping), dtype=bool)
+        sure[sources[placed]] = (landing < SURE_LANDING) & (residual[placed] < threshold)
+        # Left over: keep the old target if nobody took it, else the nearest free one.
+        left = np.flatnonzero(updated < 0)
+        keep = left[col_of_row[mapping[left]] < 0]
+        keep = keep[np.unique(mapping[keep], return_index=True)[1]]
+        updated[keep] = mapping[keep]
+        col_of_row[mapping[keep]] = keep
+        self._fill_nearest(updated, col_of_row, mapping)
+        return updated, sure
+
+    def _fill_nearest(self, updated: np.ndarray, col_of_row: np.ndarray, previous: np.ndarray) -> None:
+        """Give each still unplaced source vertex the free target vertex nearest to its previous
+        target (rare: a few vertices, so one tree of the free targets per round)."""
+        left = np.flatnonzero(updated < 0)
+        while len(left):
+            free = np.flatnonzero(col_of_row < 0)
+            _, nearest = cKDTree(self.target[free]).query(self.target[previous[left]], k=1)
+            rows = free[np.asarray(nearest).reshape(-1)]
+            first = np.unique(rows, return_index=True)[1]
+            updated[left[first]] = rows[first]
+            col_of_row[rows[first]] = left[first]
+            left = np.flatnonzero(updated < 0)
+
+
+def _rigid_motions(points: np.ndarray, images: np.ndarray, weights: np.ndarray):
+    """Weighted least-squares rotations and translations (Kabsch) carrying each row's points
+    onto its images, (m, K, 3) each, with (m, K) weights; and each fit's weighted rms residual."""
+    total = weights.sum(axis=1, keepdims=True)
+    centre_p = np.einsum("mk,mki->mi", weights, points) / total
+    centre_q = np.einsum("mk,mki->mi", weights, images) / total
+    p = points - centre_p[:, None]
+    q = images - centre_q[:, None]
+    covariance = np.einsum("mk,mki,mkj->mij", weights, p, q)
+    u, _, vt = np.linalg.svd(covariance)
+    # A proper rotation: flip the last axis where the best orthogonal map is a reflection.
+    sign = np.sign(np.linalg.det(np.einsum("mji,mkj->mik", vt, u)))
+    sign[sign == 0] = 1.0
+    vt[:, 2, :] *= sign[:, None]
+    rotation = np.einsum("mji,mkj->mik", vt, u)
+    translation = centre_q - np.einsum("mij,mj->mi", rotation, centre_p)
+    moved = np.einsum("mij,mkj->mki", rotation, points) + translation[:, None]
+    rms = np.sqrt(np.einsum("mk,mk->m", weights, ((moved - images) ** 2).sum(axis=-1)) / total[:, 0])
+    return rotation, translation, rms

@@ -1,0 +1,173 @@
+"""The rigid-landmarks preset and its parts (rigid.py): the gain where triangulations differ,
+blindness to vertex order, and the paper's presets left as they were."""
+
+import hashlib
+
+import numpy as np
+import pytest
+
+from gem_viewer.engine.gem import IterationState, run_gem
+from gem_viewer.engine.geodesics import local_geodesics
+from gem_viewer.engine.mesh import load_mesh, mesh_from_arrays
+from gem_viewer.engine.params import GemParameters
+from gem_viewer.engine.rigid import RigidFrame
+from gem_viewer.engine.samples import sample_pair
+from gem_viewer.engine.shape import Shape
+from gem_viewer.engine.shuffle import shuffled_mesh
+from gem_viewer.engine.errors import ParameterError
+from tests.conftest import dataset
+
+
+def flip_edges(faces: np.ndarray, fraction: float, seed: int) -> np.ndarray:
+    """The faces with about `fraction` of the interior edges flipped (orientation kept, no two
+    flips in one triangle, no flip that would repeat an edge): the same vertices under another
+    triangulation, as SCAPE's poses are."""
+    faces = faces.copy()
+    face_of_edge = {}
+    for index, (a, b, c) in enumerate(faces.tolist()):
+        face_of_edge.update({(a, b): index, (b, c): index, (c, a): index})
+    present = {frozenset(edge) for edge in face_of_edge}
+    interior = [edge for edge in face_of_edge if edge[0] < edge[1] and edge[::-1] in face_of_edge]
+    touched = np.zeros(len(faces), dtype=bool)
+    wanted = int(fraction * len(interior))
+    for position in np.random.default_rng(seed).permutation(len(interior)):
+        if wanted == 0:
+            break
+        a, b = interior[position]
+        first, second = face_of_edge[(a, b)], face_of_edge[(b, a)]
+        c = next(v for v in faces[first].tolist() if v not in (a, b))
+        d = next(v for v in faces[second].tolist() if v not in (a, b))
+        if touched[first] or touched[second] or frozenset((c, d)) in present:
+            continue
+        faces[first], faces[second] = (c, a, d), (d, b, c)  # (a, b, c) + (b, a, d) -> edge c-d
+        present.discard(frozenset((a, b)))
+        present.add(frozenset((c, d)))
+        touched[first] = touched[second] = True
+        wanted -= 1
+    return faces
+
+
+def final_map(source, target, params: GemParameters) -> np.ndarray:
+    states = [event for event in run_gem(source, target, params) if isinstance(event, IterationState)]
+    return np.asarray(states[-1].correspondence)
+
+
+@pytest.fixture(scope="module")
+def flipped_pair():
+    """The sample pair with 15% of the target's edges flipped: ground truth still the identity."""
+    pair = sample_pair("creature")
+    source, target = load_mesh(pair.source), load_mesh(pair.target)
+    return source, mesh_from_arrays(target.vertices, flip_edges(target.faces, 0.15, seed=0), name="flipped")
+
+
+@pytest.fixture(scope="module")
+def flipped_accuracy(flipped_pair):
+    source, target = flipped_pair
+    truth = np.arange(source.n_vertices)
+    return {name: float(np.mean(final_map(Shape(source), Shape(target), GemParameters.preset(name)) == truth))
+            for name in ("rigid-landmarks", "isometric", "non-isometric")}
+
+
+def test_flip_edges_keeps_a_valid_surface(flipped_pair):
+    source, target = flipped_pair
+    edges = lambda mesh: {frozenset(e) for e in mesh.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2).tolist()}
+    shared = len(edges(source) & edges(target)) / len(edges(source))
+    assert 0.75 < shared < 0.9  # about SCAPE's 86% of edges in common
+    assert np.isclose(source.area, load_mesh(sample_pair("creature").target).area, rtol=0.2)
+    assert len(target.faces) == len(source.faces)
+
+
+def test_rigid_landmarks_beat_the_papers_presets_where_triangulations_differ(flipped_accuracy):
+    # Measured: rigid-landmarks 96.0%, isometric 95.0%, non-isometric (its warm-up) 88.6%.
+    assert flipped_accuracy["rigid-landmarks"] > flipped_accuracy["isometric"]
+    assert flipped_accuracy["rigid-landmarks"] > flipped_accuracy["non-isometric"] + 0.05
+    assert flipped_accuracy["rigid-landmarks"] > 0.93
+
+
+def test_rigid_landmarks_are_blind_to_the_targets_vertex_order(flipped_pair, flipped_accuracy):
+    source, target = flipped_pair
+    shuffled, new_index = shuffled_mesh(target, seed=3)
+    accuracy = float(np.mean(final_map(Shape(source), Shape(shuffled), GemParameters()) == new_index))
+    assert abs(accuracy - flipped_accuracy["rigid-landmarks"]) < 0.02
+
+
+def test_the_default_parameters_are_the_rigid_landmarks_preset():
+    params = GemParameters()
+    assert params == GemParameters.preset("rigid-landmarks")
+    assert (params.landmark_test, params.spectral, params.two_hop_rounds) == ("rigid", False, 60)
+    paper = GemParameters.preset("isometric")
+    assert (paper.landmark_test, paper.spectral, paper.two_hop_rounds, paper.rigid_passes) == ("lmd", True, 0, 0)
+
+
+def test_the_released_code_protocol_needs_the_lmd():
+    with pytest.raises(ParameterError, match="landmark_test 'lmd'"):
+        GemParameters(protocol="released-code")
+
+
+def test_no_eigenvectors_without_the_spectral_step(sample_shapes):
+    source, target = (Shape(shape.mesh, None) for shape in sample_shapes)
+    stages = [event.stage for event in run_gem(source, target, GemParameters(iterations=1, two_hop_rounds=1))
+              if not isinstance(event, IterationState)]
+    assert "eigenvectors" not in stages and "geodesics" in stages
+
+
+# Maps of main before the rigid-landmarks preset (commit 4a6c6cd), sha256 of the int64 map:
+# the paper's presets must keep giving them.
+PAPER_MAPS = {("creature", "isometric", "honest"): "0f398dd55d585046",
+              ("creature", "isometric", "released-code"): "0f398dd55d585046",
+              ("creature-glued", "non-isometric", "honest"): "104396ef400eb70d"}
+
+
+@pytest.mark.parametrize("name, preset, protocol", sorted(PAPER_MAPS))
+def test_the_papers_presets_give_the_maps_they_gave(name, preset, protocol):
+    pair = sample_pair(name)
+    source, target = Shape(load_mesh(pair.source)), Shape(load_mesh(pair.target))
+    states = [event for event in run_gem(source, target, GemParameters.preset(preset, protocol=protocol),
+                                         identity_ground_truth=protocol == "released-code")
+              if isinstance(event, IterationState)]
+    digest = hashlib.sha256(np.ascontiguousarray(states[-1].correspondence, dtype=np.int64).tobytes()).hexdigest()
+    assert digest[:16] == PAPER_MAPS[(name, preset, protocol)]
+
+
+def test_the_rigid_test_passes_a_rigid_motion_and_refuses_a_slid_patch(sample_shapes):
+    mesh = sample_shapes[0].mesh
+    angle = 0.7
+    rotation = np.array([[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]])
+    moved = mesh_from_arrays(mesh.vertices @ rotation.T + [0.3, -1.0, 2.0], mesh.faces, name="moved")
+    frame = RigidFrame(mesh, moved, local_geodesics(mesh, 30))
+    identity = np.arange(mesh.n_vertices)
+    assert frame.residuals(identity, 8).max() < 1e-6
+    # Slide a patch: every vertex of a geodesic ball goes to a neighbour, all the same "way".
+    ball = local_geodesics(mesh, 60).indices[0]
+    slid = identity.copy()
+    neighbours = sample_shapes[0].adjacency
+    for vertex in ball:
+        row = neighbours.indices[neighbours.indptr[vertex]:neighbours.indptr[vertex + 1]]
+        slid[vertex] = row[np.argmax(mesh.vertices[row, 0])]  # the neighbour furthest along +x
+    residual = frame.residuals(slid, 8)
+    inside = ball[:20]  # vertices whose fits see only slid neighbours
+    assert np.median(residual[inside]) > 0.3
+
+
+def test_rigid_replacement_puts_vertices_back_from_their_anchors(sample_shapes):
+    mesh = sample_shapes[0].mesh
+    frame = RigidFrame(mesh, mesh, local_geodesics(mesh, 120))
+    identity = np.arange(mesh.n_vertices)
+    scrambled = identity.copy()
+    lost = local_geodesics(mesh, 40).indices[100]
+    scrambled[lost] = scrambled[np.roll(lost, 7)]  # a patch whose vertices swapped places
+    anchors = np.ones(mesh.n_vertices, dtype=bool)
+    anchors[lost] = False
+    updated, sure = frame.replace(scrambled, anchors, 8, 0.3)
+    assert np.array_equal(updated, identity)
+    assert sure[lost].all() and not sure[anchors].any()
+    assert len(np.unique(updated)) == len(updated)
+
+
+@pytest.mark.dataset
+def test_rigid_landmarks_on_a_scape_tuning_pair():
+    source = Shape(load_mesh(dataset("SCAPE", "mesh026.off")))
+    target = Shape(load_mesh(dataset("SCAPE", "mesh030.off")))
+    mapping = final_map(source, target, GemParameters())
+    # Measured 84.5%; the paper's isometric preset, honest, gets 38-60% on such pairs.
+    assert np.mean(mapping == np.arange(source.n_vertices)) > 0.80
