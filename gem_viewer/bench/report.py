@@ -1,7 +1,9 @@
 """results.json (every pair and method), results.md (the table) and one PNG of curves per dataset.
 
 A run covers one dataset; its section replaces that dataset's in an existing results.json
-of the same folder, so that runs of several datasets into one folder make one table.
+of the same folder, so that runs of several datasets into one folder make one table. A run
+of other methods on the same pairs (same shuffling) adds its methods to the section instead,
+so that a new method gets its column without running the others again.
 """
 
 from __future__ import annotations
@@ -26,6 +28,10 @@ PAPER = {
     ("scape", "gem-released"): "84.9", ("tosca", "gem-released"): "92.5",
     ("topkids", "grampa"): "84.6", ("scape", "grampa"): "~10",
 }
+# What issue 9 asks of the rigid-landmarks preset, honest, by (dataset, method, default pairs?).
+TARGETS = {("scape", "gem-rigid", True): "≥ 85", ("scape", "gem-rigid", False): "≥ 80 (distant poses)",
+           ("tosca", "gem-rigid", True): "≥ 99.5", ("faust", "gem-rigid", True): "≥ 99.7",
+           ("topkids", "gem", True): "≥ 97.4"}
 MEMORY_NOTE = ("peak resident set size (ru_maxrss) of a fresh process that runs only that method; it includes "
                "the interpreter, numpy/scipy and both meshes, which alone take the pair's baseline_memory_mb")
 SECONDS_NOTE = ("wall-clock seconds of the method in its process, from the loaded meshes to the map (mesh reading "
@@ -50,8 +56,30 @@ def update_results(results: dict, section: dict, machine: dict) -> dict:
         "curve_thresholds": [float(t) for t in CURVE_THRESHOLDS], "method_descriptions": DESCRIPTIONS,
         "paper_accuracy_at_0_percent": {f"{d}/{m}": value for (d, m), value in PAPER.items()},
     })
-    results["datasets"][section["dataset"]] = section
+    previous = results["datasets"].get(section["dataset"])
+    results["datasets"][section["dataset"]] = _merged(previous, section) if previous else section
     return results
+
+
+def _merged(previous: dict, section: dict) -> dict:
+    """`section` with the methods of `previous` it did not run, when both ran on the same pairs."""
+    def pairs(part: dict) -> list:
+        return [(record["source"], record["target"]) for record in part["pairs"]]
+
+    if pairs(previous) != pairs(section) or previous.get("shuffle_target") != section.get("shuffle_target"):
+        return section
+    from .runner import averages
+
+    kept = [name for name in previous["methods"] if name not in section["methods"]]
+    merged = {**section, "methods": [*kept, *section["methods"]],
+              "parameters": {**previous.get("parameters", {}), **section["parameters"]},
+              "pairs": [{**new, "methods": {**{name: old["methods"][name] for name in kept}, **new["methods"]}}
+                        for old, new in zip(previous["pairs"], section["pairs"])],
+              "earlier_runs": [*previous.get("earlier_runs", []),
+                               {key: previous.get(key) for key in ("started", "wall_seconds", "load_average_start",
+                                                                   "load_average_end")} | {"methods": kept}]}
+    merged["averages"] = averages(merged["pairs"], tuple(merged["methods"]))
+    return merged
 
 
 def machine_description() -> dict:
@@ -80,8 +108,9 @@ def markdown(results: dict) -> str:
              "Accuracy: % of source vertices matched to exactly the right vertex (geodesic error 0), "
              "averaged over the pairs a method ran on. Mean error: geodesic distance to the true vertex "
              "/ sqrt(target area). Seconds: mean per pair. Peak memory: largest per pair.", "",
-             "| dataset | method | pairs | accuracy at 0 (%) | paper (%) | mean error | seconds | peak memory (MB) |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| dataset | method | pairs | accuracy at 0 (%) | paper (%) | target (%) | mean error | seconds | "
+             "peak memory (MB) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for section in sections:
         n_pairs = len(section["pairs"])
         for method in section["methods"]:
@@ -91,6 +120,7 @@ def markdown(results: dict) -> str:
             memory = "—" if row["peak_memory_mb"] is None else f"{row['peak_memory_mb']:.0f}"
             lines.append(f"| {DATASETS[section['dataset']].folder} | {method} | {row['n_pairs']}/{n_pairs} | "
                          f"{_percent(row['accuracy_at_0'])} | {PAPER.get((section['dataset'], method), '—')} | "
+                         f"{TARGETS.get((section['dataset'], method, section.get('default_pairs', True)), '—')} | "
                          f"{error} | {seconds} | {memory} |")
     common = [(section, *_common_pairs(section)) for section in sections]
     if any(methods_ for _, methods_, records in common if records):
@@ -114,7 +144,11 @@ def markdown(results: dict) -> str:
         lines += ["", f"## {DATASETS[section['dataset']].folder}", "",
                   f"Run {section['started']}, {section['wall_seconds']:.0f} s; load average "
                   f"{_load(section['load_average_start'])} at the start, {_load(section['load_average_end'])} "
-                  f"at the end.", "", f"![accuracy curves](curves_{section['dataset']}.png)", "",
+                  f"at the end." + "".join(f" Earlier run {run['started']} ({', '.join(run['methods'])}), "
+                                           f"{run.get('wall_seconds') or 0:.0f} s." for run in section.get("earlier_runs", []))
+                  + (f" Every target's vertices and faces shuffled (seed {section['shuffle_target']})."
+                     if section.get("shuffle_target") is not None else ""),
+                  "", f"![accuracy curves](curves_{section['dataset']}.png)", "",
                   "| pair | vertices | " + " | ".join(section["methods"]) + " |",
                   "|---|---|" + "---|" * len(section["methods"])]
         notes = []

@@ -39,6 +39,7 @@ class Plan:
     gem_params: GemParameters  # protocol set per method
     baseline_pairs: frozenset[int] | None = None  # pair indices where GRAMPA and ZoomOut run (None: all)
     shuffle_seed: int | None = None  # targets' vertices and faces shuffled with this seed (None: as read)
+    default_pairs: bool = True  # the dataset's default pair list (not --pairs)
 
     def parameters(self, method: str) -> GemParameters:
         if method == "gem-rigid":
@@ -169,7 +170,7 @@ def run_dataset(plan: Plan, out_dir: Path, on_pair: Callable[[dict], None], say:
     section = {"dataset": plan.dataset, "methods": list(plan.methods),
                "parameters": {name: plan.parameters(name).to_dict() for name in ("gem", "gem-rigid", "gem-released")
                               if name in plan.methods},
-               "shuffle_target": plan.shuffle_seed,
+               "shuffle_target": plan.shuffle_seed, "default_pairs": plan.default_pairs,
                "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "load_average_start": _load_average(),
                "pairs": []}
     started = time.perf_counter()

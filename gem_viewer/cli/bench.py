@@ -79,7 +79,7 @@ def _run(args: argparse.Namespace) -> int:
     baseline_pairs = None if args.baselines_limit is None else smallest_pairs(pairs, args.baselines_limit)
     if args.shuffle_target is not None and args.shuffle_target < 0:
         raise UsageError(f"--shuffle-target must be at least 0, got {args.shuffle_target}")
-    plan = Plan(args.dataset, pairs, chosen, params, baseline_pairs, args.shuffle_target)
+    plan = Plan(args.dataset, pairs, chosen, params, baseline_pairs, args.shuffle_target, default_pairs=not args.pairs)
     results = load_results(out / "results.json")
     machine = machine_description()
     run_dataset(plan, out, lambda section: write_all(out, update_results(results, section, machine)), say)
