@@ -100,7 +100,7 @@ class ParameterPanel(QtWidgets.QWidget):
         self.preset = QtWidgets.QComboBox()
         self.preset.addItems(PRESETS)
         self.preset.setToolTip("rigid-landmarks: this project's method for near-isometric pairs (the default; "
-                               "docs/method.md). isometric, non-isometric: the paper's parameters (section 5.5). "
+                               "docs/rigid-landmarks.md). isometric, non-isometric: the paper's parameters (section 5.5). "
                                "Choosing one sets every field below.")
         self.preset_state = QtWidgets.QLabel()
         self.k = _SliderSpin(_int_spin(0, 100000), (1, 1000), 1,

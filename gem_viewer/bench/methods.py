@@ -8,7 +8,7 @@ engine's on-disk eigenpair cache (`gem-released` reuses the eigenpairs `gem` com
 - gem: 2D-GEM, honest protocol, the dataset's preset (isometric on SCAPE/TOSCA/FAUST,
   non-isometric on TOPKIDS), or the parameters given on the command line.
 - gem-rigid: the rigid-landmarks preset (this project's method, the default of gem-match
-  and the viewer; docs/method.md), honest, on every dataset.
+  and the viewer; docs/rigid-landmarks.md), honest, on every dataset.
 - gem-released: the same as gem with the released-code protocol (the LMD looks neighbours up by
   vertex index, i.e. uses the ground truth when it is the identity); identity pairs only.
 - shot: the SHOT initial map (iteration 0 of every 2D-GEM run).

@@ -26,7 +26,7 @@ def add_parameter_arguments(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("2D-GEM parameters (defaults: the preset's)")
     group.add_argument("--preset", choices=PRESETS,
                        help="rigid-landmarks (the default: this project's method for near-isometric pairs, "
-                            "docs/method.md), or the paper's isometric and non-isometric (section 5.5)")
+                            "docs/rigid-landmarks.md), or the paper's isometric and non-isometric (section 5.5)")
     group.add_argument("--params", help="a parameters JSON file (as the app saves them); flags override it")
     group.add_argument("--k", type=int, help="Laplacian eigenvectors per shape")
     group.add_argument("--e", type=float, help="exponent of the 2D filter")

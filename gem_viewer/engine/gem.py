@@ -16,7 +16,7 @@ Per iteration, with T the current map M -> N:
 Rows of every score matrix are targets (N), columns sources (M), as in the
 reference, so ties go to the lowest source index, then the lowest target index.
 
-This project's additions (GemParameters, docs/method.md), all off in the paper's presets:
+This project's additions (GemParameters, docs/rigid-landmarks.md), all off in the paper's presets:
 `two_hop_rounds` rounds of step 1 alone before iteration 1; the "rigid" landmark test
 (rigid.py) in place of step 2; after step 3, `rigid_passes` passes that re-place the
 non-landmarks by rigid fits of their landmark neighbours.

@@ -24,7 +24,7 @@ class GemParameters:
 
     The paper's presets (section 5.5) are `preset("isometric")` and
     `preset("non-isometric")`; the defaults change three things of the isometric preset's
-    loop (this project's, docs/method.md): a warm-up of 2-hop rounds, landmarks from local
+    loop (this project's, docs/rigid-landmarks.md): a warm-up of 2-hop rounds, landmarks from local
     rigid fits instead of the LMD, and rigid re-placement of the other vertices instead of
     the spectral update.
 
