@@ -136,3 +136,26 @@ def test_baselines_limit_runs_grampa_on_the_smallest_pairs_only(sample_root, tmp
     assert ran["n_source"] + ran["n_target"] <= skipped["n_source"] + skipped["n_target"]
     table = (out / "results.md").read_text()
     assert "On the pairs where every method ran" in table and "| TOPKIDS | 1 |" in table
+
+
+def test_a_new_method_joins_earlier_results_and_shuffled_targets_score_the_same(small_root, tmp_path):
+    out, shuffled = tmp_path / "out", tmp_path / "shuffled"
+    common = ["--root", str(small_root), "--dataset", "faust", "--quiet"]
+    assert main([*common, "--out", str(out), "--methods", "shot"]) == 0
+    assert main([*common, "--out", str(out), "--methods", "gem-rigid"]) == 0
+    section = json.loads((out / "results.json").read_text())["datasets"]["faust"]
+    assert section["methods"] == ["shot", "gem-rigid"]
+    assert {name: entry["status"] for name, entry in section["pairs"][0]["methods"].items()} == \
+        {"shot": "ok", "gem-rigid": "ok"}
+    assert set(section["averages"]) == {"shot", "gem-rigid"} and section["earlier_runs"][0]["methods"] == ["shot"]
+    table = (out / "results.md").read_text()
+    assert "| FAUST | shot | " in table and "| FAUST | gem-rigid | 1/1 | " in table and "≥ 99.7" in table
+
+    assert main([*common, "--out", str(shuffled), "--methods", "gem-rigid,gem-released", "--shuffle-target", "5"]) == 0
+    moved = json.loads((shuffled / "results.json").read_text())["datasets"]["faust"]
+    assert moved["shuffle_target"] == 5
+    entry = moved["pairs"][0]["methods"]
+    assert entry["gem-released"]["status"] == "skipped"  # a shuffled target's truth is no identity
+    before = section["pairs"][0]["methods"]["gem-rigid"]["accuracy_at_0"]
+    assert abs(entry["gem-rigid"]["accuracy_at_0"] - before) < 0.02 and before > 0.9
+    assert "shuffled (seed 5)" in (shuffled / "results.md").read_text()
