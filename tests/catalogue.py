@@ -47,7 +47,8 @@ class Case:
         return GemParameters.preset("isometric", **self.overrides)
 
     def cli_arguments(self) -> list[str]:
-        return [text for name, value in self.overrides.items() for text in (f"--{name}", str(value))]
+        return ["--preset", "isometric",
+                *(text for name, value in self.overrides.items() for text in (f"--{name}", str(value)))]
 
 
 def creature() -> tuple[Path, Path]:

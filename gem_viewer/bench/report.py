@@ -62,22 +62,34 @@ def update_results(results: dict, section: dict, machine: dict) -> dict:
 
 
 def _merged(previous: dict, section: dict) -> dict:
-    """`section` with the methods of `previous` it did not run, when both ran on the same pairs."""
-    def pairs(part: dict) -> list:
-        return [(record["source"], record["target"]) for record in part["pairs"]]
+    """`section` with the methods of `previous` it did not run, when its pairs are some of
+    `previous`'s (with the same shuffling): the pairs it has not run keep `previous`'s
+    results, its own methods marked as not run there; `previous`'s order of pairs stays."""
+    def key(record: dict) -> tuple[str, str]:
+        return record["source"], record["target"]
 
-    if pairs(previous) != pairs(section) or previous.get("shuffle_target") != section.get("shuffle_target"):
+    new = {key(record): record for record in section["pairs"]}
+    if not set(new) <= {key(record) for record in previous["pairs"]} \
+            or previous.get("shuffle_target") != section.get("shuffle_target"):
         return section
     from .runner import averages
 
     kept = [name for name in previous["methods"] if name not in section["methods"]]
-    merged = {**section, "methods": [*kept, *section["methods"]],
+    not_run = {name: {"status": "skipped", "reason": "not run on this pair by the run that added the method"}
+               for name in section["methods"]}
+    pairs = []
+    for old in previous["pairs"]:
+        record = new.get(key(old), {**old, "methods": not_run})
+        pairs.append({**record, "methods": {**{name: old["methods"][name] for name in kept}, **record["methods"]}})
+    merged = {**section, "methods": [*kept, *section["methods"]], "pairs": pairs,
               "parameters": {**previous.get("parameters", {}), **section["parameters"]},
-              "pairs": [{**new, "methods": {**{name: old["methods"][name] for name in kept}, **new["methods"]}}
-                        for old, new in zip(previous["pairs"], section["pairs"])],
-              "earlier_runs": [*previous.get("earlier_runs", []),
-                               {key: previous.get(key) for key in ("started", "wall_seconds", "load_average_start",
-                                                                   "load_average_end")} | {"methods": kept}]}
+              "default_pairs": previous.get("default_pairs", True),
+              "earlier_runs": previous.get("earlier_runs", [])}
+    if previous.get("started") != section.get("started"):  # not an earlier pair of this same run
+        merged["earlier_runs"] = [*merged["earlier_runs"], {
+            **{name: previous.get(name) for name in ("started", "wall_seconds", "load_average_start",
+                                                     "load_average_end")},
+            "methods": kept}]
     merged["averages"] = averages(merged["pairs"], tuple(merged["methods"]))
     return merged
 

@@ -15,18 +15,20 @@ from tests.catalogue import CASES, case_ids
 
 def test_demo_writes_the_map_and_a_report(tmp_path, capsys):
     output, report = tmp_path / "map.csv", tmp_path / "report.json"
-    assert main(["--demo", "-o", str(output), "--report", str(report), "--iterations", "3"]) == 0
+    assert main(["--demo", "-o", str(output), "--report", str(report), "--iterations", "3",
+                 "--two-hop-rounds", "2"]) == 0
     mapping = read_correspondence(output)
     data = json.loads(report.read_text())
     assert data["n_source"] == data["n_target"] == len(mapping)
-    assert data["parameters"]["iterations"] == 3 and data["parameters"]["k"] == 500
+    assert data["parameters"]["iterations"] == 3 and data["parameters"]["two_hop_rounds"] == 2
+    assert data["parameters"]["landmark_test"] == "rigid"  # the default preset, rigid-landmarks
     assert set(data["seconds"]) >= {"preprocess", "iterations", "total"}
     assert data["peak_memory_mb"] > 0
-    assert len(data["landmarks_per_iteration"]) == 4
+    assert len(data["landmarks_per_iteration"]) == 6  # the SHOT map, 2 warm-up rounds, 3 iterations
     assert data["evaluation"]["accuracy_at_0"] == pytest.approx(np.mean(mapping == np.arange(len(mapping))))
     assert len(data["evaluation"]["curve"]) == 26
     err = capsys.readouterr().err
-    assert "iteration 3/3" in err and "accuracy at geodesic error 0" in err
+    assert "iteration 5/5" in err and "accuracy at geodesic error 0" in err
 
 
 def test_meshes_parameters_and_formats(tmp_path, capsys):
@@ -45,7 +47,8 @@ def test_meshes_parameters_and_formats(tmp_path, capsys):
     (["{a}", "{b}", "-o", "{tmp}/nowhere/map.txt"], "does not exist"),
     (["{a}", "{b}", "-o", "{out}", "--thresholds", "0.5,x"], "--thresholds must be numbers"),
     (["{a}", "{b}", "-o", "{out}", "--k", "0"], "'k' parameter must be an int"),
-    (["{a}", "{b}", "-o", "{out}", "--k", "4000"], "k = 4000 eigenvectors need meshes of more than 4000"),
+    (["{a}", "{b}", "-o", "{out}", "--preset", "isometric", "--k", "4000"],
+     "k = 4000 eigenvectors need meshes of more than 4000"),
     (["{a}", "{b}", "-o", "{out}", "--protocol", "released-code"], "released-code protocol"),
     (["{a}", "{b}", "-o", "{out}", "--gt", "{tmp}/absent.txt"], "absent.txt: file not found"),
     (["{a}", "{b}", "--demo", "-o", "{out}"], "--demo takes no SOURCE"),

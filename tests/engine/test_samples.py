@@ -138,7 +138,7 @@ def test_glued_ground_truth_is_exact(meshes, creature):
 def test_sample_pairs():
     assert set(SAMPLE_PAIRS) == {"creature", "creature-glued"}
     pair = sample_pair()
-    assert (pair.name, pair.ground_truth, pair.preset) == ("creature", "identity", "isometric")
+    assert (pair.name, pair.ground_truth, pair.preset) == ("creature", "identity", "rigid-landmarks")
     assert (pair.source.name, pair.target.name) == ("creature_a.off", "creature_b.off")
     glued = sample_pair("creature-glued")
     assert (glued.source.name, glued.target.name, glued.preset) == \
