@@ -93,7 +93,7 @@ def wait(app, condition, timeout: float) -> None:
 def cancel_latency(app, window, params) -> float:
     """Seconds from Cancel, pressed during iteration 2 of a run, to the window being idle again."""
     window.start_run(params)
-    wait(app, lambda: len(window.history) >= 2 and window._run_has_state, 3600)
+    wait(app, lambda: len(window.history) >= 2 and window.session.run_has_state, 3600)
     started = time.perf_counter()
     window.cancel()
     wait(app, lambda: not window.busy, 600)
@@ -126,7 +126,7 @@ def measure(app, source: Path, target: Path, params, runs: int, verbose: bool, e
             window._redraw()
             window.views.render_now()
             updates.append(time.perf_counter() - begin)
-        accuracy = window.exact[-1]
+        accuracy = window.session.exact[-1]
         result = {"seconds": seconds, "stall_ms": 1000 * meter.longest, "stall_during": meter.during,
                   "update_ms": 1000 * statistics.median(updates), "update_max_ms": 1000 * max(updates),
                   "cancel_s": cancel_latency(app, window, params), "accuracy": accuracy}

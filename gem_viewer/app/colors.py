@@ -1,4 +1,4 @@
-"""Per-vertex colours of the three colourings, as (n, 3) uint8 arrays (numpy only, no Qt)."""
+"""Per-vertex colours of the displays, as (n, 3) uint8 arrays (numpy only, no Qt)."""
 
 from __future__ import annotations
 
@@ -28,8 +28,26 @@ def position_colors(vertices: np.ndarray) -> np.ndarray:
 
 
 def transferred_colors(target_colors: np.ndarray, correspondence: np.ndarray) -> np.ndarray:
-    """Each source vertex takes the colour of its matched target vertex."""
-    return target_colors[correspondence]
+    """Each source vertex takes the colour of its matched target vertex (grey where it has none:
+    a map from a file may leave vertices out)."""
+    colors = target_colors[np.maximum(correspondence, 0)]
+    colors[correspondence < 0] = UNKNOWN
+    return colors
+
+
+TEXTURE_CELLS = 10  # checks (or stripes) along the longest side of the target's bounding box
+TEXTURE_DARK = np.array([40, 40, 48], dtype=np.uint8)
+TEXTURE_LIGHT = np.array([235, 232, 220], dtype=np.uint8)
+
+
+def texture_colors(vertices: np.ndarray, stripes: bool = False) -> np.ndarray:
+    """A solid checkerboard (or stripes across the longest side) on a surface. Carried through a
+    map to the other shape, it shows slides, flips and stretches that smooth colours hide."""
+    low, high = vertices.min(axis=0), vertices.max(axis=0)
+    cell = max(float((high - low).max()), 1e-12) / TEXTURE_CELLS
+    index = np.floor((vertices - low) / cell).astype(np.int64)
+    parity = index[:, int(np.argmax(high - low))] if stripes else index.sum(axis=1)
+    return np.where((parity % 2 == 0)[:, None], TEXTURE_LIGHT, TEXTURE_DARK).astype(np.uint8)
 
 
 def _heat_table() -> np.ndarray:
@@ -41,10 +59,14 @@ def _heat_table() -> np.ndarray:
 HEAT_TABLE = _heat_table()  # 0: pale yellow (exact) .. 255: dark purple (error >= ERROR_CAP)
 
 
-def error_colors(errors: np.ndarray) -> np.ndarray:
-    """Heat map of normalised geodesic errors; unknown (nan) grey, beyond the cap (inf) the last colour."""
+DISTORTION_CAP = 0.6  # LMDs above it share the last colour (the isometric thresholds run from 0.528 down)
+
+
+def error_colors(errors: np.ndarray, cap: float = ERROR_CAP) -> np.ndarray:
+    """Heat map of normalised geodesic errors (or of distortions, with their cap); unknown (nan)
+    grey, beyond the cap (inf) the last colour."""
     known = ~np.isnan(errors)
-    scaled = np.clip(np.where(known, errors, 0.0) / ERROR_CAP, 0.0, 1.0)
+    scaled = np.clip(np.where(known, errors, 0.0) / cap, 0.0, 1.0)
     colors = HEAT_TABLE[np.round(scaled * (len(HEAT_TABLE) - 1)).astype(np.int64)]
     colors[~known] = UNKNOWN
     return colors
@@ -56,6 +78,13 @@ def exactness_colors(correspondence: np.ndarray, truth: np.ndarray) -> np.ndarra
     colors = np.broadcast_to(UNKNOWN, (len(correspondence), 3)).copy()
     colors[(truth >= 0) & (correspondence == truth)] = HEAT_TABLE[0]
     return colors
+
+
+DISAGREE = np.array([220, 30, 30], dtype=np.uint8)  # the two maps send the vertex to different targets
+
+
+def disagreement_colors(disagree: np.ndarray) -> np.ndarray:
+    return np.where(disagree[:, None], DISAGREE, SURFACE).astype(np.uint8)
 
 
 @dataclass(frozen=True)

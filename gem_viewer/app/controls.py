@@ -13,7 +13,7 @@ from typing import Callable
 import numpy as np
 from PyQt5 import QtCore, QtWidgets
 
-from ..cli.common import parse_thresholds
+from ..arguments import parse_thresholds
 from ..engine.errors import ParameterError
 from ..engine.params import LANDMARK_TESTS, PRESETS, PROTOCOLS, GemParameters
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import pickle
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator
@@ -27,6 +28,7 @@ import numpy as np
 
 from ..engine.errors import Cancelled, GemError
 from ..engine.evaluate import Evaluator, GroundTruth
+from ..engine.gem import _lmd_scale, local_mapping_distortion  # the run's own LMD and its size correction
 from ..engine.mesh import Mesh
 from ..engine.params import GemParameters
 from ..engine.shape import Shape
@@ -62,10 +64,10 @@ class ThreadEngine:
         return kept[source.content_hash], kept[target.content_hash], reused
 
     def run(self, source: Mesh, target: Mesh, params: GemParameters, identity_ground_truth: bool,
-            cancel: Callable[[], bool]) -> Iterator:
+            start_map: np.ndarray | None, cancel: Callable[[], bool]) -> Iterator:
         source_shape, target_shape, reused = self._shapes_for(source, target)
         yield reused
-        yield from run_pair(source_shape, target_shape, params, identity_ground_truth, cancel)
+        yield from run_pair(source_shape, target_shape, params, identity_ground_truth, start_map, cancel)
 
     def spectrum(self, source: Mesh, target: Mesh, k: int, cancel: Callable[[], bool]) -> Iterator:
         source_shape, target_shape, _ = self._shapes_for(source, target)
@@ -76,7 +78,23 @@ class ThreadEngine:
         """Geodesic errors of a map (one item); the evaluator keeps its distances for the next map."""
         if target.content_hash not in self._evaluators:
             self._evaluators = {target.content_hash: Evaluator(target)}
-        yield self._evaluators[target.content_hash].errors(correspondence, truth, cap=ERROR_CAP)
+        mapped = correspondence >= 0  # a map from a file may leave vertices out: those count as wrong
+        errors = self._evaluators[target.content_hash].errors(np.where(mapped, correspondence, 0), truth,
+                                                              cap=ERROR_CAP)
+        yield np.where(mapped | np.isnan(errors), errors, np.inf)
+
+    def distortion(self, source: Mesh, target: Mesh, correspondence: np.ndarray, params: GemParameters,
+                   cancel: Callable[[], bool]) -> Iterator[np.ndarray]:
+        """The honest LMD of every source vertex's pair (one item): how much the map changes the
+        geodesic distances to its `source_ball` neighbours, 0 for an isometry; nan where unmapped."""
+        source_shape, target_shape, _ = self._shapes_for(source, target)
+        balls_source = source_shape.geodesic_balls(params.source_ball, cancel=cancel)
+        balls_target = target_shape.geodesic_balls(params.target_ball, cancel=cancel)
+        mapped = correspondence >= 0
+        lmd = local_mapping_distortion(balls_source, balls_target, source_shape.vertex_areas,
+                                       np.where(mapped, correspondence, 0),
+                                       target_scale=_lmd_scale(source_shape, target_shape))
+        yield np.where(mapped, lmd, np.nan)
 
     def close(self) -> None:
         self._shapes.clear()
@@ -102,8 +120,8 @@ class ProcessEngine:
         self._connection = parent_end
 
     def run(self, source: Mesh, target: Mesh, params: GemParameters, identity_ground_truth: bool,
-            cancel: Callable[[], bool]) -> Iterator:
-        return self._request(("run", source, target, params, identity_ground_truth), cancel)
+            start_map: np.ndarray | None, cancel: Callable[[], bool]) -> Iterator:
+        return self._request(("run", source, target, params, identity_ground_truth, start_map), cancel)
 
     def spectrum(self, source: Mesh, target: Mesh, k: int, cancel: Callable[[], bool]) -> Iterator:
         return self._request(("spectrum", source, target, k), cancel)
@@ -111,6 +129,10 @@ class ProcessEngine:
     def errors(self, target: Mesh, correspondence: np.ndarray, truth: GroundTruth,
                cancel: Callable[[], bool]) -> Iterator[np.ndarray]:
         return self._request(("errors", target, correspondence, truth), cancel)
+
+    def distortion(self, source: Mesh, target: Mesh, correspondence: np.ndarray, params: GemParameters,
+                   cancel: Callable[[], bool]) -> Iterator[np.ndarray]:
+        return self._request(("distortion", source, target, correspondence, params), cancel)
 
     def _request(self, request: tuple, cancel: Callable[[], bool]) -> Iterator:
         if not self._process.is_alive():
@@ -129,7 +151,7 @@ class ProcessEngine:
                     return
                 if kind == "cancelled":
                     raise Cancelled("cancelled")
-                raise _rebuild_error(*payload)
+                raise payload
         finally:
             if not answered:
                 # Closed early (the worker was cancelled between two events): the child must have
@@ -185,7 +207,7 @@ def _serve(connection, cancel) -> None:
         if kind == "quit":
             return
         try:
-            events = getattr(engine, kind)(*arguments, stop)  # run, spectrum or errors
+            events = getattr(engine, kind)(*arguments, stop)  # run, spectrum, errors or distortion
             for event in events:
                 connection.send(("event", event))
             connection.send(("done", None))
@@ -193,12 +215,8 @@ def _serve(connection, cancel) -> None:
             if os.getppid() != parent:
                 return
             connection.send(("cancelled", None))
-        except GemError as error:
-            connection.send(("error", ("gem", str(error))))
-        except MemoryError:
-            connection.send(("error", ("memory", "")))
-        except Exception as error:  # a bug: reported, and the process stays up for the next run
-            connection.send(("error", ("internal", f"{type(error).__name__}: {error}")))
+        except Exception as error:  # bad input or a bug: reported, and the process stays up for the next run
+            connection.send(("error", _portable(error)))
 
 
 def _lower_priority() -> None:
@@ -215,13 +233,14 @@ def _lower_priority() -> None:
             pass  # a thread that just ended
 
 
-def _rebuild_error(kind: str, message: str) -> BaseException:
-    # Exceptions travel as text: some engine errors take other constructor arguments than their message.
-    if kind == "gem":
-        return GemError(message)
-    if kind == "memory":
-        return MemoryError()
-    return RuntimeError(message)
+def _portable(error: BaseException) -> BaseException:
+    """The error itself when it survives pickling (its type and fields with it), else a
+    RuntimeError with its type and text, so that the window still has one line to show."""
+    try:
+        pickle.loads(pickle.dumps(error))
+        return error
+    except Exception:
+        return RuntimeError(f"{type(error).__name__}: {error}")
 
 
 def _read_only(event):

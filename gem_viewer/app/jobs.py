@@ -75,14 +75,16 @@ def load_pair(spec: PairSpec, cancel: Callable[[], bool]) -> Iterator[StageEvent
 
 
 def run_pair(source: Shape, target: Shape, params: GemParameters, identity_ground_truth: bool,
-             cancel: Callable[[], bool]) -> Iterator[StageEvent | IterationState | Spectrum]:
-    """`run_gem`, plus the eigenvalues as soon as the engine has them (for the filter plot).
+             start_map: np.ndarray | None, cancel: Callable[[], bool]
+             ) -> Iterator[StageEvent | IterationState | Spectrum]:
+    """`run_gem` (from `start_map` if given, else from SHOT), plus the eigenvalues as soon as the engine has them (for the filter plot).
 
     The Shape is asked here, in the worker thread, between two of the engine's
     yields: its lock is free then, and the GUI thread never waits on it.
     """
     sent = False
-    for event in run_gem(source, target, params, identity_ground_truth=identity_ground_truth, cancel=cancel):
+    for event in run_gem(source, target, params, identity_ground_truth=identity_ground_truth, start_map=start_map,
+                         cancel=cancel):
         past_eigenvectors = isinstance(event, IterationState) or event.stage in ("geodesics", "initial map")
         if past_eigenvectors and not sent:
             yield Spectrum(params.k, source.eigenpairs(params.k)[0], target.eigenpairs(params.k)[0])

@@ -11,30 +11,21 @@ import os
 import signal
 import sys
 import traceback
-from dataclasses import dataclass
 from pathlib import Path
 
 from .. import __version__
-from ..cli.common import (ErrorRaisingParser, UsageError, add_parameter_arguments, check_output_path,
+from ..arguments import (ErrorRaisingParser, UsageError, add_parameter_arguments, check_output_path,
                          parameters_from_arguments)
 from ..engine.correspondence import CORRESPONDENCE_EXTENSIONS
 from ..engine.errors import GemError
 from ..engine.params import GemParameters
 from ..engine.samples import sample_pair
+from .display import DISPLAYS
 from .jobs import PairSpec
+from .script import ScriptOptions
 
 SCREENSHOT_EXTENSIONS = (".png", ".jpg", ".jpeg")
 WINDOW_SIZE = (1600, 960)
-
-
-@dataclass(frozen=True)
-class ScriptOptions:
-    """What `gem-viewer --run ...` does by itself; with exit_after_run, errors go to stderr and end the app."""
-
-    run: bool = False
-    screenshot: Path | None = None
-    export: Path | None = None
-    exit_after_run: bool = False
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -46,11 +37,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--gt-refs", nargs="+", metavar="REF",
                         help="SHREC'16 TOPKIDS reference files: SRC_REF [TGT_REF]")
     add_parameter_arguments(parser)
+    parser.add_argument("--map", metavar="FILE", help="show this correspondence (source -> target; "
+                        f"{', '.join(CORRESPONDENCE_EXTENSIONS)}); with --run, 2D-GEM starts from it")
+    parser.add_argument("--compare", metavar="FILE", help="a second map, drawn beside the shown one")
+    parser.add_argument("--display", choices=sorted(DISPLAYS), help="what the surfaces show (default colour)")
     scripted = parser.add_argument_group("scripted runs (figures, tests)")
     scripted.add_argument("--run", action="store_true", help="start matching as soon as the pair is loaded")
-    scripted.add_argument("--screenshot", metavar="PNG", help="save the window after the run (or after loading)")
+    scripted.add_argument("--screenshot", metavar="PNG",
+                          help="save the window once the map (--map or the run's) is shown, then quit")
     scripted.add_argument("--export", metavar="OUT",
-                          help=f"write the final map ({', '.join(CORRESPONDENCE_EXTENSIONS)}), as gem-match does")
+                          help=f"write the shown map ({', '.join(CORRESPONDENCE_EXTENSIONS)}) as gem-match does, "
+                               "then quit")
     scripted.add_argument("--exit-after-run", action="store_true",
                           help="quit when done; errors go to stderr (exit 2) instead of a message box")
     parser.add_argument("--engine", choices=("process", "thread"), default="process",
@@ -74,15 +71,18 @@ def plan(args: argparse.Namespace) -> tuple[PairSpec, GemParameters, ScriptOptio
         default_preset = sample.preset
     params = parameters_from_arguments(args, default_preset)
     if args.export:
-        if not args.run:
-            raise UsageError("--export writes the map of a run: add --run")
+        if not (args.run or args.map):
+            raise UsageError("--export writes the map of a run: add --run (or --map)")
         check_output_path(Path(args.export), CORRESPONDENCE_EXTENSIONS)
     if args.screenshot:
         check_output_path(Path(args.screenshot), SCREENSHOT_EXTENSIONS)
-    scripted = args.run or args.screenshot or args.export or args.exit_after_run
-    script = ScriptOptions(run=args.run, screenshot=Path(args.screenshot) if args.screenshot else None,
-                           export=Path(args.export) if args.export else None,
-                           exit_after_run=args.exit_after_run) if scripted else None
+    path = lambda text: Path(text) if text else None  # noqa: E731
+    scripted = args.run or args.map or args.compare or args.display or args.screenshot or args.export \
+        or args.exit_after_run
+    script = ScriptOptions(run=args.run, map=path(args.map), compare=path(args.compare), display=args.display,
+                           screenshot=path(args.screenshot), export=path(args.export),
+                           exit_when_done=bool(args.exit_after_run or args.screenshot or args.export)
+                           ) if scripted else None
     return spec, params, script
 
 

@@ -225,16 +225,22 @@ class AccuracyPlot(QtWidgets.QWidget):
         self.by_iteration.set_series([])
 
     def show_accuracy(self, exact_by_iteration: list[float], shown: int, shown_curve: list[float] | None,
-                      initial_curve: list[float] | None) -> None:
-        """Fractions in [0, 1]; a curve is None while its geodesic errors are being computed."""
+                      initial_curve: list[float] | None, compared: tuple[str, list[float]] | None = None,
+                      name: str | None = None) -> None:
+        """Fractions in [0, 1]; a curve is None while its geodesic errors are being computed;
+        `compared`: the second map's label and curve; `name`: the shown map's (default: its iteration)."""
+        name = name or f"iteration {shown}"
         percent = 100 * np.asarray(exact_by_iteration, dtype=float)
         curves = []
         if initial_curve is not None and shown != 0:
             curves.append(Series(CURVE_THRESHOLDS, 100 * np.asarray(initial_curve), "#888888", 1.5, dashed=True,
                                  label="iteration 0"))
+        if compared is not None:
+            curves.append(Series(CURVE_THRESHOLDS, 100 * np.asarray(compared[1]), "#e07b00", 2.0,
+                                 label=compared[0]))
         if shown_curve is not None:
             curves.append(Series(CURVE_THRESHOLDS, 100 * np.asarray(shown_curve), "#1f5fbf", 2.2,
-                                 label=f"iteration {shown}"))
+                                 label=name))
         self.curve.set_series(curves)
         iterations = np.arange(len(percent))
         self.by_iteration.set_series(
@@ -242,7 +248,7 @@ class AccuracyPlot(QtWidgets.QWidget):
              Series(np.array([shown]), percent[[shown]], "#d62728", 2.5, markers=True)],
             xlim=(-0.5, max(1, len(percent) - 1) + 0.5))
         pending = "" if shown_curve is not None else " (curve: computing geodesic errors…)"
-        self.title.setText(f"Accuracy at iteration {shown}: {percent[shown]:.1f}% of the vertices exact{pending}")
+        self.title.setText(f"Accuracy of {name}: {percent[shown]:.1f}% of the vertices exact{pending}")
 
 
 def _viridis_table() -> np.ndarray:

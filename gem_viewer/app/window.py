@@ -1,67 +1,48 @@
-"""The main window: a pair of meshes, a run of 2D-GEM and its history, and what the views show.
+"""The main window: layout and wiring around a Session (session.py), which holds what is shown.
 
 Flow: jobs (loading, running, eigenvalues) run one at a time in a GeneratorWorker,
 whose QThread drives a generator: for a run, the relay of the engine's events from
-its process (engine_host.py). Each IterationState is appended to the history and
-marks a redraw; a single-shot QTimer draws the newest state at most every
-REDRAW_INTERVAL_MS, so a fast engine cannot flood the event loop. Geodesic errors
-come from their own thread (ErrorThread). A run that fails or is cancelled leaves
-the last complete iteration on screen (and exportable).
+its process (engine_host.py). Each IterationState goes to the session, which
+announces the change; a single-shot QTimer draws the newest state at most every
+REDRAW_INTERVAL_MS, so a fast engine cannot flood the event loop. Geodesic errors and
+distortions come from their own thread (MeasureThread). A run that fails or is
+cancelled leaves the last complete iteration on screen (and exportable). What each
+display draws is computed in display.py; the scripted mode is script.py.
 """
 
 from __future__ import annotations
 
-import json
-import sys
 import time
-from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 from PyQt5 import QtCore, QtGui, QtWidgets
 
-from .. import __version__
 from ..engine.atomic import atomic_open
-from ..engine.correspondence import CORRESPONDENCE_EXTENSIONS, write_correspondence
+from ..engine.correspondence import CORRESPONDENCE_EXTENSIONS, provenance_header, write_correspondence
 from ..engine.errors import GemError, describe_error
-from ..engine.evaluate import GroundTruth, load_ground_truth, summarize
+from ..engine.evaluate import summarize
 from ..engine.gem import IterationState, StageEvent, check_run
-from ..engine.mesh import MESH_EXTENSIONS, Mesh
+from ..engine.mesh import MESH_EXTENSIONS
 from ..engine.params import GemParameters
 from ..engine.samples import SAMPLE_PAIRS
-from . import colors
 from .controls import ParameterPanel
+from .display import DISPLAYS, PICKED, describe_pick, landmark_change, legend, iteration_text, surface_colors
 from .engine_host import OperatorsReused, ProcessEngine, ThreadEngine
 from .jobs import LoadedMeshes, PairSpec, Spectrum, load_pair
 from .plots import AccuracyPlot, FilterPlot
+from .script import Script, ScriptOptions
+from .session import Change, Job, Outcome, Session
 from .views import PairView
-from .worker import ErrorThread, GeneratorWorker
-
-if TYPE_CHECKING:
-    from .main import ScriptOptions
+from .worker import GeneratorWorker, MeasureThread
+from . import colors
 
 REDRAW_INTERVAL_MS = 40
 PLOT_ROW_HEIGHT = 260  # the curves and the filter; the 3D views take the rest of the height
 IMAGE_FORMATS = {".png": "PNG", ".jpg": "JPG", ".jpeg": "JPG"}
-PICKED = np.array([230, 20, 20], dtype=np.uint8)   # the clicked source vertex and its match
-TRUE = np.array([0, 190, 255], dtype=np.uint8)     # where the ground truth says it should go
-TRANSFERRED, ERROR, LANDMARKS = "Transferred colour", "Geodesic error", "Landmarks"
 MESH_FILTER = "Meshes ({})".format(" ".join(f"*{ext}" for ext in MESH_EXTENSIONS))
 MAP_FILTERS = {".txt": "Text (*.txt)", ".csv": "CSV (*.csv)", ".npy": "NumPy (*.npy)", ".mat": "MATLAB (*.mat)"}
-
-
-@dataclass(eq=False)
-class Pair:
-    spec: PairSpec
-    source: Mesh
-    target: Mesh
-    truth: GroundTruth | None
-    target_colors: np.ndarray
-
-    @property
-    def identity_truth(self) -> bool:
-        return self.truth is not None and self.truth.description == "identity"
+MAP_FILES = "Correspondences (*.txt *.csv *.npy *.mat);;All files (*)"
 
 
 class MainWindow(QtWidgets.QMainWindow):
@@ -70,32 +51,16 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def __init__(self, script: ScriptOptions | None = None, engine: str = "process"):
         super().__init__()
-        self.script = script
+        self.session = Session()
         self.engine = ProcessEngine() if engine == "process" else ThreadEngine()
         self.operators_reused: OperatorsReused | None = None  # of the last run
         self.exit_code = 0
-        self.pair: Pair | None = None
-        self.history: list[IterationState] = []
-        self.history_params: GemParameters | None = None
-        self.exact: list[float] = []  # accuracy at error 0 per iteration (with ground truth)
-        self.mesh_notes: list[str] = []  # shown in the status bar (see _show_status)
-        self.run_notes: list[str] = []
-        self.errors: dict[int, np.ndarray] = {}
-        self.shown = 0
-        self.picked: int | None = None
         self.message_box: QtWidgets.QMessageBox | None = None
         self._spectra: dict[int, Spectrum] = {}
         self._job: GeneratorWorker | None = None
-        self._job_kind = ""
-        self._job_outcome = ""  # "returned", "errored" or "aborted"
         self._after_job = None
-        self._run_params: GemParameters | None = None
-        self._run_id = 0
         self._run_started = 0.0
         self._first_iteration_at: float | None = None
-        self._run_has_state = False
-        self._follow_latest = True
-        self._waiting_for_final_errors = False
 
         self.setWindowTitle("gem-viewer")
         self.setAcceptDrops(True)
@@ -104,9 +69,21 @@ class MainWindow(QtWidgets.QMainWindow):
         self._build_menus()
         self.redraw_timer = QtCore.QTimer(self, singleShot=True, interval=REDRAW_INTERVAL_MS)
         self.redraw_timer.timeout.connect(self._redraw)
-        self.error_thread = ErrorThread(self)
-        self.error_thread.evaluated.connect(self._on_errors)
+        self.measures = MeasureThread(self)
+        self.measures.evaluated.connect(self._on_measure)
+        self.session.observe(self._session_changed)
+        self.script = Script(self, script) if script is not None else None
         self._update_actions()
+
+    # The session's state, under the names the window's users know.
+    pair = property(lambda self: self.session.pair)
+    history = property(lambda self: self.session.history)
+    history_params = property(lambda self: self.session.history_params)
+    busy = property(lambda self: self.session.busy)
+
+    @property
+    def display_key(self) -> str:
+        return self.coloring.currentData()
 
     # ================================================================== layout
     def _build_views(self) -> None:
@@ -191,20 +168,24 @@ class MainWindow(QtWidgets.QMainWindow):
         self.progress.setFormat("")
         self.stage_label = QtWidgets.QLabel("ready")
         self.stage_label.setWordWrap(True)
+        self.refine_button = QtWidgets.QPushButton("Refine shown map with 2D-GEM")
+        self.refine_button.setToolTip("Run 2D-GEM from the shown map (a file's or an iteration's) instead of SHOT.")
+        self.refine_button.clicked.connect(lambda: self.start_run(start_map=True))
         grid.addWidget(self.run_button, 0, 0)
         grid.addWidget(self.cancel_button, 0, 1)
-        grid.addWidget(self.progress, 1, 0, 1, 2)
-        grid.addWidget(self.stage_label, 2, 0, 1, 2)
+        grid.addWidget(self.refine_button, 1, 0, 1, 2)
+        grid.addWidget(self.progress, 2, 0, 1, 2)
+        grid.addWidget(self.stage_label, 3, 0, 1, 2)
         layout.addWidget(run)
 
         display = QtWidgets.QGroupBox("Display")
         form = QtWidgets.QVBoxLayout(display)
         self.coloring = QtWidgets.QComboBox()
-        self.coloring.addItems([TRANSFERRED, ERROR, LANDMARKS])
-        self.coloring.setToolTip("Transferred colour: each source vertex takes its match's colour on the target.\n"
-                                 "Geodesic error: distance to the true match / sqrt(target area), needs ground "
-                                 "truth.\nLandmarks: the LMD landmarks of the shown iteration.")
-        self.coloring.currentIndexChanged.connect(self._schedule_redraw)
+        for shown in DISPLAYS.values():
+            self.coloring.addItem(shown.label, shown.key)
+            self.coloring.setItemData(self.coloring.count() - 1, shown.tip, QtCore.Qt.ToolTipRole)
+        self.coloring.setToolTip("What the surfaces show (each entry's tooltip says more).")
+        self.coloring.currentIndexChanged.connect(self._display_changed)
         self.show_points = QtWidgets.QCheckBox("Landmark points")
         self.show_points.setChecked(True)
         self.show_points.setToolTip("Landmarks as points on the source, their images on the target.")
@@ -213,7 +194,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.link_cameras.setChecked(True)
         self.link_cameras.toggled.connect(self.views.set_linked)
         reset_view = QtWidgets.QPushButton("Reset view")
-        reset_view.clicked.connect(lambda: self.views.reset_cameras() if self.pair else None)
+        reset_view.clicked.connect(lambda: self.views.reset_cameras() if self.session.pair else None)
         row = QtWidgets.QHBoxLayout()
         row.addWidget(self.show_points)
         row.addWidget(self.link_cameras)
@@ -251,6 +232,10 @@ class MainWindow(QtWidgets.QMainWindow):
                 PairSpec(sample.source, sample.target, str(sample.ground_truth), preset=sample.preset)))
         self.truth_action = menu.addAction("Load &ground truth…", lambda: self.load_ground_truth_dialog())
         menu.addSeparator()
+        self.open_map_action = menu.addAction("Open &correspondence…", lambda: self.open_map_dialog(), "Ctrl+M")
+        self.compare_action = menu.addAction("Compare &with map…", lambda: self.open_comparison_dialog())
+        self.keep_action = menu.addAction("&Keep shown map as comparison", lambda: self._compare_with_shown())
+        self.clear_comparison_action = menu.addAction("Clear comparison", lambda: self.session.clear_comparison())
         self.export_action = menu.addAction("&Export correspondence…", lambda: self.export_dialog(), "Ctrl+E")
         self.screenshot_action = menu.addAction("Save scree&nshot…", lambda: self.screenshot_dialog(), "Ctrl+Shift+S")
         menu.addSeparator()
@@ -260,33 +245,35 @@ class MainWindow(QtWidgets.QMainWindow):
         menu.addAction("&Quit", self.close, QtGui.QKeySequence.Quit)
 
     # ================================================================== jobs
-    def _start_job(self, kind: str, job) -> None:
-        worker = GeneratorWorker(job)
+    def _start_job(self, job: Job, work) -> None:
+        worker = GeneratorWorker(work)
         worker.yielded.connect(self._on_yielded)
         worker.returned.connect(self._on_returned)
         worker.errored.connect(self._on_errored)
         worker.aborted.connect(self._on_aborted)
         worker.finished.connect(self._on_job_finished)
-        self._job, self._job_kind, self._job_outcome = worker, kind, ""
-        self._update_actions()
+        self._job = worker
+        self.session.begin_job(job)
         worker.start()
-
-    @property
-    def busy(self) -> bool:
-        return self._job is not None
 
     def cancel(self) -> None:
         if self._job is not None:
             self._job.quit()
+            self.session.cancelling()
             self.stage_label.setText("cancelling…")
-            self.cancel_button.setEnabled(False)
 
-    def _when_idle(self, action) -> None:
-        """Do `action` now, or after the running job (which is cancelled) has stopped."""
+    def after_job(self, action) -> None:
+        """Do `action` once the running job has ended (now if there is none)."""
         if self._job is None:
             action()
         else:
             self._after_job = action
+
+    def _when_idle(self, action) -> None:
+        """Do `action` now, or after the running job (which is cancelled) has stopped."""
+        running = self._job is not None
+        self.after_job(action)
+        if running:
             self.cancel()
 
     def _on_yielded(self, item) -> None:
@@ -301,38 +288,38 @@ class MainWindow(QtWidgets.QMainWindow):
             self.operators_reused = item
 
     def _on_returned(self, value) -> None:
-        self._job_outcome = "returned"
+        self.session.job_ended(Outcome.RETURNED)
         if isinstance(value, LoadedMeshes):
             self._set_pair(value)
 
     def _on_errored(self, error: BaseException) -> None:
-        self._job_outcome = "errored"
-        kind = self._job_kind
+        self.session.job_ended(Outcome.ERRORED)
+        job = self.session.job
         message, status = describe_error(error)
-        self.stage_label.setText(f"{kind} failed")
-        self._report_error(f"{kind.capitalize()} failed", message, status)
-        if kind == "run":
+        self.stage_label.setText(f"{job.value} failed")
+        self.report_error(f"{job.value.capitalize()} failed", message, status)
+        if job is Job.RUN:
             self.run_finished.emit("failed")
 
     def _on_aborted(self) -> None:
-        self._job_outcome = "aborted"
-        if self._job_kind == "run":
-            self.stage_label.setText(f"cancelled; showing iteration {self.history[-1].iteration}"
-                                     if self._run_has_state else "cancelled")
+        session = self.session
+        session.job_ended(Outcome.CANCELLED)
+        if session.job is Job.RUN:
+            self.stage_label.setText(f"cancelled; showing iteration {session.history[-1].iteration}"
+                                     if session.run_has_state else "cancelled")
             self.run_finished.emit("cancelled")
         else:
             self.stage_label.setText("cancelled")
 
     def _on_job_finished(self) -> None:
-        worker, kind = self._job, self._job_kind
-        worker.wait(5000)  # its thread is quitting: let it end before the worker is dropped
-        self._job, self._job_kind = None, ""
-        completed_run = kind == "run" and self._job_outcome == "returned" and self._run_has_state
+        self._job.wait(5000)  # its thread is quitting: let it end before the worker is dropped
+        self._job = None
+        completed_run = self.session.job is Job.RUN and self.session.completed_run
+        self.session.end_job()
         self.progress.setRange(0, 1)
         self.progress.setValue(1 if completed_run else 0)
         if not completed_run:
             self.progress.setFormat("")
-        self._update_actions()
         if completed_run:
             self._run_completed()
         action, self._after_job = self._after_job, None
@@ -341,132 +328,149 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def _show_stage(self, event: StageEvent) -> None:
         if event.stage == "note":  # about the input: kept in the status bar, not overwritten by the next stage
-            self.run_notes.append(event.detail)
-            self._show_status()
+            self.session.add_note(event.detail)
             return
         self.progress.setRange(0, 0)  # busy: preprocessing has no measurable fraction
         self.stage_label.setText(f"{event.stage}: {event.detail} ({event.elapsed:.1f} s)")
 
     def _show_status(self) -> None:
         """The ground truth, then what is unusual about the meshes and the last run."""
-        truth = self.pair.truth if self.pair is not None else None
-        parts = [f"ground truth: {truth.description}" if truth else "no ground truth", *self.mesh_notes,
-                 *(f"note: {note}" for note in self.run_notes)]
+        session = self.session
+        truth = session.pair.truth if session.pair is not None else None
+        parts = [f"ground truth: {truth.description}" if truth else "no ground truth", *session.mesh_notes,
+                 *(f"note: {note}" for note in session.run_notes)]
         self.statusBar().showMessage("; ".join(parts))
 
     def _update_pair_check(self) -> None:
-        pair = self.pair
+        pair = self.session.pair
         smaller = min((pair.source, pair.target), key=lambda mesh: mesh.n_vertices)
         self.parameters.set_pair_check(lambda params: check_run(
             params, pair.source.n_vertices, pair.target.n_vertices, identity_ground_truth=pair.identity_truth,
             smaller_label=smaller.label))
 
     def _update_actions(self) -> None:
+        session = self.session
         problem = self.parameters.problem_text()
-        self.run_button.setEnabled(self.pair is not None and not self.busy and not problem)
+        can_start = session.pair is not None and not session.busy and not problem
+        self.run_button.setEnabled(can_start)
         self.run_button.setToolTip(problem or "Run 2D-GEM with these parameters (operators already computed "
                                               "for these meshes are reused).")
-        self.cancel_button.setEnabled(self.busy)
-        has_map = bool(self.history)
+        self.refine_button.setEnabled(can_start and bool(session.history))
+        self.cancel_button.setEnabled(session.busy)
+        has_map = bool(session.history)
         self.export_action.setEnabled(has_map)
-        self.truth_action.setEnabled(self.pair is not None and not self.busy)
-        self.filter_plot.compute_button.setEnabled(self.pair is not None and not self.busy and not problem)
-        error_item = self.coloring.model().item(self.coloring.findText(ERROR))
-        error_item.setEnabled(self.pair is not None and self.pair.truth is not None)
+        self.keep_action.setEnabled(has_map)
+        self.clear_comparison_action.setEnabled(session.comparison is not None)
+        for action in (self.truth_action, self.open_map_action, self.compare_action):
+            action.setEnabled(session.pair is not None and not session.busy)
+        self.filter_plot.compute_button.setEnabled(can_start)
+        for index in range(self.coloring.count()):
+            display = DISPLAYS[self.coloring.itemData(index)]
+            self.coloring.model().item(index).setEnabled(
+                (not display.needs_truth or (session.pair is not None and session.pair.truth is not None))
+                and (not display.needs_comparison or session.comparison is not None))
+
+    def _session_changed(self, change: Change) -> None:
+        if change in (Change.PAIR, Change.TRUTH, Change.JOB):
+            self._show_status()
+        if change is Change.TRUTH:
+            self.measures.discard_pending()  # errors still being computed belong to the old truth
+            self._update_pair_check()
+        if change in (Change.PAIR, Change.TRUTH, Change.MAP, Change.COMPARISON, Change.JOB):
+            self._update_actions()
+        if change is Change.MAP:
+            blocked = self.iteration_slider.blockSignals(True)
+            self.iteration_slider.setRange(0, max(0, len(self.session.history) - 1))
+            self.iteration_slider.setValue(self.session.shown)
+            self.iteration_slider.blockSignals(blocked)
+        if change is not Change.JOB:
+            self.request_measures()
+            self._schedule_redraw()
 
     # ================================================================== loading
     def open_pair(self, spec: PairSpec) -> None:
         """Load two meshes (in the background); the current pair stays until they are read."""
-        self._when_idle(lambda: self._start_job("loading", lambda cancel: load_pair(spec, cancel)))
+        self._when_idle(lambda: self._start_job(Job.LOADING, lambda cancel: load_pair(spec, cancel)))
 
     def _set_pair(self, loaded: LoadedMeshes) -> None:
-        same_meshes = self.pair is not None and (
-            (self.pair.source.content_hash, self.pair.target.content_hash)
-            == (loaded.source.content_hash, loaded.target.content_hash))
-        if not same_meshes:
+        if not self.session.set_pair(loaded):
             self._spectra.clear()
-        self.pair = Pair(loaded.spec, loaded.source, loaded.target, loaded.truth,
-                         colors.position_colors(loaded.target.vertices))
         if loaded.spec.preset is not None:
             self.parameters.set_parameters(GemParameters.preset(loaded.spec.preset))
         self._update_pair_check()
-        self._clear_history()
         self.views.set_pair(loaded.source, loaded.target)
         self.source_label.setText(f"Source: {loaded.source.name} ({loaded.source.n_vertices:,} vertices)")
         self.target_label.setText(f"Target: {loaded.target.name} ({loaded.target.n_vertices:,} vertices)")
         self.setWindowTitle(f"gem-viewer: {loaded.source.name} → {loaded.target.name}")
-        self.mesh_notes = [f"{mesh.name}: {note}" for mesh in (loaded.source, loaded.target) for note in mesh.notes]
-        self.run_notes = []
-        self._show_status()
         self.stage_label.setText("ready")
-        if loaded.truth is None and self.coloring.currentText() == ERROR:
-            self.coloring.setCurrentText(TRANSFERRED)
+        if loaded.truth is None and DISPLAYS[self.display_key].needs_truth:
+            self.set_display("colour")
         self._update_actions()
         self._update_filter()
         self._redraw()
         self.pair_loaded.emit()
-        if self.script is not None:
-            if self.script.run:
-                self._after_job = self.start_run  # the loading job is still finishing
-            elif self.script.exit_after_run:
-                self._finish_script()
 
     def set_ground_truth(self, spec: str | None, references: list[str] | None = None) -> bool:
         """Replace the pair's ground truth; on failure the previous one stays (and a message says why)."""
         try:
-            truth = load_ground_truth(spec, references, self.pair.source.n_vertices, self.pair.target.n_vertices)
+            self.session.set_ground_truth(spec, references)
         except GemError as error:
-            self._report_error("Ground truth not loaded", str(error), 2)
+            self.report_error("Ground truth not loaded", str(error), 2)
             return False
-        self.pair.truth = truth
-        self._update_pair_check()
-        self.pair.spec = replace(self.pair.spec, ground_truth=spec,
-                                 references=tuple(references) if references else None)
-        self.errors.clear()
-        self.error_thread.discard_pending()
-        self._run_id += 1  # errors still being computed belong to the old truth
-        self.exact = [self._exact_fraction(state) for state in self.history]
-        self._show_status()
-        self._update_actions()
-        self._redraw()
+        return True
+
+    def open_map(self, path: str | Path) -> bool:
+        """Show a map from a file (as a run's result); on failure what was shown stays."""
+        return self._try("Correspondence not opened", lambda: self.session.open_map(path))
+
+    def open_comparison(self, path: str | Path) -> bool:
+        """A second map, drawn on the accuracy plot and in the disagreement display."""
+        return self._try("Comparison not opened", lambda: self.session.compare_with_file(path))
+
+    def _compare_with_shown(self) -> None:
+        self.session.compare_with_shown()
+        self.statusBar().showMessage(f"comparing with {self.session.comparison.label}")
+
+    def _try(self, title: str, action) -> bool:
+        if self.session.pair is None or self.session.busy:
+            self.report_error(title, "open a pair first, and wait for the running job" if self.session.pair is None
+                              else "wait for the running job (or cancel it)", 2)
+            return False
+        try:
+            action()
+        except GemError as error:
+            self.report_error(title, str(error), 2)
+            return False
         return True
 
     # ================================================================== running
-    def start_run(self, params: GemParameters | None = None) -> bool:
-        if self.pair is None or self.busy:
+    def start_run(self, params: GemParameters | None = None, start_map: bool = False) -> bool:
+        """Run 2D-GEM from SHOT, or (start_map) from the shown map."""
+        session = self.session
+        if session.pair is None or session.busy:
             return False
         if params is None:
             try:
                 params = self.parameters.parameters()
             except GemError as error:
-                self._report_error("Invalid parameters", str(error), 2)
+                self.report_error("Invalid parameters", str(error), 2)
                 return False
-        pair = self.pair
-        self._run_id += 1
-        self._run_params = params
-        self._run_has_state = False
+        pair = session.pair
+        start = session.state().correspondence if start_map and session.history else None
+        session.begin_run(params)
         self._run_started = time.perf_counter()
         self._first_iteration_at = None
-        self.error_thread.discard_pending()
+        self.measures.discard_pending()
         self.operators_reused = None
-        self.run_notes = []
-        self._start_job("run", lambda cancel: self.engine.run(pair.source, pair.target, params,
-                                                              pair.identity_truth, cancel))
+        self._start_job(Job.RUN, lambda cancel: self.engine.run(pair.source, pair.target, params,
+                                                                pair.identity_truth, start, cancel))
         self.stage_label.setText("starting…")
         return True
 
     def _add_state(self, state: IterationState) -> None:
-        if not self._run_has_state:
-            # The first state of a new run replaces the previous result (kept until now, in case this run failed).
-            self._clear_history()
-            self.history_params = self._run_params
-            self._run_has_state = True
-            self._follow_latest = True
         now = time.perf_counter()
         if state.iteration == 0:
             self._first_iteration_at = now
-        self.history.append(state)
-        self.exact.append(self._exact_fraction(state))
         self.progress.setRange(0, max(1, state.n_iterations))
         self.progress.setValue(state.iteration)
         self.progress.setFormat(f"iteration {state.iteration}/{state.n_iterations}")
@@ -478,132 +482,120 @@ class MainWindow(QtWidgets.QMainWindow):
                                      f"(elapsed {now - self._run_started:.0f} s)")
         else:
             self.stage_label.setText(f"initial map ready; {state.n_iterations} iterations to go")
-        blocked = self.iteration_slider.blockSignals(True)
-        self.iteration_slider.setRange(0, len(self.history) - 1)
-        if self._follow_latest:
-            self.iteration_slider.setValue(len(self.history) - 1)
-            self.shown = len(self.history) - 1
-        self.iteration_slider.blockSignals(blocked)
-        self._request_errors(self.shown)
-        self._schedule_redraw()
+        self.session.add_state(state)
 
     def _run_completed(self) -> None:
-        final = self.history[-1]
+        final = self.session.history[-1]
         self.stage_label.setText(f"done: {final.n_iterations} iterations in {final.elapsed:.1f} s, "
                                  f"{final.n_landmarks:,} landmarks")
-        self._request_errors(self.shown)
+        self.request_measures()
         self.run_finished.emit("finished")
-        if self.script is not None:
-            self._finish_script()
 
     def compute_eigenvalues(self) -> None:
-        if self.pair is None or self.busy:
+        session = self.session
+        if session.pair is None or session.busy:
             return
         try:
             k = self.parameters.parameters().k
         except GemError as error:
-            self._report_error("Invalid parameters", str(error), 2)
+            self.report_error("Invalid parameters", str(error), 2)
             return
-        pair = self.pair
-        self._start_job("eigenvalues", lambda cancel: self.engine.spectrum(pair.source, pair.target, k, cancel))
+        pair = session.pair
+        self._start_job(Job.EIGENVALUES, lambda cancel: self.engine.spectrum(pair.source, pair.target, k, cancel))
 
-    def _clear_history(self) -> None:
-        self.history, self.exact, self.errors = [], [], {}
-        self.history_params = None
-        self.shown = 0
-        self.picked = None
-        blocked = self.iteration_slider.blockSignals(True)
-        self.iteration_slider.setRange(0, 0)
-        self.iteration_slider.blockSignals(blocked)
-        self._update_actions()
+    # ================================================================== measures (errors, distortion)
+    def _wanted_measures(self) -> list[tuple[str, object, np.ndarray]]:
+        session = self.session
+        wanted = [("errors", key, mapping) for key, mapping in session.missing_errors()]
+        if (self.display_key == "distortion" and session.history and session.shown not in session.distortion):
+            wanted.append(("distortion", session.shown, session.state().correspondence))
+        return wanted
 
-    # ================================================================== errors (ground truth)
-    def _exact_fraction(self, state: IterationState) -> float:
-        if self.pair is None or self.pair.truth is None:
-            return float("nan")
-        targets = self.pair.truth.targets
-        known = targets >= 0
-        return float(np.mean(state.correspondence[known] == targets[known])) if known.any() else float("nan")
+    def measures_ready(self) -> bool:
+        return not self._wanted_measures()
 
-    def _request_errors(self, iteration: int) -> None:
-        if self.pair is None or self.pair.truth is None or not self.history or iteration in self.errors:
-            return
-        self.error_thread.request((self._run_id, iteration), self.pair.target,
-                                  self.history[iteration].correspondence, self.pair.truth)
-
-    def _on_errors(self, key, errors: np.ndarray) -> None:
-        run_id, iteration = key
-        if run_id != self._run_id:
-            return
-        self.errors[iteration] = errors
-        if 0 not in self.errors and iteration != 0 and not self.busy:
-            self._request_errors(0)  # the reference curve
-        if iteration == self.shown:
-            # The 3D views show errors only in the error colouring and for a picked vertex;
-            # otherwise the plot alone changes, and a render (the costly part) is spared.
-            if self.coloring.currentText() == ERROR or self.picked is not None:
-                self._schedule_redraw()
+    def request_measures(self) -> None:
+        """Ask for what the display and the accuracy plot need; during a run, only the shown map's."""
+        session = self.session
+        pair = session.pair
+        for kind, key, mapping in self._wanted_measures():
+            if session.busy and key not in (session.shown, "comparison"):
+                continue
+            slot = (kind, "comparison" if key == "comparison" else "shown" if key == session.shown else "other")
+            if kind == "errors":
+                self.measures.request(slot, kind, (session.generation, key), pair.target, mapping, pair.truth)
             else:
-                self._update_accuracy_plot()
-        if self._waiting_for_final_errors and iteration == len(self.history) - 1:
-            self._waiting_for_final_errors = False
-            self._finish_script()
+                try:
+                    params = self.parameters.parameters()
+                except GemError:
+                    params = GemParameters()
+                self.measures.request(slot, kind, (session.generation, key), pair.source, pair.target, mapping,
+                                      params)
+
+    def _on_measure(self, kind: str, key, values) -> None:
+        generation, index = key
+        if isinstance(values, BaseException):
+            if generation == self.session.generation:
+                self.report_error(f"{kind.capitalize()} not computed", describe_error(values)[0], 2)
+            return
+        self.session.set_measure(kind, generation, index, values)
 
     # ================================================================== drawing
     def _slider_moved(self, value: int) -> None:
         self.show_iteration(value)
 
     def show_iteration(self, iteration: int) -> None:
-        if not self.history:
-            return
-        self.shown = int(np.clip(iteration, 0, len(self.history) - 1))
-        self._follow_latest = self.shown == len(self.history) - 1
-        if self.iteration_slider.value() != self.shown:
-            self.iteration_slider.setValue(self.shown)
-        self._request_errors(self.shown)
+        self.session.show_iteration(iteration)
+        if self.iteration_slider.value() != self.session.shown:
+            self.iteration_slider.setValue(self.session.shown)
+
+    def pick(self, vertex: int | None) -> None:
+        """Mark a source vertex (None: clear), its match and its true match."""
+        self.session.pick(vertex)
+
+    def set_display(self, key: str) -> bool:
+        """Show display `key` (a DISPLAYS key); False (with a message) if it cannot be shown now."""
+        display = DISPLAYS[key]
+        pair = self.session.pair
+        if display.needs_truth and (pair is None or pair.truth is None):
+            self.report_error("Display", f"the {display.label.lower()} display needs ground truth (--gt)", 2)
+            return False
+        if display.needs_comparison and self.session.comparison is None and (
+                self.script is None or self.script.options.compare is None):
+            self.report_error("Display", f"the {display.label.lower()} display needs a second map (--compare)", 2)
+            return False
+        self.coloring.setCurrentIndex(self.coloring.findData(key))
+        return True
+
+    def _display_changed(self) -> None:
+        self.request_measures()
         self._schedule_redraw()
 
     def _schedule_redraw(self, *_) -> None:
         if not self.redraw_timer.isActive():
             self.redraw_timer.start()
 
-    def _state(self, offset: int = 0) -> IterationState | None:
-        index = self.shown + offset
-        return self.history[index] if self.history and 0 <= index < len(self.history) else None
-
     def _redraw(self) -> None:
-        """Draw the shown iteration: colours, landmarks, the picked vertex, labels and the accuracy plot."""
-        if self.pair is None:
+        """Draw the shown map: colours, landmarks, the picked vertex, labels and the accuracy plot."""
+        session = self.session
+        if session.pair is None:
             return
-        state, previous = self._state(), self._state(-1)
-        change = (colors.LandmarkChange.between(previous.landmarks if previous else None, state.landmarks)
-                  if state is not None else None)
-        self.views.set_colors(*self._colors(state, previous, change))
-        self._draw_landmark_points(state, previous, change)
-        self._draw_pick(state)
+        self.views.set_colors(*surface_colors(session, self.display_key))
+        self._draw_landmark_points()
+        pick = describe_pick(session)
+        if pick is None:
+            self.views.set_markers([], [], [], [])
+            self.pick_label.setText("Click a source vertex to inspect its match.")
+        else:
+            self.views.set_markers(pick.source_markers, [PICKED], pick.target_markers, pick.target_colors)
+            self.pick_label.setText(pick.text)
         self.views.request_render()
-        self._update_labels(state, change)
+        self.legend.setText(legend(session, self.display_key, self.show_points.isChecked()))
+        self.iteration_label.setText(iteration_text(session))
         self._update_accuracy_plot()
 
-    def _colors(self, state, previous, change) -> tuple[np.ndarray, np.ndarray]:
-        pair = self.pair
-        target = pair.target_colors
-        if state is None:
-            return np.broadcast_to(colors.SURFACE, (pair.source.n_vertices, 3)), target
-        mode = self.coloring.currentText()
-        if mode == ERROR and pair.truth is not None:
-            errors = self.errors.get(self.shown)
-            source = (colors.error_colors(errors) if errors is not None
-                      else colors.exactness_colors(state.correspondence, pair.truth.targets))
-            return source, target
-        if mode == LANDMARKS:
-            return (colors.landmark_surface_colors(change),
-                    colors.landmark_image_colors(change, state.correspondence,
-                                                 previous.correspondence if previous else None,
-                                                 pair.target.n_vertices))
-        return colors.transferred_colors(target, state.correspondence), target
-
-    def _draw_landmark_points(self, state, previous, change) -> None:
+    def _draw_landmark_points(self) -> None:
+        state, previous, change = self.session.state(), self.session.state(-1), landmark_change(self.session)
         if state is None or not self.show_points.isChecked():
             empty = np.empty(0, dtype=np.int64)
             self.views.set_landmark_points(empty, empty, empty, empty, np.empty((0, 3)), colors.KEPT_POINT)
@@ -617,87 +609,21 @@ class MainWindow(QtWidgets.QMainWindow):
                                        np.concatenate([correspondence[gained], lost_images]),
                                        changed_colors, colors.KEPT_POINT)
 
-    def _draw_pick(self, state) -> None:
-        if self.picked is None:
-            self.views.set_markers([], [], [], [])
-            self.pick_label.setText("Click a source vertex to inspect its match.")
-            return
-        vertex = self.picked
-        source_markers, target_markers, target_colors = [vertex], [], []
-        lines = [f"<b>Source vertex {vertex}</b>"]
-        if state is not None:
-            match = int(state.correspondence[vertex])
-            target_markers.append(match)
-            target_colors.append(PICKED)
-            filled = " (filled from its nearest matched vertex)" if state.filled[vertex] else ""
-            landmark = "a landmark" if state.landmarks[vertex] else "not a landmark"
-            lmd = f" (LMD {state.lmd[vertex]:.3g})" if np.isfinite(state.lmd[vertex]) else ""
-            lines.append(f"<span style='color:#e61414'>●</span> matched to target vertex {match}{filled}; "
-                         f"{landmark}{lmd}")
-        truth = self.pair.truth
-        if truth is not None and truth.targets[vertex] >= 0:
-            true_vertex = int(truth.targets[vertex])
-            target_markers.append(true_vertex)
-            target_colors.append(TRUE)
-            lines.append(f"<span style='color:#00bfff'>●</span> true target vertex {true_vertex}")
-            if state is not None:
-                errors = self.errors.get(self.shown)
-                if state.correspondence[vertex] == true_vertex:
-                    lines.append("geodesic error 0 (exact)")
-                elif errors is None:
-                    lines.append("geodesic error: computing…")
-                elif np.isinf(errors[vertex]):
-                    lines.append(f"geodesic error > {colors.ERROR_CAP} (beyond the accuracy curve)")
-                else:
-                    lines.append(f"geodesic error {errors[vertex]:.4f} (of sqrt(target area))")
-        self.views.set_markers(source_markers, [PICKED], target_markers, target_colors)
-        self.pick_label.setText("<br>".join(lines))
-
-    def pick(self, vertex: int | None) -> None:
-        """Mark a source vertex (None: clear), its match and its true match."""
-        self.picked = vertex
-        self._schedule_redraw()
-
-    def _update_labels(self, state, change) -> None:
-        mode = self.coloring.currentText()
-        swatch = "<span style='color:rgb({},{},{}); font-size:16px'>●</span> {}".format
-        if mode == ERROR:
-            stops = colors.HEAT_TABLE[[0, 64, 128, 192, 255]]
-            gradient = "".join(swatch(*rgb, "") for rgb in stops)
-            legend = (f"geodesic error of each source vertex: {gradient} 0 … ≥ {colors.ERROR_CAP}"
-                      f"; {swatch(*colors.UNKNOWN, 'not known yet / no truth')}")
-        elif mode == LANDMARKS:
-            legend = " ".join([swatch(*colors.KEPT, "kept landmark"), swatch(*colors.GAINED, "gained"),
-                               swatch(*colors.LOST, "lost"), swatch(*colors.SURFACE, "not a landmark")])
-        else:
-            legend = "source vertices take the colour of their match on the target (colour = position on the target)"
-        if self.show_points.isChecked():
-            legend += "<br>points: " + " ".join([swatch(*colors.KEPT_POINT, "landmark"),
-                                                 swatch(*colors.GAINED, "gained this iteration"),
-                                                 swatch(*colors.LOST, "lost this iteration")])
-        self.legend.setText(legend)
-        if state is None:
-            self.iteration_label.setText("no run yet: press Run")
-            return
-        kept, gained, lost = change.counts
-        threshold = "LMD off" if self.history_params and self.history_params.thresholds is None else (
-            f"threshold {state.threshold:g}" if state.threshold is not None else "initial SHOT map")
-        exact = self.exact[self.shown]
-        accuracy = f" · {100 * exact:.1f}% exact" if not np.isnan(exact) else ""
-        self.iteration_label.setText(
-            f"<b>Iteration {state.iteration}/{state.n_iterations}</b> · {threshold} · "
-            f"<b>{state.n_landmarks:,} landmarks</b> ({kept:,} kept, +{gained:,} gained, −{lost:,} lost){accuracy}")
-
     def _update_accuracy_plot(self) -> None:
-        if self.pair is None or self.pair.truth is None:
+        session = self.session
+        if session.pair.truth is None:
             self.accuracy_plot.clear("no ground truth: File > Load ground truth")
             return
-        if not self.history:
-            self.accuracy_plot.clear(f"ground truth: {self.pair.truth.description}; no run yet")
+        if not session.history:
+            self.accuracy_plot.clear(f"ground truth: {session.pair.truth.description}; no map yet")
             return
-        curve = lambda iteration: (summarize(self.errors[iteration])["curve"]  # noqa: E731
-                                   if iteration in self.errors else None)
-        self.accuracy_plot.show_accuracy(self.exact, self.shown, curve(self.shown), curve(0))
+        curve = lambda key: (summarize(session.errors[key])["curve"]  # noqa: E731
+                             if key in session.errors else None)
+        compared = curve("comparison")
+        name = None if session.history_params is not None else session.map_label
+        self.accuracy_plot.show_accuracy(
+            session.exact, session.shown, curve(session.shown), curve(0),
+            (session.comparison.label, compared) if compared is not None else None, name)
 
     def _parameters_changed(self) -> None:
         self._update_actions()
@@ -710,7 +636,7 @@ class MainWindow(QtWidgets.QMainWindow):
             return
         spectrum = self._spectrum_for(params.k)
         if spectrum is None:
-            self.filter_plot.show_missing(params.k if self.pair is not None else None)
+            self.filter_plot.show_missing(params.k if self.session.pair is not None else None)
         else:
             self.filter_plot.show_filter(spectrum.source_values[:params.k], spectrum.target_values[:params.k], params.e)
 
@@ -726,22 +652,22 @@ class MainWindow(QtWidgets.QMainWindow):
         if len(paths) == 2:
             self.open_pair(PairSpec(*sorted(Path(path) for path in paths)))
         elif paths:
-            self._report_error("Open meshes", f"select two meshes (source and target); got {len(paths)}. "
+            self.report_error("Open meshes", f"select two meshes (source and target); got {len(paths)}. "
                                               "To replace one side, drop a mesh on its view.", 2)
 
     def open_one_side(self, path: Path, side: str) -> None:
         """Replace the source or the target mesh; the ground truth is kept if it still fits."""
-        if self.pair is None:
-            self._report_error("Open mesh", "open a pair first (File > Open meshes)", 2)
+        if self.session.pair is None:
+            self.report_error("Open mesh", "open a pair first (File > Open meshes)", 2)
             return
-        spec = self.pair.spec
+        spec = self.session.pair.spec
         source, target = (path, spec.target) if side == "source" else (spec.source, path)
         self.open_pair(PairSpec(source, target, spec.ground_truth, spec.references, truth_optional=True))
 
     def load_ground_truth_dialog(self) -> None:
         paths, _ = QtWidgets.QFileDialog.getOpenFileNames(
             self, "Ground truth: a map file (source → target), or TOPKIDS reference files (source ref, then target "
-                  "ref)", "", "Correspondences (*.txt *.csv *.npy *.mat);;All files (*)")
+                  "ref)", "", MAP_FILES)
         if not paths:
             return
         if all(Path(path).name.endswith("_ref.txt") for path in paths):
@@ -749,27 +675,39 @@ class MainWindow(QtWidgets.QMainWindow):
         elif len(paths) == 1:
             self.set_ground_truth(paths[0])
         else:
-            self._report_error("Ground truth", "choose one map file, or one or two TOPKIDS *_ref.txt files", 2)
+            self.report_error("Ground truth", "choose one map file, or one or two TOPKIDS *_ref.txt files", 2)
+
+    def open_map_dialog(self) -> None:
+        path, _ = QtWidgets.QFileDialog.getOpenFileName(self, "Open a correspondence (source → target)", "", MAP_FILES)
+        if path:
+            self.open_map(path)
+
+    def open_comparison_dialog(self) -> None:
+        path, _ = QtWidgets.QFileDialog.getOpenFileName(self, "A second map to compare with", "", MAP_FILES)
+        if path:
+            self.open_comparison(path)
 
     def export_correspondence(self, path: str | Path) -> bool:
         """Write the shown iteration's map (the format follows the extension, as gem-match writes it)."""
-        state = self._state()
+        session = self.session
+        state = session.state()
         if state is None:
-            self._report_error("Export", "nothing to export yet: run first", 2)
+            self.report_error("Export", "nothing to export yet: run first", 2)
             return False
-        header = {"source": self.pair.source.label, "target": self.pair.target.label,
-                  "parameters": json.dumps(self.history_params.to_dict()), "gem_viewer": __version__,
-                  "iteration": f"{state.iteration} of {state.n_iterations}"}
+        made_by = ({"iteration": f"{state.iteration} of {state.n_iterations}"} if session.history_params is not None
+                   else {"opened_from": session.map_label})
+        header = provenance_header(session.pair.source.label, session.pair.target.label, session.history_params,
+                                   **made_by)
         try:
             write_correspondence(path, state.correspondence, header=header)
         except GemError as error:
-            self._report_error("Export failed", str(error), 2)
+            self.report_error("Export failed", str(error), 2)
             return False
         self.statusBar().showMessage(f"wrote {path} (iteration {state.iteration})")
         return True
 
     def export_dialog(self) -> None:
-        state = self._state()
+        state = self.session.state()
         if state is None:
             return
         filters = ";;".join(MAP_FILTERS.values())
@@ -800,13 +738,13 @@ class MainWindow(QtWidgets.QMainWindow):
         buffer = QtCore.QBuffer(encoded)
         buffer.open(QtCore.QIODevice.WriteOnly)
         if image_format is None or not self.grab_window().save(buffer, image_format):
-            self._report_error("Screenshot", f"{path}: cannot save an image of this type (use .png or .jpg)", 2)
+            self.report_error("Screenshot", f"{path}: cannot save an image of this type (use .png or .jpg)", 2)
             return False
         try:
             with atomic_open(path, "wb") as stream:
                 stream.write(bytes(encoded))
         except OSError as error:
-            self._report_error("Screenshot", f"{path}: cannot write ({error.strerror})", 2)
+            self.report_error("Screenshot", f"{path}: cannot write ({error.strerror})", 2)
             return False
         self.statusBar().showMessage(f"saved {path}")
         return True
@@ -825,10 +763,10 @@ class MainWindow(QtWidgets.QMainWindow):
         try:
             params = GemParameters.from_json(Path(path).read_text())
         except OSError as error:
-            self._report_error("Parameters not loaded", f"{path}: cannot read ({error.strerror})", 2)
+            self.report_error("Parameters not loaded", f"{path}: cannot read ({error.strerror})", 2)
             return False
         except GemError as error:
-            self._report_error("Parameters not loaded", f"{path}: {error}", 2)
+            self.report_error("Parameters not loaded", f"{path}: {error}", 2)
             return False
         self.parameters.set_parameters(params)
         return True
@@ -837,7 +775,7 @@ class MainWindow(QtWidgets.QMainWindow):
         try:
             params = self.parameters.parameters()
         except GemError as error:
-            self._report_error("Parameters not saved", str(error), 2)
+            self.report_error("Parameters not saved", str(error), 2)
             return False
         if path is None:
             path, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Save parameters", "parameters.json", "JSON (*.json)")
@@ -847,7 +785,7 @@ class MainWindow(QtWidgets.QMainWindow):
             with atomic_open(path, "w") as stream:
                 stream.write(params.to_json() + "\n")
         except OSError as error:
-            self._report_error("Parameters not saved", f"{path}: cannot write ({error.strerror})", 2)
+            self.report_error("Parameters not saved", f"{path}: cannot write ({error.strerror})", 2)
             return False
         return True
 
@@ -867,41 +805,27 @@ class MainWindow(QtWidgets.QMainWindow):
         elif len(meshes) == 1:
             position = self.views.mapFrom(self, event.pos())
             self.open_one_side(meshes[0], "source" if position.x() < self.views.width() / 2 else "target")
-        elif maps and self.pair is not None:
+        elif maps and self.session.pair is not None:
             references = [str(path) for path in maps if path.name.endswith("_ref.txt")]
             if references and len(references) == len(maps):
                 self.set_ground_truth(None, references)
-            else:
-                self.set_ground_truth(str(maps[0]))
+            elif self.open_map(maps[0]) and len(maps) > 1:  # a map file is the truth only by File > Load ground truth
+                self.open_comparison(maps[1])
 
-    # ================================================================== errors and the scripted mode
+    # ================================================================== errors and closing
     def report_internal_error(self, error: BaseException) -> None:
-        self._report_error("Internal error", describe_error(error)[0], 1)
+        self.report_error("Internal error", describe_error(error)[0], 1)
 
-    def _report_error(self, title: str, message: str, status: int) -> None:
-        """A message box (the window stays usable); in scripted mode one line on stderr and exit `status`."""
-        if self.script is not None and self.script.exit_after_run:
-            print(f"error: {message}", file=sys.stderr)
-            self._exit(status)
+    def report_error(self, title: str, message: str, status: int) -> None:
+        """A message box (the window stays usable); in a script that ends the app, one line on stderr."""
+        if self.script is not None and self.script.reports_errors:
+            self.script.fail(message, status)
             return
         self.message_box = QtWidgets.QMessageBox(QtWidgets.QMessageBox.Warning, title, message,
                                                  QtWidgets.QMessageBox.Ok, self)
         self.message_box.open()  # not exec_(): the window (and a running job) carries on
 
-    def _finish_script(self) -> None:
-        if self.history and self.pair.truth is not None and len(self.history) - 1 not in self.errors:
-            self._waiting_for_final_errors = True  # the screenshot shows the final accuracy curve
-            self._request_errors(len(self.history) - 1)
-            return
-        script = self.script
-        if script.screenshot is not None and not self.save_screenshot(script.screenshot):
-            return
-        if script.export is not None and not self.export_correspondence(script.export):
-            return
-        if script.exit_after_run:
-            self._exit(0)
-
-    def _exit(self, status: int) -> None:
+    def exit_with(self, status: int) -> None:
         self.exit_code = status
         QtCore.QTimer.singleShot(0, self.close)
 
@@ -909,7 +833,7 @@ class MainWindow(QtWidgets.QMainWindow):
         if self._job is not None:
             self._job.quit()
             self._job.wait(10000)
-        self.error_thread.stop()
+        self.measures.stop()
         self.engine.close()
         self.redraw_timer.stop()
         self.views.close()

@@ -6,10 +6,10 @@ taking a `cancel()` callable; each yielded item goes to the GUI thread through t
 return value through `returned`. `quit()` sets a flag that the job polls (the
 engine polls it inside long steps and raises `Cancelled`).
 
-`ErrorThread` has the geodesic errors of maps computed (for the accuracy curve and the
-heat map) by a child process, whose Dijkstra searches would otherwise hold the GIL. It
-keeps only the newest request while busy, so that a fast engine is not followed by a
-growing queue.
+`MeasureThread` has the geodesic errors (for the accuracy curve and the heat map) and the
+distortions of maps computed by a child process, whose Dijkstra searches would otherwise
+hold the GIL. It keeps only the newest request of each slot while busy, so that a fast
+engine is not followed by a growing queue.
 """
 
 from __future__ import annotations
@@ -17,12 +17,9 @@ from __future__ import annotations
 import threading
 from typing import Any, Callable, Generator
 
-import numpy as np
 from PyQt5 import QtCore
 
 from ..engine.errors import Cancelled
-from ..engine.evaluate import GroundTruth
-from ..engine.mesh import Mesh
 from .engine_host import ProcessEngine
 
 Job = Callable[[Callable[[], bool]], Generator[Any, None, Any]]
@@ -80,33 +77,34 @@ class GeneratorWorker(QtCore.QObject):
             self.finished.emit()
 
 
-class ErrorThread(QtCore.QThread):
-    """Geodesic errors of requested maps, newest request first (see module docstring)."""
+class MeasureThread(QtCore.QThread):
+    """Geodesic errors and distortions of requested maps, newest request per slot (see module docstring)."""
 
-    evaluated = QtCore.pyqtSignal(object, object)  # key, errors (n_source,)
+    evaluated = QtCore.pyqtSignal(str, object, object)  # kind ("errors", "distortion"), key, values (n_source,)
 
     def __init__(self, parent: QtCore.QObject | None = None):
         super().__init__(parent)
         self._condition = threading.Condition()
-        self._request: tuple[Any, Mesh, np.ndarray, GroundTruth] | None = None
+        self._requests: dict[Any, tuple] = {}  # slot -> (kind, key, arguments)
         self._stopping = False
         self._service = ProcessEngine()
 
-    def request(self, key: Any, target: Mesh, correspondence: np.ndarray, truth: GroundTruth) -> None:
+    def request(self, slot: Any, kind: str, key: Any, *arguments) -> None:
+        """Compute `kind` (a method of the engine host) of `arguments`; replaces a pending request of `slot`."""
         with self._condition:
-            self._request = (key, target, correspondence, truth)
+            self._requests[slot] = (kind, key, arguments)
             self._condition.notify()
         if not self.isRunning():
             self.start()
 
     def discard_pending(self) -> None:
         with self._condition:
-            self._request = None
+            self._requests.clear()
 
     def stop(self) -> None:
         with self._condition:
             self._stopping = True
-            self._request = None
+            self._requests.clear()
             self._condition.notify()
         self.wait()
         self._service.close()
@@ -114,14 +112,15 @@ class ErrorThread(QtCore.QThread):
     def run(self) -> None:
         while True:
             with self._condition:
-                while self._request is None and not self._stopping:
+                while not self._requests and not self._stopping:
                     self._condition.wait()
                 if self._stopping:
                     return
-                key, target, correspondence, truth = self._request
-                self._request = None
+                kind, key, arguments = self._requests.pop(next(iter(self._requests)))
             try:
-                errors = next(iter(self._service.errors(target, correspondence, truth, lambda: self._stopping)))
+                values = next(iter(getattr(self._service, kind)(*arguments, lambda: self._stopping)))
             except Cancelled:
                 return
-            self.evaluated.emit(key, errors)
+            except Exception as error:  # a failed measure leaves its display grey, and says why
+                values = error
+            self.evaluated.emit(kind, key, values)

@@ -102,14 +102,12 @@ class Pair:
 
 
 def default_root() -> Path | None:
-    """$GEM_VIEWER_DATASETS, else ../shared/datasets beside the source checkout, else /work/shared/datasets."""
+    """$GEM_VIEWER_DATASETS, else ../shared/datasets beside the source checkout."""
     configured = os.environ.get("GEM_VIEWER_DATASETS")
     if configured:
         return Path(configured)
-    for candidate in (Path(__file__).resolve().parents[3] / "shared" / "datasets", Path("/work/shared/datasets")):
-        if candidate.is_dir():
-            return candidate
-    return None
+    beside = Path(__file__).resolve().parents[3] / "shared" / "datasets"
+    return beside if beside.is_dir() else None
 
 
 def dataset_folder(root: Path, dataset: Dataset) -> Path:

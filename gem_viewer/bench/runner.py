@@ -19,8 +19,7 @@ from typing import Callable
 
 import numpy as np
 
-from .. import __version__
-from ..engine.correspondence import write_correspondence
+from ..engine.correspondence import provenance_header, write_correspondence
 from ..engine.evaluate import Evaluator, GroundTruth, summarize
 from ..engine.mesh import load_mesh
 from ..engine.params import GemParameters
@@ -140,10 +139,9 @@ def run_pair(plan: Plan, index: int, worker: Worker, maps_dir: Path, say: Say) -
     for name, summary in zip(evaluated, evaluate_jointly(target_mesh, truth, [results[n]["map"] for n in evaluated])):
         entry = results[name]
         map_path = maps_dir / f"{pair.source}__{pair.target}__{name}.txt"
-        write_correspondence(map_path, entry.pop("map"), header={
-            "source": str(pair.source_path), "target": str(pair.target_path), "method": name,
-            "description": methods.DESCRIPTIONS[name], "gem_viewer": __version__,
-            **({"parameters": json.dumps(plan.parameters(name).to_dict())} if name.startswith("gem") else {})})
+        write_correspondence(map_path, entry.pop("map"), header=provenance_header(
+            pair.source_path, pair.target_path, plan.parameters(name) if name.startswith("gem") else None,
+            method=name, description=methods.DESCRIPTIONS[name]))
         summary.pop("curve_thresholds")
         entry.update(summary, map=str(map_path.relative_to(maps_dir.parent)))
     record["methods"] = {name: results[name] for name in plan.methods}

@@ -17,7 +17,8 @@ from ..bench import datasets
 from ..bench.methods import METHODS, select_methods
 from ..bench.report import load_results, machine_description, update_results, write_all
 from ..bench.runner import Plan, run_dataset, smallest_pairs
-from .common import ErrorRaisingParser, UsageError, add_parameter_arguments, parameters_from_arguments, run_command
+from ..arguments import ErrorRaisingParser, UsageError, add_parameter_arguments, parameters_from_arguments
+from .common import run_command
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -29,7 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
                                  "(methods gem and gem-released); --protocol keeps one of them.",
                      epilog=datasets.__doc__)
     parser.add_argument("--root", help="dataset root (default: $GEM_VIEWER_DATASETS, else ../shared/datasets "
-                                       "beside the checkout, else /work/shared/datasets)")
+                                       "beside the checkout)")
     parser.add_argument("--dataset", required=True, choices=sorted(datasets.DATASETS))
     parser.add_argument("--pairs", nargs="+", metavar="SRC:TGT", help="pairs of shape names instead of the defaults")
     parser.add_argument("--limit", type=int, help="only the first N pairs")

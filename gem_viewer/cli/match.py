@@ -18,14 +18,16 @@ import numpy as np
 
 from .. import __version__
 from ..engine.atomic import atomic_open
-from ..engine.correspondence import CORRESPONDENCE_EXTENSIONS, read_correspondence, write_correspondence
+from ..engine.correspondence import (CORRESPONDENCE_EXTENSIONS, provenance_header, read_correspondence,
+                                     write_correspondence)
 from ..engine.evaluate import Evaluator, load_ground_truth, summarize
 from ..engine.gem import IterationState, StageEvent, run_gem
 from ..engine.mesh import load_mesh
 from ..engine.samples import SAMPLE_PAIRS, sample_pair
 from ..engine.shape import Shape
-from .common import (ErrorRaisingParser, UsageError, add_parameter_arguments, check_output_path,
-                     parameters_from_arguments, run_command)
+from ..arguments import (ErrorRaisingParser, UsageError, add_parameter_arguments, check_output_path,
+                         parameters_from_arguments)
+from .common import run_command
 from .progress import ProgressBar
 
 
@@ -118,9 +120,8 @@ def _run(args: argparse.Namespace) -> int:
     assert final is not None
     run_seconds = time.perf_counter() - started
 
-    header = {"source": source_mesh.label, "target": target_mesh.label,
-              "parameters": json.dumps(params.to_dict()), "gem_viewer": __version__}
-    write_correspondence(output, final.correspondence, one_based=args.one_based, header=header)
+    write_correspondence(output, final.correspondence, one_based=args.one_based,
+                         header=provenance_header(source_mesh.label, target_mesh.label, params))
     say(f"wrote {output} ({len(final.correspondence)} source vertices"
         + (f", {int(final.filled.sum())} filled by their nearest matched vertex" if final.filled.any() else "") + ")")
 

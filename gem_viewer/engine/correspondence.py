@@ -185,3 +185,16 @@ def _pairs_to_mapping(path: Path, sources: np.ndarray, targets: np.ndarray, n_so
     mapping = np.full(max(size, n_source or 0), -1, dtype=np.int64)
     mapping[sources] = targets
     return mapping
+
+
+def provenance_header(source: str, target: str, params=None, **fields: str) -> dict[str, str]:
+    """The header of a written map: its meshes, what made it (`fields`), the 2D-GEM parameters
+    (a GemParameters, or None for another method) and the version that wrote it."""
+    import json
+
+    from .. import __version__
+
+    header = {"source": str(source), "target": str(target), **fields}
+    if params is not None:
+        header["parameters"] = json.dumps(params.to_dict())
+    return {**header, "gem_viewer": __version__}

@@ -37,7 +37,7 @@ def test_a_missing_mesh_exits_2_with_one_line(display, tmp_path):
 
 def test_bad_usage_exits_2_before_any_window(capsys):
     assert main(["--export", "/tmp/map.txt"]) == 2
-    assert capsys.readouterr().err.strip() == "error: --export writes the map of a run: add --run"
+    assert capsys.readouterr().err.strip() == "error: --export writes the map of a run: add --run (or --map)"
     assert main(["--k", "zero"]) == 2
     assert main(["--run", "--export", "/no/such/folder/map.txt"]) == 2
     assert main(["only-one.off"]) == 2

@@ -14,7 +14,7 @@ from PyQt5 import QtCore, QtGui
 from gem_viewer.app import colors
 from gem_viewer.app.engine_host import OperatorsReused
 from gem_viewer.app.jobs import PairSpec
-from gem_viewer.app.window import ERROR, LANDMARKS, TRANSFERRED, MainWindow
+from gem_viewer.app.window import MainWindow
 from gem_viewer.engine.correspondence import read_correspondence
 from gem_viewer.engine.params import GemParameters
 from gem_viewer.engine.samples import sample_pair
@@ -69,7 +69,7 @@ def finished_run(qtbot, window):
     if not window.history or window.history_params != QUICK:
         assert _run(qtbot, window) == "finished"
     window.show_iteration(len(window.history) - 1)
-    window.coloring.setCurrentText(TRANSFERRED)
+    window.set_display("colour")
     _flush(window)
     return window
 
@@ -93,16 +93,16 @@ def test_a_run_completes_and_colours_the_source_by_its_matches(finished_run):
     assert window.iteration_slider.maximum() == 3 and window.iteration_slider.value() == 3
     assert window.progress.value() == window.progress.maximum()
     assert "Iteration 3/3" in window.iteration_label.text()
-    assert window.exact[-1] > window.exact[0]
+    assert window.session.exact[-1] > window.session.exact[0]
 
 
 def test_sliders_and_spin_boxes_set_what_the_engine_receives(qtbot, window, monkeypatch):
     received = []
     original = window.engine.run
 
-    def recording_run(source, target, params, identity, cancel):
+    def recording_run(source, target, params, identity, start_map, cancel):
         received.append(params)
-        return original(source, target, params, identity, cancel)
+        return original(source, target, params, identity, start_map, cancel)
 
     monkeypatch.setattr(window.engine, "run", recording_run)
     window.parameters.set_parameters(QUICK)
@@ -152,7 +152,7 @@ def test_cancel_stops_soon_and_keeps_the_last_complete_iteration(qtbot, window):
     assert outcome.args == ["cancelled"]
     assert stopped_after < 2.0  # typically ~0.1 s; generous for a loaded machine
     shown = window.history[-1]
-    assert window.shown == len(window.history) - 1 and shown.iteration < 5000
+    assert window.session.shown == len(window.history) - 1 and shown.iteration < 5000
     _flush(window)
     source_colors = np.asarray(window.views.source.surface.point_data["rgb"])
     assert np.array_equal(source_colors, window.pair.target_colors[shown.correspondence])
@@ -193,7 +193,7 @@ def test_landmarks_are_drawn_with_gained_and_lost_ones_apart(finished_run):
             assert (point_colors == colors.GAINED).all(axis=1).sum() == gained
             assert (point_colors == colors.LOST).all(axis=1).sum() == lost
         assert f"{state.n_landmarks:,} landmarks" in window.iteration_label.text()
-    window.coloring.setCurrentText(LANDMARKS)
+    window.set_display("landmarks")
     _flush(window)
     surface = np.asarray(window.views.source.surface.point_data["rgb"])
     assert np.array_equal(surface, colors.landmark_surface_colors(change))
@@ -215,10 +215,10 @@ def test_the_iteration_slider_replays_the_history(finished_run):
 def test_accuracy_curve_and_error_colours_come_from_the_geodesic_errors(qtbot, finished_run):
     window = finished_run
     last = len(window.history) - 1
-    qtbot.waitUntil(lambda: last in window.errors, timeout=30000)
-    window.coloring.setCurrentText(ERROR)
+    qtbot.waitUntil(lambda: last in window.session.errors, timeout=30000)
+    window.set_display("error")
     _flush(window)
-    errors = window.errors[last]
+    errors = window.session.errors[last]
     assert np.array_equal(np.asarray(window.views.source.surface.point_data["rgb"]), colors.error_colors(errors))
     exact = np.mean(window.history[last].correspondence == np.arange(window.pair.source.n_vertices))
     assert np.mean(errors == 0) == pytest.approx(exact)

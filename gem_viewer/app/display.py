@@ -1,0 +1,176 @@
+"""What each display draws for a Session, without Qt: the surfaces' colours, the legend and its
+scale, the iteration line and the picked vertex's description. The window passes the
+results to the views and labels.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import colors
+from .session import Session
+
+PICKED = np.array([230, 20, 20], dtype=np.uint8)   # the clicked source vertex and its match
+TRUE = np.array([0, 190, 255], dtype=np.uint8)     # where the ground truth says it should go
+
+
+@dataclass(frozen=True)
+class Display:
+    key: str     # the name on the command line (--display)
+    label: str   # the name in the window
+    tip: str
+    needs_truth: bool = False
+    needs_comparison: bool = False
+
+
+DISPLAYS = {display.key: display for display in (
+    Display("colour", "Transferred colour", "each source vertex takes its match's colour on the target"),
+    Display("error", "Geodesic error", "distance to the true match / sqrt(target area); needs ground truth",
+            needs_truth=True),
+    Display("landmarks", "Landmarks", "the LMD landmarks of the shown iteration"),
+    Display("distortion", "Distortion (LMD)", "how much the map changes geodesic distances around each source "
+            "vertex (the honest LMD, 0 for an isometry); needs no ground truth"),
+    Display("texture", "Checkerboard texture", "a checkerboard on the target carried through the map to the source: "
+            "slides, flips and stretches show as bent or broken checks"),
+    Display("stripes", "Stripe texture", "stripes across the target's longest side, carried to the source"),
+    Display("disagreement", "Disagreement", "red where the shown map and the compared map send a source vertex "
+            "to different targets", needs_comparison=True),
+)}
+SWATCH = "<span style='color:rgb({},{},{}); font-size:16px'>●</span> {}".format
+
+
+def surface_colors(session: Session, key: str) -> tuple[np.ndarray, np.ndarray]:
+    """(source, target) colours of the shown map in display `key`."""
+    pair, state, previous = session.pair, session.state(), session.state(-1)
+    if key in ("texture", "stripes"):
+        target = colors.texture_colors(pair.target.vertices, stripes=key == "stripes")
+    else:
+        target = pair.target_colors
+    if state is None:
+        return np.broadcast_to(colors.SURFACE, (pair.source.n_vertices, 3)), target
+    if key == "error" and pair.truth is not None:
+        errors = session.errors.get(session.shown)
+        return (colors.error_colors(errors) if errors is not None
+                else colors.exactness_colors(state.correspondence, pair.truth.targets)), target
+    if key == "distortion":
+        distortion = session.distortion.get(session.shown)
+        source = (colors.error_colors(distortion, cap=colors.DISTORTION_CAP) if distortion is not None
+                  else np.broadcast_to(colors.UNKNOWN, (pair.source.n_vertices, 3)))
+        return source, target
+    if key == "landmarks":
+        change = landmark_change(session)
+        return (colors.landmark_surface_colors(change),
+                colors.landmark_image_colors(change, state.correspondence,
+                                             previous.correspondence if previous else None, pair.target.n_vertices))
+    if key == "disagreement" and session.comparison is not None:
+        return colors.disagreement_colors(session.disagreement()), target
+    return colors.transferred_colors(target, state.correspondence), target
+
+
+def landmark_change(session: Session) -> colors.LandmarkChange | None:
+    state, previous = session.state(), session.state(-1)
+    if state is None:
+        return None
+    return colors.LandmarkChange.between(previous.landmarks if previous else None, state.landmarks)
+
+
+def _gradient(cap: float, what: str) -> str:
+    stops = "".join(SWATCH(*rgb, "") for rgb in colors.HEAT_TABLE[[0, 64, 128, 192, 255]])
+    return f"{what}: {stops} 0 … ≥ {cap:g}; {SWATCH(*colors.UNKNOWN, 'not known yet')}"
+
+
+def legend(session: Session, key: str, with_points: bool) -> str:
+    if key == "error":
+        text = _gradient(colors.ERROR_CAP, "geodesic error of each source vertex")
+    elif key == "distortion":
+        state = session.state()
+        threshold = f" (this iteration's threshold {state.threshold:g})" if state and state.threshold else ""
+        text = _gradient(colors.DISTORTION_CAP, f"distortion (LMD) of each source vertex{threshold}")
+    elif key == "landmarks":
+        text = " ".join([SWATCH(*colors.KEPT, "kept landmark"), SWATCH(*colors.GAINED, "gained"),
+                         SWATCH(*colors.LOST, "lost"), SWATCH(*colors.SURFACE, "not a landmark")])
+    elif key in ("texture", "stripes"):
+        text = "the target's texture, carried through the map to the source (smooth checks: a good map)"
+    elif key == "disagreement":
+        comparison = session.comparison
+        if comparison is None:
+            text = "no second map: File > Compare with map…, or Keep as comparison"
+        else:
+            disagree = session.disagreement()
+            count = int(disagree.sum()) if disagree is not None else 0
+            text = (SWATCH(*colors.DISAGREE, f"{count:,} vertices mapped elsewhere by {comparison.label}") + " "
+                    + SWATCH(*colors.SURFACE, "same target"))
+    else:
+        text = "source vertices take the colour of their match on the target (colour = position on the target)"
+    if with_points:
+        text += "<br>points: " + " ".join([SWATCH(*colors.KEPT_POINT, "landmark"),
+                                           SWATCH(*colors.GAINED, "gained this iteration"),
+                                           SWATCH(*colors.LOST, "lost this iteration")])
+    return text
+
+
+def iteration_text(session: Session) -> str:
+    state = session.state()
+    if state is None:
+        return "no map yet: press Run, or File > Open correspondence"
+    exact = session.exact[session.shown]
+    accuracy = f" · {100 * exact:.1f}% exact" if not np.isnan(exact) else ""
+    if session.history_params is None:
+        mapped = int((state.correspondence >= 0).sum())
+        return f"<b>Map from {session.map_label}</b> · {mapped:,} source vertices mapped{accuracy}"
+    kept, gained, lost = landmark_change(session).counts
+    threshold = "LMD off" if session.history_params.thresholds is None else (
+        f"threshold {state.threshold:g}" if state.threshold is not None else "initial map")
+    return (f"<b>Iteration {state.iteration}/{state.n_iterations}</b> · {threshold} · "
+            f"<b>{state.n_landmarks:,} landmarks</b> ({kept:,} kept, +{gained:,} gained, −{lost:,} lost){accuracy}")
+
+
+@dataclass(frozen=True)
+class Pick:
+    source_markers: list[int]
+    target_markers: list[int]
+    target_colors: list[np.ndarray]
+    text: str
+
+
+def describe_pick(session: Session) -> Pick | None:
+    """The picked source vertex, its match and its true match, with what is known about them."""
+    vertex = session.picked
+    if vertex is None:
+        return None
+    state, truth = session.state(), session.pair.truth
+    target_markers, target_colors = [], []
+    lines = [f"<b>Source vertex {vertex}</b>"]
+    if state is not None:
+        match = int(state.correspondence[vertex])
+        if match >= 0:
+            target_markers.append(match)
+            target_colors.append(PICKED)
+            filled = " (filled from its nearest matched vertex)" if state.filled[vertex] else ""
+            landmark = "a landmark" if state.landmarks[vertex] else "not a landmark"
+            lmd = f" (LMD {state.lmd[vertex]:.3g})" if np.isfinite(state.lmd[vertex]) else ""
+            lines.append(f"<span style='color:#e61414'>●</span> matched to target vertex {match}{filled}; "
+                         f"{landmark}{lmd}")
+        else:
+            lines.append("not mapped by this map")
+        distortion = session.distortion.get(session.shown)
+        if distortion is not None and np.isfinite(distortion[vertex]):
+            lines.append(f"distortion (LMD) {distortion[vertex]:.3g}")
+    if truth is not None and truth.targets[vertex] >= 0:
+        true_vertex = int(truth.targets[vertex])
+        target_markers.append(true_vertex)
+        target_colors.append(TRUE)
+        lines.append(f"<span style='color:#00bfff'>●</span> true target vertex {true_vertex}")
+        if state is not None:
+            errors = session.errors.get(session.shown)
+            if state.correspondence[vertex] == true_vertex:
+                lines.append("geodesic error 0 (exact)")
+            elif errors is None:
+                lines.append("geodesic error: computing…")
+            elif np.isinf(errors[vertex]):
+                lines.append(f"geodesic error > {colors.ERROR_CAP} (beyond the accuracy curve)")
+            else:
+                lines.append(f"geodesic error {errors[vertex]:.4f} (of sqrt(target area))")
+    return Pick([vertex], target_markers, target_colors, "<br>".join(lines))

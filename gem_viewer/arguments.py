@@ -1,0 +1,85 @@
+"""What the commands (gem-match, gem-bench) and the viewer share on the command line: the
+2D-GEM parameter flags, threshold lists, usage errors and output-path checks. It sits
+outside cli/ and app/ so that the app does not import the CLI."""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+from pathlib import Path
+
+from .engine.errors import GemError, ParameterError
+from .engine.params import LANDMARK_TESTS, PRESETS, PROTOCOLS, GemParameters
+
+
+class UsageError(GemError):
+    """A command line that cannot be run."""
+
+
+class ErrorRaisingParser(argparse.ArgumentParser):
+    def error(self, message: str):  # argparse would print usage and exit itself
+        raise UsageError(message)
+
+
+def add_parameter_arguments(parser: argparse.ArgumentParser) -> None:
+    """The 2D-GEM parameters, shared with gem-viewer and gem-bench."""
+    group = parser.add_argument_group("2D-GEM parameters (defaults: the preset's)")
+    group.add_argument("--preset", choices=PRESETS,
+                       help="rigid-landmarks (the default: this project's method for near-isometric pairs, "
+                            "docs/rigid-landmarks.md), or the paper's isometric and non-isometric (section 5.5)")
+    group.add_argument("--params", help="a parameters JSON file (as the app saves them); flags override it")
+    group.add_argument("--k", type=int, help="Laplacian eigenvectors per shape")
+    group.add_argument("--e", type=float, help="exponent of the 2D filter")
+    group.add_argument("--iterations", type=int, help="2D-GEM iterations")
+    group.add_argument("--thresholds", help="landmark-test thresholds a,b,... (the last repeats), or 'off'")
+    group.add_argument("--source-ball", type=int, help="geodesic neighbours per vertex on the shape mapped from")
+    group.add_argument("--target-ball", type=int, help="geodesic neighbours per vertex on the shape mapped to")
+    group.add_argument("--two-hop-rounds", type=int, help="rounds of the 2-hop step alone before iteration 1")
+    group.add_argument("--landmark-test", choices=LANDMARK_TESTS,
+                       help="'lmd' (the paper's) or 'rigid' (local rigid-fit residual, in edge lengths)")
+    group.add_argument("--rigid-neighbours", type=int, help="neighbours per local rigid fit")
+    group.add_argument("--rigid-passes", type=int, help="rigid re-placement passes after each spectral update (0: none)")
+    group.add_argument("--rigid-ball", type=int, help="geodesic neighbours in which the rigid fits find anchors")
+    group.add_argument("--protocol", choices=PROTOCOLS,
+                       help="'released-code' reproduces the authors' ground-truth use in the LMD (needs --gt identity)")
+
+
+def parameters_from_arguments(args: argparse.Namespace, default_preset: str = "rigid-landmarks") -> GemParameters:
+    if args.params:
+        path = Path(args.params)
+        try:
+            params = GemParameters.from_json(path.read_text())
+        except OSError as error:
+            raise ParameterError(f"{path}: cannot read ({error.strerror})") from error
+        except ParameterError as error:
+            raise ParameterError(f"{path}: {error}") from error
+        if args.preset:
+            raise UsageError("give either --preset or --params, not both")
+    else:
+        params = GemParameters.preset(args.preset or default_preset)
+    overrides = {name: getattr(args, name) for name in ("k", "e", "iterations", "source_ball", "target_ball", "protocol",
+                                                        "two_hop_rounds", "landmark_test", "rigid_neighbours",
+                                                        "rigid_passes", "rigid_ball")
+                 if getattr(args, name) is not None}
+    if args.thresholds is not None:
+        overrides["thresholds"] = parse_thresholds(args.thresholds)
+    return replace(params, **overrides)  # validated again by GemParameters.__post_init__
+
+
+def parse_thresholds(text: str) -> tuple[float, ...] | None:
+    if text.strip().lower() == "off":
+        return None
+    try:
+        return tuple(float(part) for part in text.split(",") if part.strip())
+    except ValueError as error:
+        raise ParameterError(f"--thresholds must be numbers separated by commas, or 'off'; got {text!r}") from error
+
+
+def check_output_path(path: Path, extensions: tuple[str, ...]) -> None:
+    """Refuse a bad output path before the run, not after it."""
+    if path.suffix.lower() not in extensions:
+        raise UsageError(f"{path}: unsupported format '{path.suffix}' (expected {', '.join(extensions)})")
+    if not path.parent.is_dir():
+        raise UsageError(f"{path}: folder {path.parent} does not exist")
+    if path.is_dir():
+        raise UsageError(f"{path}: is a directory")
