@@ -9,6 +9,7 @@ from PyQt5 import QtGui
 from gem_viewer.app.main import main
 from gem_viewer.cli.match import main as gem_match
 from gem_viewer.engine.correspondence import read_correspondence
+from gem_viewer.engine.samples import sample_pair
 
 QUICK_FLAGS = ["--k", "30", "--iterations", "2"]
 
@@ -20,7 +21,8 @@ def _viewer(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
 
 def test_a_scripted_run_exports_the_map_gem_match_writes(display, tmp_path):
     shot, exported, expected = tmp_path / "shot.png", tmp_path / "viewer.txt", tmp_path / "cli.txt"
-    result = _viewer("--run", "--screenshot", str(shot), "--export", str(exported), "--exit-after-run", *QUICK_FLAGS)
+    result = _viewer("--run", "--display", "landmarks", "--screenshot", str(shot), "--export", str(exported),
+                     *QUICK_FLAGS)
     assert result.returncode == 0, result.stderr
     assert gem_match(["--demo", "-o", str(expected), "--quiet", *QUICK_FLAGS]) == 0
     assert np.array_equal(read_correspondence(exported), read_correspondence(expected))
@@ -43,3 +45,35 @@ def test_bad_usage_exits_2_before_any_window(capsys):
     assert main(["only-one.off"]) == 2
     assert main(["--preset", "isometric", "--k", "0", "--run"]) == 2
     assert "'k' parameter must be an int" in capsys.readouterr().err
+
+
+def test_a_map_file_is_shown_saved_and_exported_without_a_run(display, tmp_path):
+    pair = sample_pair("creature")
+    mapping = np.roll(np.arange(3298), 7)
+    np.save(tmp_path / "map.npy", mapping)
+    shot, exported = tmp_path / "texture.png", tmp_path / "out.txt"
+    result = _viewer(str(pair.source), str(pair.target), "--map", str(tmp_path / "map.npy"), "--display", "texture",
+                     "--screenshot", str(shot), "--export", str(exported))
+    assert result.returncode == 0, result.stderr
+    assert np.array_equal(read_correspondence(exported), mapping)
+    header = exported.read_text().splitlines()[:6]
+    assert "# opened_from: map.npy" in header and not any(line.startswith("# parameters") for line in header)
+    image = QtGui.QImage(str(shot))
+    assert not image.isNull() and image.width() > 800
+
+
+def test_a_map_that_does_not_fit_exits_2_with_one_line(display, tmp_path):
+    np.save(tmp_path / "far.npy", np.full(3298, 5000))
+    result = _viewer("--map", str(tmp_path / "far.npy"), "--screenshot", str(tmp_path / "never.png"))
+    assert result.returncode == 2 and not (tmp_path / "never.png").exists()
+    errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
+    assert errors == [f"error: {tmp_path / 'far.npy'}: refers to target vertex 5000, the target mesh has only 0..3297"]
+
+
+def test_a_display_that_needs_ground_truth_is_refused_without_it(display, tmp_path):
+    pair = sample_pair("creature")
+    np.save(tmp_path / "map.npy", np.arange(3298))
+    result = _viewer(str(pair.source), str(pair.target), "--map", str(tmp_path / "map.npy"), "--display", "error",
+                     "--screenshot", str(tmp_path / "never.png"))
+    assert result.returncode == 2
+    assert "error: the geodesic error display needs ground truth (--gt)" in result.stderr

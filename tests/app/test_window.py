@@ -15,7 +15,7 @@ from gem_viewer.app import colors
 from gem_viewer.app.engine_host import OperatorsReused
 from gem_viewer.app.jobs import PairSpec
 from gem_viewer.app.window import MainWindow
-from gem_viewer.engine.correspondence import read_correspondence
+from gem_viewer.engine.correspondence import read_correspondence, write_correspondence
 from gem_viewer.engine.params import GemParameters
 from gem_viewer.engine.samples import sample_pair
 from tests.catalogue import HANDLED, REFUSED, case_ids
@@ -25,7 +25,8 @@ RUN_TIMEOUT_MS = 60000
 
 
 @pytest.fixture(scope="module")
-def window(qapp):
+def any_window(qapp):
+    """The module's window, on whatever pair the previous test left open."""
     pair = sample_pair("creature")
     window = MainWindow()
     window.resize(1400, 860)
@@ -64,9 +65,25 @@ def _flush(window):
     window._redraw()
 
 
+def _ensure_sample_pair(qtbot, window):
+    """Tests that open other meshes leave them; the next test that needs the sample pair reopens it."""
+    pair = sample_pair("creature")
+    if window.pair.spec.source != pair.source or window.pair.spec.target != pair.target:
+        with qtbot.waitSignal(window.pair_loaded, timeout=30000):
+            window.open_pair(PairSpec(pair.source, pair.target, "identity"))
+    window.parameters.set_parameters(QUICK)
+
+
+@pytest.fixture()
+def window(qtbot, any_window):
+    """The module's window on the sample pair."""
+    _ensure_sample_pair(qtbot, any_window)
+    return any_window
+
+
 @pytest.fixture()
 def finished_run(qtbot, window):
-    if not window.history or window.history_params != QUICK:
+    if not window.history or window.history_params != QUICK or window.session.map_label != "2D-GEM":
         assert _run(qtbot, window) == "finished"
     window.show_iteration(len(window.history) - 1)
     window.set_display("colour")
@@ -322,17 +339,9 @@ def test_a_bad_mesh_gives_a_message_and_keeps_the_result(qtbot, finished_run, tm
     window.message_box = None
 
 
-@pytest.fixture()
-def restore_sample_pair(qtbot, window):
-    yield
-    original = sample_pair("creature")
-    with qtbot.waitSignal(window.pair_loaded, timeout=30000):
-        window.open_pair(PairSpec(original.source, original.target, "identity"))
-    window.parameters.set_parameters(QUICK)
-
-
 @pytest.mark.parametrize("case", REFUSED_RUNS, ids=case_ids(REFUSED_RUNS))
-def test_a_run_the_meshes_cannot_take_is_explained_before_run(qtbot, window, tmp_path, restore_sample_pair, case):
+def test_a_run_the_meshes_cannot_take_is_explained_before_run(qtbot, any_window, tmp_path, case):
+    window = any_window
     source, target = case.write(tmp_path)
     with qtbot.waitSignal(window.pair_loaded, timeout=30000):
         window.open_pair(PairSpec(source, target))
@@ -342,7 +351,8 @@ def test_a_run_the_meshes_cannot_take_is_explained_before_run(qtbot, window, tmp
 
 
 @pytest.mark.parametrize("case", HANDLED, ids=case_ids(HANDLED))
-def test_an_awkward_pair_opens_runs_and_says_what_is_unusual(qtbot, window, tmp_path, restore_sample_pair, case):
+def test_an_awkward_pair_opens_runs_and_says_what_is_unusual(qtbot, any_window, tmp_path, case):
+    window = any_window
     source, target = case.write(tmp_path)
     with qtbot.waitSignal(window.pair_loaded, timeout=30000):
         window.open_pair(PairSpec(source, target))
@@ -408,8 +418,6 @@ def test_dropping_two_meshes_opens_them_as_a_pair(qtbot, window):
         window.dropEvent(drop)
     assert (window.pair.source.name, window.pair.target.name) == ("creature_a", "creature_glued")
     assert window.pair.truth is None
-    with qtbot.waitSignal(window.pair_loaded, timeout=30000):
-        window.open_pair(PairSpec(original.source, original.target, "identity"))
 
 
 def test_a_k_the_meshes_cannot_take_is_explained_before_run(window):
@@ -418,3 +426,77 @@ def test_a_k_the_meshes_cannot_take_is_explained_before_run(window):
     assert not window.run_button.isEnabled()
     window.parameters.set_parameters(QUICK)
     assert window.parameters.problem.text() == "" and window.run_button.isEnabled()
+
+
+def _source_colors(window):
+    _flush(window)
+    return np.asarray(window.views.source.surface.point_data["rgb"])
+
+
+def test_an_opened_map_is_shown_like_a_run_and_a_wrong_one_keeps_it(qtbot, finished_run, tmp_path):
+    window = finished_run
+    initial = window.history[0].correspondence
+    write_correspondence(tmp_path / "shot.csv", initial)
+    assert window.open_map(tmp_path / "shot.csv")
+    assert len(window.history) == 1 and window.history_params is None
+    assert np.array_equal(_source_colors(window), window.pair.target_colors[initial])
+    assert "Map from shot.csv" in window.iteration_label.text()
+    qtbot.waitUntil(lambda: 0 in window.session.errors, timeout=30000)
+    _flush(window)
+    assert "shot.csv" in window.accuracy_plot.title.text()
+    bad = tmp_path / "long.npy"
+    np.save(bad, np.zeros(window.pair.source.n_vertices + 1, dtype=np.int64))
+    assert not window.open_map(bad)
+    assert str(bad) in window.message_box.text() and "source vertices" in window.message_box.text()
+    window.message_box.close()
+    window.message_box = None
+    assert np.array_equal(window.history[0].correspondence, initial)
+    data = QtCore.QMimeData()  # a dropped map file is opened too
+    data.setUrls([QtCore.QUrl.fromLocalFile(str(tmp_path / "shot.csv"))])
+    before = window.history[0]
+    window.dropEvent(QtGui.QDropEvent(QtCore.QPointF(100, 100), QtCore.Qt.CopyAction, data, QtCore.Qt.LeftButton,
+                                      QtCore.Qt.NoModifier))
+    assert window.history[0] is not before and np.array_equal(window.history[0].correspondence, initial)
+
+
+def test_refine_runs_2d_gem_from_the_shown_map(qtbot, finished_run, tmp_path):
+    window = finished_run
+    start = window.history[1].correspondence
+    write_correspondence(tmp_path / "start.txt", start, one_based=True)
+    assert window.open_map(tmp_path / "start.txt") and window.refine_button.isEnabled()
+    with qtbot.waitSignal(window.run_finished, timeout=RUN_TIMEOUT_MS) as finished:
+        window.refine_button.click()
+    qtbot.waitUntil(lambda: not window.busy)
+    assert finished.args == ["finished"] and window.history_params == QUICK
+    assert np.array_equal(window.history[0].correspondence, start) and len(window.history) == 4
+
+
+def test_a_second_map_is_a_second_curve_and_a_disagreement_display(qtbot, finished_run, tmp_path):
+    window = finished_run
+    initial, final = window.history[0].correspondence, window.history[-1].correspondence
+    write_correspondence(tmp_path / "initial.npy", initial)
+    assert window.open_comparison(tmp_path / "initial.npy")
+    qtbot.waitUntil(lambda: "comparison" in window.session.errors and len(window.history) - 1 in window.session.errors,
+                    timeout=30000)
+    _flush(window)
+    assert [series.label for series in window.accuracy_plot.curve.series][-2:] == ["initial.npy", "iteration 3"]
+    assert window.set_display("disagreement")
+    differ = initial != final
+    rgb = _source_colors(window)
+    assert differ.any() and (rgb[differ] == colors.DISAGREE).all() and (rgb[~differ] == colors.SURFACE).all()
+    window.session.clear_comparison()
+    assert not window.clear_comparison_action.isEnabled()
+    window.set_display("colour")
+
+
+def test_the_distortion_display_shows_the_lmd_of_the_shown_map(qtbot, finished_run):
+    window = finished_run
+    assert window.set_display("distortion")
+    shown = window.session.shown
+    qtbot.waitUntil(lambda: shown in window.session.distortion, timeout=60000)
+    distortion = window.session.distortion[shown]
+    # The run's last iteration computed the same honest LMD with the same balls.
+    assert np.allclose(distortion, window.history[-1].lmd, equal_nan=True)
+    assert np.array_equal(_source_colors(window), colors.error_colors(distortion, cap=colors.DISTORTION_CAP))
+    assert "distortion (LMD)" in window.legend.text() and "0.6" in window.legend.text()
+    window.set_display("colour")
