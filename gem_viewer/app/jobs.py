@@ -77,7 +77,8 @@ def load_pair(spec: PairSpec, cancel: Callable[[], bool]) -> Iterator[StageEvent
 def run_pair(source: Shape, target: Shape, params: GemParameters, identity_ground_truth: bool,
              start_map: np.ndarray | None, cancel: Callable[[], bool]
              ) -> Iterator[StageEvent | IterationState | Spectrum]:
-    """`run_gem` (from `start_map` if given, else from SHOT), plus the eigenvalues as soon as the engine has them (for the filter plot).
+    """`run_gem` (from `start_map` if given, else from SHOT), plus the eigenvalues as soon as the
+    engine has them (for the filter plot).
 
     The Shape is asked here, in the worker thread, between two of the engine's
     yields: its lock is free then, and the GUI thread never waits on it.

@@ -85,9 +85,9 @@ class Script:
         self._waiting = False
         self._done = True
         options = self.options
-        if options.screenshot is not None and not window.save_screenshot(options.screenshot):
+        if options.screenshot is not None and not window.files.save_screenshot(options.screenshot):
             return
-        if options.export is not None and not window.export_correspondence(options.export):
+        if options.export is not None and not window.files.export_correspondence(options.export):
             return
         if options.exit_when_done:
             window.exit_with(0)

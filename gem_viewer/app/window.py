@@ -7,7 +7,8 @@ announces the change; a single-shot QTimer draws the newest state at most every
 REDRAW_INTERVAL_MS, so a fast engine cannot flood the event loop. Geodesic errors and
 distortions come from their own thread (MeasureThread). A run that fails or is
 cancelled leaves the last complete iteration on screen (and exportable). What each
-display draws is computed in display.py; the scripted mode is script.py.
+display draws is computed in display.py; the dialogs, exports and dropped files are in
+files.py; the scripted mode is script.py.
 """
 
 from __future__ import annotations
@@ -18,17 +19,15 @@ from pathlib import Path
 import numpy as np
 from PyQt5 import QtCore, QtGui, QtWidgets
 
-from ..engine.atomic import atomic_open
-from ..engine.correspondence import CORRESPONDENCE_EXTENSIONS, provenance_header, write_correspondence
 from ..engine.errors import GemError, describe_error
 from ..engine.evaluate import summarize
 from ..engine.gem import IterationState, StageEvent, check_run
-from ..engine.mesh import MESH_EXTENSIONS
 from ..engine.params import GemParameters
 from ..engine.samples import SAMPLE_PAIRS
 from .controls import ParameterPanel
 from .display import DISPLAYS, PICKED, describe_pick, landmark_change, legend, iteration_text, surface_colors
 from .engine_host import OperatorsReused, ProcessEngine, ThreadEngine
+from .files import FileActions
 from .jobs import LoadedMeshes, PairSpec, Spectrum, load_pair
 from .plots import AccuracyPlot, FilterPlot
 from .script import Script, ScriptOptions
@@ -39,10 +38,6 @@ from . import colors
 
 REDRAW_INTERVAL_MS = 40
 PLOT_ROW_HEIGHT = 260  # the curves and the filter; the 3D views take the rest of the height
-IMAGE_FORMATS = {".png": "PNG", ".jpg": "JPG", ".jpeg": "JPG"}
-MESH_FILTER = "Meshes ({})".format(" ".join(f"*{ext}" for ext in MESH_EXTENSIONS))
-MAP_FILTERS = {".txt": "Text (*.txt)", ".csv": "CSV (*.csv)", ".npy": "NumPy (*.npy)", ".mat": "MATLAB (*.mat)"}
-MAP_FILES = "Correspondences (*.txt *.csv *.npy *.mat);;All files (*)"
 
 
 class MainWindow(QtWidgets.QMainWindow):
@@ -52,6 +47,7 @@ class MainWindow(QtWidgets.QMainWindow):
     def __init__(self, script: ScriptOptions | None = None, engine: str = "process"):
         super().__init__()
         self.session = Session()
+        self.files = FileActions(self)
         self.engine = ProcessEngine() if engine == "process" else ThreadEngine()
         self.operators_reused: OperatorsReused | None = None  # of the last run
         self.exit_code = 0
@@ -148,8 +144,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self.save_params_button = QtWidgets.QPushButton("Save…")
         self.load_params_button.setToolTip("Load parameters from a JSON file (as gem-match --params reads).")
         self.save_params_button.setToolTip("Save these parameters as JSON (gem-match --params FILE takes it).")
-        self.load_params_button.clicked.connect(lambda: self.load_parameters())
-        self.save_params_button.clicked.connect(lambda: self.save_parameters())
+        self.load_params_button.clicked.connect(lambda: self.files.load_parameters())
+        self.save_params_button.clicked.connect(lambda: self.files.save_parameters())
         files.addWidget(self.load_params_button)
         files.addWidget(self.save_params_button)
         box.addLayout(files)
@@ -225,22 +221,23 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def _build_menus(self) -> None:
         menu = self.menuBar().addMenu("&File")
-        self.open_action = menu.addAction("&Open meshes…", lambda: self.open_meshes_dialog(), QtGui.QKeySequence.Open)
+        do = self.files
+        self.open_action = menu.addAction("&Open meshes…", lambda: do.open_meshes_dialog(), QtGui.QKeySequence.Open)
         samples = menu.addMenu("Open &sample pair")
         for name, sample in SAMPLE_PAIRS.items():
             samples.addAction(name, lambda sample=sample: self.open_pair(
                 PairSpec(sample.source, sample.target, str(sample.ground_truth), preset=sample.preset)))
-        self.truth_action = menu.addAction("Load &ground truth…", lambda: self.load_ground_truth_dialog())
+        self.truth_action = menu.addAction("Load &ground truth…", lambda: do.load_ground_truth_dialog())
         menu.addSeparator()
-        self.open_map_action = menu.addAction("Open &correspondence…", lambda: self.open_map_dialog(), "Ctrl+M")
-        self.compare_action = menu.addAction("Compare &with map…", lambda: self.open_comparison_dialog())
+        self.open_map_action = menu.addAction("Open &correspondence…", lambda: do.open_map_dialog(), "Ctrl+M")
+        self.compare_action = menu.addAction("Compare &with map…", lambda: do.open_comparison_dialog())
         self.keep_action = menu.addAction("&Keep shown map as comparison", lambda: self._compare_with_shown())
         self.clear_comparison_action = menu.addAction("Clear comparison", lambda: self.session.clear_comparison())
-        self.export_action = menu.addAction("&Export correspondence…", lambda: self.export_dialog(), "Ctrl+E")
-        self.screenshot_action = menu.addAction("Save scree&nshot…", lambda: self.screenshot_dialog(), "Ctrl+Shift+S")
+        self.export_action = menu.addAction("&Export correspondence…", lambda: do.export_dialog(), "Ctrl+E")
+        self.screenshot_action = menu.addAction("Save scree&nshot…", lambda: do.screenshot_dialog(), "Ctrl+Shift+S")
         menu.addSeparator()
-        menu.addAction("Load parameters…", lambda: self.load_parameters())
-        menu.addAction("Save parameters…", lambda: self.save_parameters())
+        menu.addAction("Load parameters…", lambda: do.load_parameters())
+        menu.addAction("Save parameters…", lambda: do.save_parameters())
         menu.addSeparator()
         menu.addAction("&Quit", self.close, QtGui.QKeySequence.Quit)
 
@@ -645,172 +642,12 @@ class MainWindow(QtWidgets.QMainWindow):
         larger = [other for other in self._spectra if other >= k]
         return self._spectra[min(larger)] if larger else None
 
-    # ================================================================== files
-    def open_meshes_dialog(self) -> None:
-        paths, _ = QtWidgets.QFileDialog.getOpenFileNames(
-            self, "Open the source and target meshes (two files, source first by name)", "", MESH_FILTER)
-        if len(paths) == 2:
-            self.open_pair(PairSpec(*sorted(Path(path) for path in paths)))
-        elif paths:
-            self.report_error("Open meshes", f"select two meshes (source and target); got {len(paths)}. "
-                                              "To replace one side, drop a mesh on its view.", 2)
-
-    def open_one_side(self, path: Path, side: str) -> None:
-        """Replace the source or the target mesh; the ground truth is kept if it still fits."""
-        if self.session.pair is None:
-            self.report_error("Open mesh", "open a pair first (File > Open meshes)", 2)
-            return
-        spec = self.session.pair.spec
-        source, target = (path, spec.target) if side == "source" else (spec.source, path)
-        self.open_pair(PairSpec(source, target, spec.ground_truth, spec.references, truth_optional=True))
-
-    def load_ground_truth_dialog(self) -> None:
-        paths, _ = QtWidgets.QFileDialog.getOpenFileNames(
-            self, "Ground truth: a map file (source → target), or TOPKIDS reference files (source ref, then target "
-                  "ref)", "", MAP_FILES)
-        if not paths:
-            return
-        if all(Path(path).name.endswith("_ref.txt") for path in paths):
-            self.set_ground_truth(None, sorted(paths))
-        elif len(paths) == 1:
-            self.set_ground_truth(paths[0])
-        else:
-            self.report_error("Ground truth", "choose one map file, or one or two TOPKIDS *_ref.txt files", 2)
-
-    def open_map_dialog(self) -> None:
-        path, _ = QtWidgets.QFileDialog.getOpenFileName(self, "Open a correspondence (source → target)", "", MAP_FILES)
-        if path:
-            self.open_map(path)
-
-    def open_comparison_dialog(self) -> None:
-        path, _ = QtWidgets.QFileDialog.getOpenFileName(self, "A second map to compare with", "", MAP_FILES)
-        if path:
-            self.open_comparison(path)
-
-    def export_correspondence(self, path: str | Path) -> bool:
-        """Write the shown iteration's map (the format follows the extension, as gem-match writes it)."""
-        session = self.session
-        state = session.state()
-        if state is None:
-            self.report_error("Export", "nothing to export yet: run first", 2)
-            return False
-        made_by = ({"iteration": f"{state.iteration} of {state.n_iterations}"} if session.history_params is not None
-                   else {"opened_from": session.map_label})
-        header = provenance_header(session.pair.source.label, session.pair.target.label, session.history_params,
-                                   **made_by)
-        try:
-            write_correspondence(path, state.correspondence, header=header)
-        except GemError as error:
-            self.report_error("Export failed", str(error), 2)
-            return False
-        self.statusBar().showMessage(f"wrote {path} (iteration {state.iteration})")
-        return True
-
-    def export_dialog(self) -> None:
-        state = self.session.state()
-        if state is None:
-            return
-        filters = ";;".join(MAP_FILTERS.values())
-        path, chosen = QtWidgets.QFileDialog.getSaveFileName(
-            self, f"Export the map of iteration {state.iteration}", "correspondence.txt", filters)
-        if path:
-            if Path(path).suffix.lower() not in CORRESPONDENCE_EXTENSIONS:
-                path += next(ext for ext, text in MAP_FILTERS.items() if text == chosen)
-            self.export_correspondence(path)
-
-    def grab_window(self) -> QtGui.QPixmap:
-        """The window as it is now, with the 3D views rendered first (a grab alone shows the last frame),
-        anti-aliased (too slow in software rendering to keep on while interacting)."""
-        self.redraw_timer.stop()
-        self._redraw()
-        self.views.set_anti_aliasing(True)
-        try:
-            self.views.render_now()
-            QtWidgets.QApplication.processEvents()
-            return self.grab()
-        finally:
-            self.views.set_anti_aliasing(False)
-
-    def save_screenshot(self, path: str | Path) -> bool:
-        """Encode in memory, then write atomically (a failed save leaves an earlier file whole)."""
-        image_format = IMAGE_FORMATS.get(Path(path).suffix.lower())
-        encoded = QtCore.QByteArray()
-        buffer = QtCore.QBuffer(encoded)
-        buffer.open(QtCore.QIODevice.WriteOnly)
-        if image_format is None or not self.grab_window().save(buffer, image_format):
-            self.report_error("Screenshot", f"{path}: cannot save an image of this type (use .png or .jpg)", 2)
-            return False
-        try:
-            with atomic_open(path, "wb") as stream:
-                stream.write(bytes(encoded))
-        except OSError as error:
-            self.report_error("Screenshot", f"{path}: cannot write ({error.strerror})", 2)
-            return False
-        self.statusBar().showMessage(f"saved {path}")
-        return True
-
-    def screenshot_dialog(self) -> None:
-        path, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Save a screenshot", "gem-viewer.png",
-                                                        "PNG (*.png);;JPEG (*.jpg)")
-        if path:
-            self.save_screenshot(path if Path(path).suffix else path + ".png")
-
-    def load_parameters(self, path: str | Path | None = None) -> bool:
-        if path is None:
-            path, _ = QtWidgets.QFileDialog.getOpenFileName(self, "Load parameters", "", "JSON (*.json)")
-            if not path:
-                return False
-        try:
-            params = GemParameters.from_json(Path(path).read_text())
-        except OSError as error:
-            self.report_error("Parameters not loaded", f"{path}: cannot read ({error.strerror})", 2)
-            return False
-        except GemError as error:
-            self.report_error("Parameters not loaded", f"{path}: {error}", 2)
-            return False
-        self.parameters.set_parameters(params)
-        return True
-
-    def save_parameters(self, path: str | Path | None = None) -> bool:
-        try:
-            params = self.parameters.parameters()
-        except GemError as error:
-            self.report_error("Parameters not saved", str(error), 2)
-            return False
-        if path is None:
-            path, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Save parameters", "parameters.json", "JSON (*.json)")
-            if not path:
-                return False
-        try:
-            with atomic_open(path, "w") as stream:
-                stream.write(params.to_json() + "\n")
-        except OSError as error:
-            self.report_error("Parameters not saved", f"{path}: cannot write ({error.strerror})", 2)
-            return False
-        return True
-
-    # ---------------------------------------------------------------- drag and drop
+    # ================================================================== files (files.py)
     def dragEnterEvent(self, event: QtGui.QDragEnterEvent) -> None:
-        if any(Path(url.toLocalFile()).suffix.lower() in MESH_EXTENSIONS + CORRESPONDENCE_EXTENSIONS
-               for url in event.mimeData().urls()):
-            event.acceptProposedAction()
+        self.files.drag_enter(event)
 
     def dropEvent(self, event: QtGui.QDropEvent) -> None:
-        paths = [Path(url.toLocalFile()) for url in event.mimeData().urls() if url.isLocalFile()]
-        meshes = [path for path in paths if path.suffix.lower() in MESH_EXTENSIONS]
-        maps = [path for path in paths if path.suffix.lower() in CORRESPONDENCE_EXTENSIONS]
-        event.acceptProposedAction()
-        if len(meshes) >= 2:
-            self.open_pair(PairSpec(meshes[0], meshes[1]))
-        elif len(meshes) == 1:
-            position = self.views.mapFrom(self, event.pos())
-            self.open_one_side(meshes[0], "source" if position.x() < self.views.width() / 2 else "target")
-        elif maps and self.session.pair is not None:
-            references = [str(path) for path in maps if path.name.endswith("_ref.txt")]
-            if references and len(references) == len(maps):
-                self.set_ground_truth(None, references)
-            elif self.open_map(maps[0]) and len(maps) > 1:  # a map file is the truth only by File > Load ground truth
-                self.open_comparison(maps[1])
+        self.files.drop(event)
 
     # ================================================================== errors and closing
     def report_internal_error(self, error: BaseException) -> None:

@@ -281,14 +281,14 @@ def test_the_2d_filter_is_shown_for_the_loaded_eigenvalues(finished_run):
 def test_export_writes_a_map_the_engine_reads_back(finished_run, tmp_path, suffix):
     window = finished_run
     path = tmp_path / f"map{suffix}"
-    assert window.export_correspondence(path)
+    assert window.files.export_correspondence(path)
     assert np.array_equal(read_correspondence(path), window.history[-1].correspondence)
 
 
 def test_a_screenshot_shows_both_meshes_in_colour(finished_run, tmp_path):
     window = finished_run
     path = tmp_path / "shot.png"
-    assert window.save_screenshot(path)
+    assert window.files.save_screenshot(path)
     image = QtGui.QImage(str(path)).convertToFormat(QtGui.QImage.Format_RGB888)
     assert image.width() == window.width() and image.height() == window.height()
     pixels = np.frombuffer(image.constBits().asstring(image.sizeInBytes()), dtype=np.uint8)
@@ -313,7 +313,7 @@ def test_a_failed_screenshot_says_why_and_keeps_the_earlier_file(finished_run, t
     monkeypatch.setattr("gem_viewer.engine.atomic.os.fsync", disk_full)
     for path, problem in ((earlier, "No space left on device"), (tmp_path / "shot.tiff", "cannot save an image"),
                           (tmp_path / "missing" / "shot.png", "cannot write")):
-        assert not window.save_screenshot(path)
+        assert not window.files.save_screenshot(path)
         assert str(path) in window.message_box.text() and problem in window.message_box.text()
         window.message_box.close()
         window.message_box = None
@@ -383,13 +383,13 @@ def test_parameters_round_trip_through_json(window, tmp_path):
     for params, mode in ((GemParameters.preset("non-isometric", k=12), "LMD off"),
                          (GemParameters.preset("non-isometric", k=12, thresholds=(100.0,)), "Schedule")):
         window.parameters.set_parameters(params)
-        assert window.save_parameters(path)
+        assert window.files.save_parameters(path)
         window.parameters.set_parameters(QUICK)
-        assert window.load_parameters(path)
+        assert window.files.load_parameters(path)
         assert window.parameters.parameters() == params
         assert window.parameters.lmd_mode.currentText() == mode
     path.write_text('{"k": -1}')
-    assert not window.load_parameters(path)
+    assert not window.files.load_parameters(path)
     assert "'k' parameter must be an int" in window.message_box.text()
     window.message_box.close()
     window.message_box = None

@@ -1,0 +1,199 @@
+"""The window's files: the open and save dialogs, exports, screenshots, parameter files and
+dropped files. Every failure goes to the window's `report_error` (a message box, or one
+line in a script) and leaves what is shown as it was; every write is atomic.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from PyQt5 import QtCore, QtGui, QtWidgets
+
+from ..engine.atomic import atomic_open
+from ..engine.correspondence import CORRESPONDENCE_EXTENSIONS, provenance_header, write_correspondence
+from ..engine.errors import GemError
+from ..engine.mesh import MESH_EXTENSIONS
+from ..engine.params import GemParameters
+from .jobs import PairSpec
+
+if TYPE_CHECKING:
+    from .window import MainWindow
+
+IMAGE_FORMATS = {".png": "PNG", ".jpg": "JPG", ".jpeg": "JPG"}
+MESH_FILTER = "Meshes ({})".format(" ".join(f"*{ext}" for ext in MESH_EXTENSIONS))
+MAP_FILTERS = {".txt": "Text (*.txt)", ".csv": "CSV (*.csv)", ".npy": "NumPy (*.npy)", ".mat": "MATLAB (*.mat)"}
+MAP_FILES = "Correspondences (*.txt *.csv *.npy *.mat);;All files (*)"
+
+
+class FileActions:
+    def __init__(self, window: MainWindow):
+        self.window = window
+
+    def open_meshes_dialog(self) -> None:
+        paths, _ = QtWidgets.QFileDialog.getOpenFileNames(
+            self.window, "Open the source and target meshes (two files, source first by name)", "", MESH_FILTER)
+        if len(paths) == 2:
+            self.window.open_pair(PairSpec(*sorted(Path(path) for path in paths)))
+        elif paths:
+            self.window.report_error("Open meshes", f"select two meshes (source and target); got {len(paths)}. "
+                                              "To replace one side, drop a mesh on its view.", 2)
+
+    def open_one_side(self, path: Path, side: str) -> None:
+        """Replace the source or the target mesh; the ground truth is kept if it still fits."""
+        if self.window.session.pair is None:
+            self.window.report_error("Open mesh", "open a pair first (File > Open meshes)", 2)
+            return
+        spec = self.window.session.pair.spec
+        source, target = (path, spec.target) if side == "source" else (spec.source, path)
+        self.window.open_pair(PairSpec(source, target, spec.ground_truth, spec.references, truth_optional=True))
+
+    def load_ground_truth_dialog(self) -> None:
+        paths, _ = QtWidgets.QFileDialog.getOpenFileNames(
+            self.window, "Ground truth: a map file (source → target), or TOPKIDS reference files (source ref, "
+                         "then target ref)", "", MAP_FILES)
+        if not paths:
+            return
+        if all(Path(path).name.endswith("_ref.txt") for path in paths):
+            self.window.set_ground_truth(None, sorted(paths))
+        elif len(paths) == 1:
+            self.window.set_ground_truth(paths[0])
+        else:
+            self.window.report_error("Ground truth", "choose one map file, or one or two TOPKIDS *_ref.txt files", 2)
+
+    def open_map_dialog(self) -> None:
+        path, _ = QtWidgets.QFileDialog.getOpenFileName(self.window, "Open a correspondence (source → target)", "",
+                                                        MAP_FILES)
+        if path:
+            self.window.open_map(path)
+
+    def open_comparison_dialog(self) -> None:
+        path, _ = QtWidgets.QFileDialog.getOpenFileName(self.window, "A second map to compare with", "", MAP_FILES)
+        if path:
+            self.window.open_comparison(path)
+
+    def export_correspondence(self, path: str | Path) -> bool:
+        """Write the shown iteration's map (the format follows the extension, as gem-match writes it)."""
+        session = self.window.session
+        state = session.state()
+        if state is None:
+            self.window.report_error("Export", "nothing to export yet: run first", 2)
+            return False
+        made_by = ({"iteration": f"{state.iteration} of {state.n_iterations}"} if session.history_params is not None
+                   else {"opened_from": session.map_label})
+        header = provenance_header(session.pair.source.label, session.pair.target.label, session.history_params,
+                                   **made_by)
+        try:
+            write_correspondence(path, state.correspondence, header=header)
+        except GemError as error:
+            self.window.report_error("Export failed", str(error), 2)
+            return False
+        self.window.statusBar().showMessage(f"wrote {path} (iteration {state.iteration})")
+        return True
+
+    def export_dialog(self) -> None:
+        state = self.window.session.state()
+        if state is None:
+            return
+        filters = ";;".join(MAP_FILTERS.values())
+        path, chosen = QtWidgets.QFileDialog.getSaveFileName(
+            self.window, f"Export the map of iteration {state.iteration}", "correspondence.txt", filters)
+        if path:
+            if Path(path).suffix.lower() not in CORRESPONDENCE_EXTENSIONS:
+                path += next(ext for ext, text in MAP_FILTERS.items() if text == chosen)
+            self.export_correspondence(path)
+
+    def grab_window(self) -> QtGui.QPixmap:
+        """The window as it is now, with the 3D views rendered first (a grab alone shows the last frame),
+        anti-aliased (too slow in software rendering to keep on while interacting)."""
+        self.window.redraw_timer.stop()
+        self.window._redraw()
+        self.window.views.set_anti_aliasing(True)
+        try:
+            self.window.views.render_now()
+            QtWidgets.QApplication.processEvents()
+            return self.window.grab()
+        finally:
+            self.window.views.set_anti_aliasing(False)
+
+    def save_screenshot(self, path: str | Path) -> bool:
+        """Encode in memory, then write atomically (a failed save leaves an earlier file whole)."""
+        image_format = IMAGE_FORMATS.get(Path(path).suffix.lower())
+        encoded = QtCore.QByteArray()
+        buffer = QtCore.QBuffer(encoded)
+        buffer.open(QtCore.QIODevice.WriteOnly)
+        if image_format is None or not self.grab_window().save(buffer, image_format):
+            self.window.report_error("Screenshot", f"{path}: cannot save an image of this type (use .png or .jpg)", 2)
+            return False
+        try:
+            with atomic_open(path, "wb") as stream:
+                stream.write(bytes(encoded))
+        except OSError as error:
+            self.window.report_error("Screenshot", f"{path}: cannot write ({error.strerror})", 2)
+            return False
+        self.window.statusBar().showMessage(f"saved {path}")
+        return True
+
+    def screenshot_dialog(self) -> None:
+        path, _ = QtWidgets.QFileDialog.getSaveFileName(self.window, "Save a screenshot", "gem-viewer.png",
+                                                        "PNG (*.png);;JPEG (*.jpg)")
+        if path:
+            self.save_screenshot(path if Path(path).suffix else path + ".png")
+
+    def load_parameters(self, path: str | Path | None = None) -> bool:
+        if path is None:
+            path, _ = QtWidgets.QFileDialog.getOpenFileName(self.window, "Load parameters", "", "JSON (*.json)")
+            if not path:
+                return False
+        try:
+            params = GemParameters.from_json(Path(path).read_text())
+        except OSError as error:
+            self.window.report_error("Parameters not loaded", f"{path}: cannot read ({error.strerror})", 2)
+            return False
+        except GemError as error:
+            self.window.report_error("Parameters not loaded", f"{path}: {error}", 2)
+            return False
+        self.window.parameters.set_parameters(params)
+        return True
+
+    def save_parameters(self, path: str | Path | None = None) -> bool:
+        try:
+            params = self.window.parameters.parameters()
+        except GemError as error:
+            self.window.report_error("Parameters not saved", str(error), 2)
+            return False
+        if path is None:
+            path, _ = QtWidgets.QFileDialog.getSaveFileName(self.window, "Save parameters", "parameters.json",
+                                                            "JSON (*.json)")
+            if not path:
+                return False
+        try:
+            with atomic_open(path, "w") as stream:
+                stream.write(params.to_json() + "\n")
+        except OSError as error:
+            self.window.report_error("Parameters not saved", f"{path}: cannot write ({error.strerror})", 2)
+            return False
+        return True
+
+    def drag_enter(self, event: QtGui.QDragEnterEvent) -> None:
+        if any(Path(url.toLocalFile()).suffix.lower() in MESH_EXTENSIONS + CORRESPONDENCE_EXTENSIONS
+               for url in event.mimeData().urls()):
+            event.acceptProposedAction()
+
+    def drop(self, event: QtGui.QDropEvent) -> None:
+        paths = [Path(url.toLocalFile()) for url in event.mimeData().urls() if url.isLocalFile()]
+        meshes = [path for path in paths if path.suffix.lower() in MESH_EXTENSIONS]
+        maps = [path for path in paths if path.suffix.lower() in CORRESPONDENCE_EXTENSIONS]
+        event.acceptProposedAction()
+        if len(meshes) >= 2:
+            self.window.open_pair(PairSpec(meshes[0], meshes[1]))
+        elif len(meshes) == 1:
+            position = self.window.views.mapFrom(self.window, event.pos())
+            self.open_one_side(meshes[0], "source" if position.x() < self.window.views.width() / 2 else "target")
+        elif maps and self.window.session.pair is not None:
+            references = [str(path) for path in maps if path.name.endswith("_ref.txt")]
+            if references and len(references) == len(maps):
+                self.window.set_ground_truth(None, references)
+            # A dropped map is looked at (File > Load ground truth makes one the truth); a second is compared.
+            elif self.window.open_map(maps[0]) and len(maps) > 1:
+                self.window.open_comparison(maps[1])
