@@ -92,7 +92,7 @@ def legend(session: Session, key: str, with_points: bool) -> str:
         text = " ".join([SWATCH(*colors.KEPT, "kept landmark"), SWATCH(*colors.GAINED, "gained"),
                          SWATCH(*colors.LOST, "lost"), SWATCH(*colors.SURFACE, "not a landmark")])
     elif key in ("texture", "stripes"):
-        text = "the target's texture, carried through the map to the source (smooth checks: a good map)"
+        text = "the target's texture, carried through the map to the source (unbroken on the source: a good map)"
     elif key == "disagreement":
         comparison = session.comparison
         if comparison is None:
@@ -104,7 +104,7 @@ def legend(session: Session, key: str, with_points: bool) -> str:
                     + SWATCH(*colors.SURFACE, "same target"))
     else:
         text = "source vertices take the colour of their match on the target (colour = position on the target)"
-    if with_points:
+    if with_points and session.history_params is not None:  # a map from a file has no landmarks
         text += "<br>points: " + " ".join([SWATCH(*colors.KEPT_POINT, "landmark"),
                                            SWATCH(*colors.GAINED, "gained this iteration"),
                                            SWATCH(*colors.LOST, "lost this iteration")])

@@ -1,7 +1,5 @@
 """SHOT descriptors: invariances, stability, normalisation, parameters, and a real-data check."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 import trimesh
@@ -10,8 +8,8 @@ from gem_viewer.engine import shot
 from gem_viewer.engine.errors import Cancelled, ParameterError
 from gem_viewer.engine.mesh import load_mesh, mesh_from_arrays
 from gem_viewer.engine.shot import shot_descriptors
+from tests.conftest import dataset
 
-DATASETS = Path(__file__).resolve().parents[3] / "shared" / "datasets"
 # A bigger support than the 5% default, so that these small meshes give ~80 neighbours a vertex.
 FRACTION = 0.1
 
@@ -165,10 +163,8 @@ def test_zero_area_mesh_needs_an_explicit_radius():
     ("TOSCA/wolf0.off", "TOSCA/wolf1.off", 0.75),  # measured 92%
 ])
 def test_real_pair_argmax_hits_the_right_vertex(source, target, lower_bound):
-    if not DATASETS.is_dir():
-        pytest.skip(f"datasets not found at {DATASETS}")
-    x_source = shot_descriptors(load_mesh(DATASETS / source))
-    x_target = shot_descriptors(load_mesh(DATASETS / target))
+    x_source = shot_descriptors(load_mesh(dataset(*source.split("/"))))
+    x_target = shot_descriptors(load_mesh(dataset(*target.split("/"))))
     best = np.concatenate([np.argmax(x_target @ x_source[start:start + 1000].T, axis=0)
                            for start in range(0, len(x_source), 1000)])
     assert np.mean(best == np.arange(len(x_source))) > lower_bound
