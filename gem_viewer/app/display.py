@@ -150,7 +150,10 @@ def describe_pick(session: Session) -> Pick | None:
             target_colors.append(PICKED)
             filled = " (filled from its nearest matched vertex)" if state.filled[vertex] else ""
             landmark = "a landmark" if state.landmarks[vertex] else "not a landmark"
-            lmd = f" (LMD {state.lmd[vertex]:.3g})" if np.isfinite(state.lmd[vertex]) else ""
+            lmd = ""
+            if np.isfinite(state.lmd[vertex]):  # a run's landmark test (a map from a file has none)
+                test = "rigid residual" if session.history_params.landmark_test == "rigid" else "LMD"
+                lmd = f" ({test} {state.lmd[vertex]:.3g})"
             lines.append(f"<span style='color:#e61414'>●</span> matched to target vertex {match}{filled}; "
                          f"{landmark}{lmd}")
         else:

@@ -210,7 +210,13 @@ def test_the_picked_vertex_is_described_with_its_match_and_truth(session, run_st
     session.pick(vertex)
     pick = describe_pick(session)
     assert pick.source_markers == [vertex] and pick.target_markers == [vertex, vertex]
-    assert "geodesic error 0 (exact)" in pick.text
+    assert "geodesic error 0 (exact)" in pick.text and "LMD" not in pick.text  # a file's map has no test
+    session.begin_run(QUICK)
+    for state in run_states[1]:
+        session.add_state(state)
+    session.pick(vertex)
+    final = session.state()
+    assert f"(LMD {final.lmd[vertex]:.3g})" in describe_pick(session).text
 
 
 def test_the_distortion_is_zero_for_an_isometry_and_grows_with_a_shuffle(loaded):
