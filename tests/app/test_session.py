@@ -46,10 +46,9 @@ def run_states(loaded):
 
 
 @pytest.fixture()
-def session(loaded, tmp_path):
+def session(loaded):
     session = Session()
     session.set_pair(loaded)
-    session.test_folder = tmp_path  # where _saved writes the maps a test opens
     return session
 
 
@@ -139,10 +138,10 @@ def test_a_wrong_map_file_is_refused_in_one_line_and_the_shown_map_stays(session
     assert len(session.history) == 3 and changes == []
 
 
-def test_a_partial_map_leaves_unmapped_vertices_grey_and_counts_them_wrong(session, loaded):
+def test_a_partial_map_leaves_unmapped_vertices_grey_and_counts_them_wrong(session, loaded, tmp_path):
     mapping = np.arange(loaded.source.n_vertices)
     mapping[::3] = -1
-    session.open_map(_saved(mapping, session))
+    session.open_map(_saved(mapping, tmp_path))
     source, _ = surface_colors(session, "colour")
     assert np.array_equal(source[0], colors.UNKNOWN) and not np.array_equal(source[1], colors.UNKNOWN)
     errors = next(ThreadEngine().errors(loaded.target, mapping, session.pair.truth, lambda: False))
@@ -150,16 +149,16 @@ def test_a_partial_map_leaves_unmapped_vertices_grey_and_counts_them_wrong(sessi
     assert "mapped" in iteration_text(session) and session.exact[0] == pytest.approx(np.mean(mapping >= 0))
 
 
-def _saved(mapping, session, name="map.npy"):
-    path = session.test_folder / name
+def _saved(mapping, folder, name="map.npy"):
+    path = folder / name
     np.save(path, mapping)
     return path
 
 
-def test_two_maps_are_compared_where_they_disagree(session, run_states):
+def test_two_maps_are_compared_where_they_disagree(session, run_states, tmp_path):
     initial, final = run_states[1][0].correspondence, run_states[1][-1].correspondence
-    session.open_map(_saved(final, session, "final.npy"))
-    session.compare_with_file(_saved(initial, session, "initial.npy"))
+    session.open_map(_saved(final, tmp_path, "final.npy"))
+    session.compare_with_file(_saved(initial, tmp_path, "initial.npy"))
     assert session.comparison.label == "initial.npy"
     disagree = session.disagreement()
     assert np.array_equal(disagree, initial != final) and disagree.any()
@@ -180,8 +179,8 @@ def test_a_ground_truth_that_does_not_fit_keeps_the_previous_one(session, tmp_pa
     assert session.pair.truth is before and session.pair.spec.ground_truth == "identity"
 
 
-def test_late_measures_of_a_replaced_truth_are_dropped(session, run_states):
-    session.open_map(_saved(run_states[1][-1].correspondence, session))
+def test_late_measures_of_a_replaced_truth_are_dropped(session, run_states, tmp_path):
+    session.open_map(_saved(run_states[1][-1].correspondence, tmp_path))
     generation = session.generation
     session.set_ground_truth(None)  # no truth now
     assert session.pair.truth is None and np.isnan(session.exact[0])
@@ -202,9 +201,9 @@ def test_the_job_is_an_explicit_state(session):
     assert changes == [Change.JOB] * 3
 
 
-def test_the_picked_vertex_is_described_with_its_match_and_truth(session, run_states):
+def test_the_picked_vertex_is_described_with_its_match_and_truth(session, run_states, tmp_path):
     final = run_states[1][-1].correspondence
-    session.open_map(_saved(final, session))
+    session.open_map(_saved(final, tmp_path))
     session.errors[0] = np.zeros(len(final))
     vertex = int(np.flatnonzero(final == np.arange(len(final)))[0])
     session.pick(vertex)
@@ -232,8 +231,8 @@ def test_the_distortion_is_zero_for_an_isometry_and_grows_with_a_shuffle(loaded)
     assert np.nanmean(noisy[rows]) > 0.2 > np.nanmean(exact)
 
 
-def test_the_distortion_display_has_its_scale(session, run_states):
-    session.open_map(_saved(run_states[1][-1].correspondence, session))
+def test_the_distortion_display_has_its_scale(session, run_states, tmp_path):
+    session.open_map(_saved(run_states[1][-1].correspondence, tmp_path))
     grey, _ = surface_colors(session, "distortion")  # not computed yet
     assert (grey == colors.UNKNOWN).all()
     values = np.linspace(0, 1, session.pair.source.n_vertices)
@@ -243,9 +242,9 @@ def test_the_distortion_display_has_its_scale(session, run_states):
     assert f"≥ {colors.DISTORTION_CAP:g}" in legend(session, "distortion", False)
 
 
-def test_the_texture_is_carried_through_the_map(session, run_states):
+def test_the_texture_is_carried_through_the_map(session, run_states, tmp_path):
     final = run_states[1][-1].correspondence
-    session.open_map(_saved(final, session))
+    session.open_map(_saved(final, tmp_path))
     for key, stripes in (("texture", False), ("stripes", True)):
         source, target = surface_colors(session, key)
         assert np.array_equal(target, colors.texture_colors(session.pair.target.vertices, stripes))
