@@ -30,7 +30,8 @@ WINDOW_SIZE = (1600, 960)
 
 def build_parser() -> argparse.ArgumentParser:
     parser = ErrorRaisingParser(prog="gem-viewer", description="Desktop viewer for 2D-GEM shape correspondence: "
-                     "opens SOURCE and TARGET (or the bundled sample pair), runs and replays the matching.")
+                     "opens SOURCE and TARGET (or the bundled sample pair), shows and compares maps "
+                     "(--map, --compare), runs and replays the matching.")
     parser.add_argument("source", nargs="?", help="source mesh (.off, .ply, .obj, .stl)")
     parser.add_argument("target", nargs="?", help="target mesh")
     parser.add_argument("--gt", help="ground truth: 'identity' or a correspondence file (source -> target)")
