@@ -38,7 +38,7 @@ def add_parameter_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--landmark-test", choices=LANDMARK_TESTS,
                        help="'lmd' (the paper's) or 'rigid' (local rigid-fit residual, in edge lengths)")
     group.add_argument("--rigid-neighbours", type=int, help="neighbours per local rigid fit")
-    group.add_argument("--rigid-passes", type=int, help="rigid re-placement passes after each spectral update (0: none)")
+    group.add_argument("--rigid-passes", type=int, help="rigid re-placement passes after each landmark test (0: none)")
     group.add_argument("--rigid-ball", type=int, help="geodesic neighbours in which the rigid fits find anchors")
     group.add_argument("--protocol", choices=PROTOCOLS,
                        help="'released-code' reproduces the authors' ground-truth use in the LMD (needs --gt identity)")
