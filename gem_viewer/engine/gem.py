@@ -25,7 +25,7 @@ non-landmarks by rigid fits of their landmark neighbours.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, Iterator
 
 import numpy as np
@@ -39,6 +39,7 @@ from .memory import require as require_memory
 from .params import GemParameters
 from .rigid import RigidFrame
 from .shape import Shape
+from .workers import WORKERS, SideBySide
 
 
 @dataclass(frozen=True)
@@ -112,43 +113,59 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
         yield stage("note", f"the source has more vertices than the target: the target is matched into it and the "
                             f"{source.n_vertices - target.n_vertices} source vertices left over are filled by the "
                             "target of their nearest matched vertex")
-    if start_map is None:
-        yield stage("descriptors", "SHOT descriptors")
-        descriptor = {id(shape): shape.descriptors(params.shot_radius, params.shot_bins, params.shot_min_neighbors,
-                                                    cancel=check_cancel) for shape in (shape_m, shape_n)}
-    yield stage("operators", "adjacency and strict 2-rings")
-    two_ring_m, two_ring_n = shape_m.two_ring, shape_n.two_ring
-    if spectral:
-        for role, shape in (("source", shape_m), ("target", shape_n)):
-            yield stage("eigenvectors", f"{params.k} eigenvectors of the {role if not swapped else _other(role)} "
-                                        f"({shape.n_vertices} vertices)")
-            shape.eigenpairs(params.k, cancel=check_cancel)
-        values_n, vectors_n = shape_n.eigenpairs(params.k)
-        values_m, vectors_m = shape_m.eigenpairs(params.k)
-        weights = filter_weights(values_n, values_m, params.e)
-    if lmd_on:
-        target_scale = _lmd_scale(shape_m, shape_n)
-        if target_scale != 1.0:
-            yield stage("note", f"the shapes' sizes differ {max(target_scale, 1 / target_scale):.1f}-fold: "
-                                "target distances are rescaled to the source's size for the LMD")
-        yield stage("geodesics", "local geodesic distances")
-        if rigid:  # the fits need the source's neighbourhoods only
-            frame = RigidFrame(shape_m.mesh, shape_n.mesh, shape_m.geodesic_balls(params.rigid_ball, cancel=check_cancel))
-        else:
-            balls_m = shape_m.geodesic_balls(params.source_ball, cancel=check_cancel)
-            balls_n = shape_n.geodesic_balls(params.target_ball, cancel=check_cancel)
-            areas_m = shape_m.vertex_areas
+    # The two shapes' operators are independent: they are computed side by side, and each
+    # stage waits for its own results only.
+    with SideBySide(check_cancel) as workers:
+        shapes = (shape_m, shape_n)
+        if start_map is None:
+            yield stage("descriptors", "SHOT descriptors")
+            shot = [workers.submit(lambda cancel, shape=shape: shape.descriptors(
+                params.shot_radius, params.shot_bins, params.shot_min_neighbors, cancel=cancel)) for shape in shapes]
+        two_ring_m, two_ring_n = shape_m.two_ring, shape_n.two_ring  # before the eigensolver reads the adjacency
+        if spectral:
+            eigen = [workers.submit(lambda cancel, shape=shape: shape.eigenpairs(params.k, cancel=cancel))
+                     for shape in shapes]
+        if lmd_on:
+            # The larger balls first, so that the smaller ones fill the other core at the end;
+            # the rigid test needs the source's neighbourhoods only.
+            wanted = [(shape_m, params.rigid_ball)] if rigid else [(shape_n, params.target_ball),
+                                                                   (shape_m, params.source_ball)]
+            balls = [workers.submit(lambda cancel, shape=shape, size=size: shape.geodesic_balls(size, cancel=cancel))
+                     for shape, size in wanted]
+        mapping, initial_seconds = start_map, 0.0
+        if start_map is None:
+            descriptor_m, descriptor_n = (workers.result(future) for future in shot)
+            # The initial map needs only the descriptors: it is computed here, beside the workers.
+            started = time.perf_counter()
+            mapping = _targets(greedy_lowrank(descriptor_n, descriptor_m.T, cancel=check_cancel))
+            initial_seconds = time.perf_counter() - started
+        yield stage("operators", "adjacency and strict 2-rings")
+        if spectral:
+            for role, future in zip(("source", "target"), eigen):
+                shape = shape_m if role == "source" else shape_n
+                yield stage("eigenvectors", f"{params.k} eigenvectors of the {role if not swapped else _other(role)} "
+                                            f"({shape.n_vertices} vertices)")
+                workers.result(future)
+            values_n, vectors_n = shape_n.eigenpairs(params.k)
+            values_m, vectors_m = shape_m.eigenpairs(params.k)
+            weights = filter_weights(values_n, values_m, params.e)
+        if lmd_on:
+            target_scale = _lmd_scale(shape_m, shape_n)
+            if target_scale != 1.0:
+                yield stage("note", f"the shapes' sizes differ {max(target_scale, 1 / target_scale):.1f}-fold: "
+                                    "target distances are rescaled to the source's size for the LMD")
+            yield stage("geodesics", "local geodesic distances")
+            if rigid:
+                frame = RigidFrame(shape_m.mesh, shape_n.mesh, workers.result(balls[0]))
+            else:
+                balls_n, balls_m = (workers.result(future) for future in balls)
+                areas_m = shape_m.vertex_areas
     output = _Output(shape_m, shape_n, swapped, params.two_hop_rounds + params.iterations, clock)
 
     yield stage("initial map", "greedy matching of SHOT descriptors" if start_map is None else "the given start map")
-    started = time.perf_counter()
-    if start_map is None:
-        mapping = _targets(greedy_lowrank(descriptor[id(shape_n)], descriptor[id(shape_m)].T, cancel=check_cancel))
-    else:
-        mapping = start_map
     n_m = shape_m.n_vertices
     yield output.state(0, mapping, np.zeros(n_m, dtype=bool), np.full(n_m, np.nan), None,
-                       {"initial map": time.perf_counter() - started})
+                       {"initial map": initial_seconds})
 
     all_landmarks, no_test = np.ones(n_m, dtype=bool), np.full(n_m, np.nan)
     for round_ in range(1, params.two_hop_rounds + 1):
@@ -156,6 +173,7 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
         mapping = two_hop_step(two_ring_n, two_ring_m, mapping, cancel=check_cancel)
         yield output.state(round_, mapping, all_landmarks, no_test, None, {"2-hop": time.perf_counter() - started})
 
+    seen: list[tuple[IterationState, np.ndarray]] = []  # LMD off: the states of iterations 1.. and their maps
     for iteration in range(1, params.iterations + 1):
         timings = {}
         started = time.perf_counter()
@@ -188,7 +206,21 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
                 started = time.perf_counter()
                 mapping = rigid_replacement(frame, mapping, landmarks, params, threshold, check_cancel)
                 timings["rigid re-placement"] = time.perf_counter() - started
-        yield output.state(params.two_hop_rounds + iteration, mapping, landmarks, lmd, threshold, timings)
+        state = output.state(params.two_hop_rounds + iteration, mapping, landmarks, lmd, threshold, timings)
+        yield state
+        if not lmd_on:
+            # With the LMD off an iteration is the 2-hop step alone, a function of the map: once
+            # a map comes back (a fixed point, or a cycle: TOPKIDS settles into one of period 2),
+            # the later states repeat the cycle's, and are reported without being recomputed.
+            seen.append((state, mapping))
+            first = next((i for i, (_, earlier) in enumerate(seen[:-1]) if np.array_equal(earlier, mapping)), None)
+            if first is not None:
+                period = len(seen) - 1 - first
+                for later in range(iteration + 1, params.iterations + 1):
+                    yield replace(seen[first + (later - iteration) % period][0],
+                                  iteration=params.two_hop_rounds + later, timings={},
+                                  elapsed=time.perf_counter() - clock)
+                return
 
 
 def rigid_replacement(frame: RigidFrame, mapping: np.ndarray, landmarks: np.ndarray, params: GemParameters,
@@ -228,12 +260,13 @@ def check_run(params: GemParameters, n_source: int, n_target: int, *, identity_g
 
 def estimated_bytes(n_m: int, n_n: int, params: GemParameters) -> float:
     """Peak memory of a run, from what each step keeps per vertex (all linear in n:
-    no step holds an n x n matrix): eigenvectors and the eigensolver's basis, SHOT,
+    no step holds an n x n matrix): eigenvectors and the eigensolvers' bases, SHOT,
     geodesic balls, the 2-hop scores, greedy candidates, plus one score block."""
     from .matching import BLOCK_BYTES
 
     larger = max(n_m, n_n)
-    eigen = 8 * params.k * (n_m + n_n) + 8 * (params.k + 500) * larger if params.thresholds is not None and params.spectral else 0
+    # Both eigensolvers' bases at once: the shapes are preprocessed side by side.
+    eigen = 8 * (2 * params.k + 500) * (n_m + n_n) if params.thresholds is not None and params.spectral else 0
     shot = 8 * 32 * (params.shot_bins + 1) * (n_m + n_n)
     if params.thresholds is None:
         balls = 0
@@ -244,7 +277,7 @@ def estimated_bytes(n_m: int, n_n: int, params: GemParameters) -> float:
     else:
         balls = 16 * (params.source_ball * n_m + params.target_ball * n_n)
     per_vertex = 2400 + 512  # 2-hop scores (~150 per column) and greedy candidates
-    return eigen + shot + balls + per_vertex * larger + BLOCK_BYTES
+    return eigen + shot + balls + per_vertex * larger + (WORKERS + 1) * BLOCK_BYTES  # blocks in flight
 
 
 def _lmd_scale(shape_m: Shape, shape_n: Shape) -> float:

@@ -26,6 +26,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .errors import Cancelled
+from .workers import ordered_map
 
 BLOCK_BYTES = 16 * 2**20  # one block of float64 scores: bounds memory, and a cancel is seen between blocks
 CANDIDATES_PER_ROW = 32
@@ -233,8 +234,10 @@ def _greedy_candidates(scores, n_rows: int, n_cols: int, *, candidates: int,
     def refresh(rows: np.ndarray) -> None:
         _check_cancel(cancel)
         free = np.flatnonzero(~col_taken)
-        count = min(candidates, len(free))
-        local, vals = _row_prefixes(scores, rows, free, count)
+        install(rows, free, *_row_prefixes(scores, rows, free, min(candidates, len(free))))
+
+    def install(rows: np.ndarray, free: np.ndarray, local: np.ndarray, vals: np.ndarray) -> None:
+        count = local.shape[1]
         cand_cols[rows, :count] = free[local]
         cand_vals[rows, :count] = vals
         cand_count[rows] = count
@@ -245,8 +248,12 @@ def _greedy_candidates(scores, n_rows: int, n_cols: int, *, candidates: int,
             heapq.heappush(heap, entry)
 
     block_rows = max(1, min(n_rows, BLOCK_BYTES // (8 * n_cols)))
-    for start in range(0, n_rows, block_rows):
-        refresh(np.arange(start, min(start + block_rows, n_rows)))
+    blocks = [np.arange(start, min(start + block_rows, n_rows)) for start in range(0, n_rows, block_rows)]
+    every_col = np.arange(n_cols)
+    # The first pass sees every column free, so its blocks are independent: side by side.
+    first_pass = ordered_map(lambda rows: _row_prefixes(scores, rows, every_col, candidates), blocks, cancel)
+    for rows, prefixes in zip(blocks, first_pass):
+        install(rows, every_col, *prefixes)
 
     matched = 0
     while matched < n_pairs:

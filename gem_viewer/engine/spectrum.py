@@ -27,7 +27,7 @@ with shift-invert block Lanczos and locking**:
   vertex is its own eigenvector); a component of at most 1500 vertices, or one with k above
   a quarter of its size, goes to dense `scipy.linalg.eigh` (which cannot be cancelled).
 
-Inside the Lanczos loop BLAS is held to one thread (threadpoolctl): the products are thin
+Inside the Lanczos loop BLAS is held to one thread (`workers.one_blas_thread`): the products are thin
 (4 rows against the basis) and memory bound, so a second OpenBLAS thread gains little, and
 on a busy 2-core machine it made the whole solve 5-15x slower (SCAPE, k = 500, load ~8:
 5.5-6.4 s with one thread, 32-100 s with two).
@@ -59,8 +59,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.sparse.linalg import splu
 
 from .errors import Cancelled, ParameterError
-
-from threadpoolctl import threadpool_limits
+from .workers import one_blas_thread
 
 _DENSE_MAX_N = 1500  # dense eigh up to this size (and when k > n / 4): faster than iterating
 _BLOCK = 4  # Lanczos block size; a multiplicity above it is completed by the inertia recount
@@ -167,17 +166,13 @@ def _norm_bound(lap: sp.csr_matrix) -> float:
     return float(max(abs(lap).sum(axis=1).max(), np.finfo(float).tiny))
 
 
-def _single_blas_thread():
-    return threadpool_limits(limits=1, user_api="blas")
-
-
 def _component_pairs(lap, k, limit, check):
     """Smallest k eigenpairs (or fewer: those <= limit) of a connected component, vectors as rows."""
     n = lap.shape[0]
     if n <= _DENSE_MAX_N or 4 * k > n:
         values, vectors = scipy.linalg.eigh(lap.toarray(), subset_by_index=(0, k - 1), driver="evr")
         return values, vectors.T
-    with _single_blas_thread():
+    with one_blas_thread():
         return _Slicer(lap, k, limit, check).run()
 
 
