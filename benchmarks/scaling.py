@@ -22,6 +22,7 @@ Writes benchmarks/results/scaling.{json,md,png}.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import resource
@@ -86,7 +87,8 @@ def measure_gem(source, target) -> dict:
             final = event
             for step, seconds in (event.timings.items() if event.iteration else ()):
                 stages[step] = stages.get(step, 0.0) + seconds
-    return {"seconds": final.elapsed, "stages": stages, "peak_memory_mb": peak_mb(),
+    digest = hashlib.sha256(np.ascontiguousarray(final.correspondence, dtype=np.int64).tobytes()).hexdigest()[:16]
+    return {"seconds": final.elapsed, "stages": stages, "peak_memory_mb": peak_mb(), "map_sha256": digest,
             "accuracy_at_0": float(np.mean(final.correspondence == np.arange(source.n_vertices)))}
 
 

@@ -23,7 +23,7 @@ from .errors import ParameterError
 from .geodesics import LocalGeodesics, local_geodesics
 from .mesh import Mesh
 
-EIGEN_CACHE_VERSION = 2  # bump when the eigensolver's output changes
+EIGEN_CACHE_VERSION = 3  # bump when the eigensolver's output changes (3: COLAMD from 40k vertices)
 # In memory, per operator, the results of this many parameter values (the current and the
 # previous run's, so that going back is free); the disk keeps the eigenpairs of every k.
 KEPT_IN_MEMORY = 2

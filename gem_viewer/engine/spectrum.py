@@ -71,6 +71,12 @@ _BELOW_FIRST = 1e-5  # first shift: this fraction of ||L|| below zero
 _RECOUNT_GAP = 1e-6  # the inertia count is taken this fraction of ||L|| below the k-th value
 _MAX_RETRIES = 4  # slices that lock nothing, or recounts that disagree, before giving up
 _SEED = 2022
+# From this size on, SuperLU orders with COLAMD instead of minimum degree on A^T + A. On the
+# 52.7k-vertex subdivided creature, MMD took 51 s per factorisation and 0.96 s per 4-column
+# solve (the eigenpairs 390 s of their 790 s in factorisations), COLAMD 2.9 s and 0.16 s; at
+# 13-28k vertices the two are within 2x of each other (MMD's solves the faster), and there
+# the eigenpairs stay what they were.
+_COLAMD_FROM = 40_000
 
 
 def normalized_laplacian(adjacency: sp.spmatrix) -> sp.csr_matrix:
@@ -262,16 +268,17 @@ class _Slicer:
         self.check()
         shifted = (self.lap - sigma * sp.identity(self.n, format="csr")).tocsc()
         options = {"SymmetricMode": True}
+        ordering = "COLAMD" if self.n >= _COLAMD_FROM else "MMD_AT_PLUS_A"
         below = None
         if count:
-            lu = splu(shifted, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options=options)
+            lu = splu(shifted, permc_spec=ordering, diag_pivot_thresh=0.0, options=options)
             probe = self.rng.standard_normal(self.n)
             accurate = np.linalg.norm(shifted @ lu.solve(probe) - probe) <= 1e-9 * np.linalg.norm(probe)
             # The count is exact unless an eigenvalue is closer to sigma than the backward error.
             if accurate and np.array_equal(lu.perm_r, lu.perm_c):
                 below = int(np.count_nonzero(lu.U.diagonal() < 0))
         if below is None:
-            lu = splu(shifted, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.01, options=options)
+            lu = splu(shifted, permc_spec=ordering, diag_pivot_thresh=0.01, options=options)
         self.check()
         return lu, below
 

@@ -188,3 +188,35 @@ def test_check_run_is_what_run_gem_checks():
     check_run(GemParameters.preset("isometric", thresholds=None), 400, 3000)  # no eigenvectors needed
     with pytest.raises(ParameterError, match="released-code"):
         check_run(GemParameters.preset("isometric", protocol="released-code"), 3000, 3000)
+
+
+def _recurring(glued_shape, pose_a, iterations):
+    """The glued -> pose A run, and the 2-hop rounds run one by one from its initial map."""
+    states, _ = _states(glued_shape, pose_a, GemParameters.preset("non-isometric", iterations=iterations))
+    rounds = [states[0].correspondence]
+    for _ in range(iterations):
+        rounds.append(two_hop_step(pose_a.two_ring, glued_shape.two_ring, rounds[-1]))
+    return states, rounds
+
+
+def test_lmd_off_loop_stops_where_the_maps_recur_and_reports_the_same_states(glued):
+    glued_shape, pose_a, _ = glued
+    states, rounds = _recurring(glued_shape, pose_a, 60)
+    assert [s.iteration for s in states] == list(range(61))
+    assert all(np.array_equal(s.correspondence, r) for s, r in zip(states, rounds, strict=True))
+    computed = [s.iteration for s in states if s.timings]
+    assert computed[-1] < 60 and all(not s.timings for s in states[computed[-1] + 1:])  # the stop happened
+    assert all(s.landmarks.all() and s.threshold is None for s in states[1:])
+
+
+def test_cancel_during_preprocessing_leaves_no_worker_running():
+    import threading
+
+    pair = sample_pair("creature")
+    shapes = Shape(load_mesh(pair.source), cache_dir=None), Shape(load_mesh(pair.target), cache_dir=None)
+    stages = []
+    with pytest.raises(Cancelled):
+        for event in run_gem(*shapes, GemParameters.preset("isometric"), cancel=lambda: "eigenvectors" in stages):
+            stages.append(getattr(event, "stage", None))
+    assert stages[-1] == "eigenvectors"
+    assert not [thread for thread in threading.enumerate() if thread.name.startswith("gem-")]
