@@ -1,11 +1,14 @@
-"""Speed and memory of the engine on real data (issue: engine acceptance).
+"""Speed and memory of the engine on real data (issues: engine acceptance, 11).
 
 Each measurement runs `gem-match` in a fresh process and reads its JSON report
 (seconds per phase, peak RSS). "cold" starts from an empty eigenpair cache, "warm"
-reuses the cache of the cold run. Also times the greedy matcher against the plain
-sort-everything reference at n = 10k on SHOT scores.
+reuses the cache of the cold run. The pairs are held-out ones, not the consecutive
+dev pairs, whose runs are cheaper than typical. `zoomout` times pyFM's ZoomOut (from
+the SHOT map, as gem-bench runs it) on the SCAPE pair in a fresh process, the peer
+2D-GEM is compared with. Also times the greedy matcher against the plain sort-everything
+reference at n = 10k on SHOT scores.
 
-    python benchmarks/bench_engine.py [--root ../shared/datasets] [--runs 3] [--only scape,topkids,cat,greedy]
+    python benchmarks/bench_engine.py [--root ../shared/datasets] [--runs 3] [--only scape,topkids,cat,zoomout,greedy]
 
 Prints each line as it is measured and writes them all to benchmarks/results/engine.md.
 """
@@ -24,6 +27,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 LINES: list[str] = []
+MEDIAN_COLD_WALL: dict[str, float] = {}
 
 
 def report(line: str) -> None:
@@ -31,10 +35,11 @@ def report(line: str) -> None:
     LINES.append(line)
 
 CASES = {
-    "scape": ("SCAPE/mesh000.off", "SCAPE/mesh001.off", ["--preset", "isometric", "--gt", "identity"]),
-    "topkids": ("TOPKIDS/kid01.off", "TOPKIDS/kid00.off", ["--preset", "non-isometric", "--gt-refs", "TOPKIDS/kid01_ref.txt"]),
-    "cat": ("TOSCA/cat0.off", "TOSCA/cat1.off", ["--preset", "isometric", "--gt", "identity"]),
+    "scape": ("SCAPE/mesh004.off", "SCAPE/mesh027.off", ["--preset", "isometric", "--gt", "identity"]),
+    "topkids": ("TOPKIDS/kid07.off", "TOPKIDS/kid00.off", ["--preset", "non-isometric", "--gt-refs", "TOPKIDS/kid07_ref.txt"]),
+    "cat": ("TOSCA/cat0.off", "TOSCA/cat3.off", ["--preset", "isometric", "--gt", "identity"]),
 }
+ZOOMOUT_CASE = "scape"
 
 
 def run_match(root: Path, case: str, cache: Path) -> dict:
@@ -58,12 +63,45 @@ def bench_case(root: Path, case: str, runs: int) -> None:
         with tempfile.TemporaryDirectory() as cache:
             rows["cold"].append(run_match(root, case, Path(cache)))
             rows["warm"].append(run_match(root, case, Path(cache)))
+    source, target, _ = CASES[case]
     for mode, results in rows.items():
         median = {key: statistics.median(r[key] for r in results) for key in ("wall", "preprocess", "iterations", "peak_mb")}
-        report(f"{case:8s} {mode:5s} wall {median['wall']:6.1f}s  preprocess {median['preprocess']:6.1f}s  "
+        if mode == "cold":
+            MEDIAN_COLD_WALL[case] = median["wall"]
+        report(f"{case:8s} {Path(source).stem}->{Path(target).stem} {mode:5s} wall {median['wall']:6.1f}s  preprocess {median['preprocess']:6.1f}s  "
               f"iterations {median['iterations']:5.1f}s  peak {median['peak_mb']:6.0f} MB  "
               f"accuracy@0 {results[0]['accuracy'] * 100:5.1f}%  (median of {len(results)}; "
               "walls " + ", ".join(f"{r['wall']:.1f}" for r in results) + ")")
+
+
+def zoomout_once(root: Path) -> dict:
+    """pyFM's ZoomOut on the SCAPE pair, in this process (run fresh by `bench_zoomout`)."""
+    import numpy as np
+
+    from gem_viewer.bench.methods import run_shot, run_zoomout
+    from gem_viewer.engine.mesh import load_mesh
+    from gem_viewer.engine.params import GemParameters
+    from gem_viewer.engine.shape import Shape
+
+    source, target, _ = CASES[ZOOMOUT_CASE]
+    shapes = Shape(load_mesh(root / source), cache_dir=None), Shape(load_mesh(root / target), cache_dir=None)
+    shot = run_shot(*shapes, GemParameters.preset("isometric"), False, lambda: 0.0)["shot"]
+    output = run_zoomout(*shapes, shot.correspondence, shot.seconds, lambda: 0.0)
+    return {"seconds": output.seconds,
+            "accuracy": float(np.mean(output.correspondence == np.arange(shapes[0].n_vertices)))}
+
+
+def bench_zoomout(root: Path, runs: int) -> None:
+    command = [sys.executable, __file__, "--root", str(root), "--zoomout-once"]
+    results = [json.loads(subprocess.run(command, check=True, capture_output=True, text=True).stdout)
+               for _ in range(runs)]
+    seconds = statistics.median(r["seconds"] for r in results)
+    source, target, _ = CASES[ZOOMOUT_CASE]
+    gem = MEDIAN_COLD_WALL.get(ZOOMOUT_CASE)
+    ratio = f", {seconds / gem:.1f}x 2D-GEM's cold wall" if gem else ""
+    report(f"zoomout  {Path(source).stem}->{Path(target).stem}: {seconds:6.1f}s (SHOT map included), accuracy@0 "
+           f"{results[0]['accuracy'] * 100:5.1f}%  (median of {len(results)}; "
+           + ", ".join(f"{r['seconds']:.1f}" for r in results) + f"){ratio}")
 
 
 def bench_greedy(root: Path, runs: int) -> None:
@@ -94,12 +132,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--root", type=Path, default=REPO.parent / "shared" / "datasets")
     parser.add_argument("--runs", type=int, default=3)
-    parser.add_argument("--only", default="scape,topkids,cat,greedy")
+    parser.add_argument("--only", default="scape,topkids,cat,zoomout,greedy")
+    parser.add_argument("--zoomout-once", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.zoomout_once:
+        print(json.dumps(zoomout_once(args.root)))
+        return
     report(f"{time.strftime('%Y-%m-%d %H:%M')}, {os.cpu_count()} CPUs, load average before: {os.getloadavg()[0]:.2f}")
     for name in args.only.split(","):
         if name == "greedy":
             bench_greedy(args.root, args.runs)
+        elif name == "zoomout":
+            bench_zoomout(args.root, args.runs)
         else:
             bench_case(args.root, name, args.runs)
     report(f"load average after: {os.getloadavg()[0]:.2f}")

@@ -8,7 +8,7 @@ which is what a user waits for (both cores, whatever runs side by side).
 
     python benchmarks/profile.py [--root ../shared/datasets] [--only scape,topkids,cat]
 
-Prints the table and writes benchmarks/results/profile.md.
+Prints the tables and writes them to --out (default benchmarks/results/profile.md).
 """
 
 from __future__ import annotations
@@ -104,6 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--root", type=Path, default=REPO.parent / "shared" / "datasets")
     parser.add_argument("--only", default=",".join(PAIRS))
+    parser.add_argument("--out", type=Path, default=OUT)
     parser.add_argument("--measure", nargs=2, metavar=("KIND", "PAIR"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.measure:
@@ -115,6 +116,7 @@ def main(argv: list[str] | None = None) -> int:
         profile = in_fresh_process(args.root, "stages", name)
         wall = in_fresh_process(args.root, "wall", name)
         source, target, _ = PAIRS[name]
+        section = len(lines)
         lines += ["", f"## {name}: {source} -> {target} ({profile['n_source']} -> {profile['n_target']} vertices, "
                       f"{profile['preset']}, cold)", "", "| stage | seconds | share |", "|---|---|---|"]
         total = sum(profile["stages"].values())
@@ -123,10 +125,10 @@ def main(argv: list[str] | None = None) -> int:
         lines += [f"| **sum, one stage at a time** | **{total:.1f}** | peak {profile['peak_mb']:.0f} MB |",
                   f"| **end to end, fresh shapes** | **{wall['wall']:.1f}** | peak {wall['peak_mb']:.0f} MB |",
                   "", f"Landmarks at the end: {profile['landmarks']}."]
-        print("\n".join(lines[-8:]), flush=True)
+        print("\n".join(lines[section:]), flush=True)
     lines += ["", f"Load average {os.getloadavg()[0]:.2f} at the end (the machine is shared: other work ran beside)."]
-    OUT.parent.mkdir(parents=True, exist_ok=True)
-    OUT.write_text("# Cold 2D-GEM, per stage (benchmarks/profile.py)\n\n" + "\n".join(lines) + "\n")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text("# Cold 2D-GEM, per stage (benchmarks/profile.py)\n\n" + "\n".join(lines) + "\n")
     return 0
 
 
