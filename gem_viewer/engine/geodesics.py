@@ -25,6 +25,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra, reverse_cuthill
 
 from .errors import Cancelled, ParameterError
 from .mesh import Mesh
+from .workers import ordered_map
 
 BATCH_SOURCES = 1024  # sources per wavefront batch: as fast as 2048 on SCAPE, and a cancel waits half as long
 RANK_MARGIN = 1.45  # Dijkstra-ordered vertices refined per ball vertex (2.5 gives the same balls on SCAPE)
@@ -162,9 +163,8 @@ def local_geodesics(mesh: Mesh, size: int, *, cancel: Callable[[], bool] | None 
     indices = np.full((n, size), -1, dtype=np.int64)
     distances = np.full((n, size), np.inf)
     batch = max(1, min(n, BATCH_SOURCES))
-    for start in range(0, n, batch):
-        if cancel is not None and cancel():
-            raise Cancelled("cancelled")
+
+    def fill(start: int) -> None:  # the rows of its own sources only: batches run side by side
         pending = sequence[start:start + batch]
         batch_limit = limit
         while len(pending):
@@ -177,6 +177,9 @@ def local_geodesics(mesh: Mesh, size: int, *, cancel: Callable[[], bool] | None 
             distances[done, :take] = np.where(order[rows, :take] >= 0, refined[rows, :take], np.inf)
             pending = pending[short]
             batch_limit *= 2.0
+
+    for _ in ordered_map(fill, range(0, n, batch), cancel):
+        pass
     return LocalGeodesics(indices, distances)
 
 

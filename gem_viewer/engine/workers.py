@@ -1,5 +1,5 @@
 """Independent work run side by side on the machine's cores: the two shapes' preprocessing,
-and the blocks of a greedy matching's first pass.
+the blocks of a greedy matching's first pass, the batches of geodesic balls.
 
 Threads, not processes: the costly parts (SuperLU, BLAS, numpy's loops, the k-d tree)
 release the GIL, and a thread fills the Shape's caches in place, with no copy of the
