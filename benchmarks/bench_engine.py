@@ -9,6 +9,7 @@ the SHOT map, as gem-bench runs it) on the SCAPE pair in a fresh process, the pe
 reference at n = 10k on SHOT scores.
 
     python benchmarks/bench_engine.py [--root ../shared/datasets] [--runs 3] [--only scape,topkids,cat,zoomout,greedy]
+                                     [--no-warm] [--out benchmarks/results/engine.md]
 
 Prints each line as it is measured and writes them all to benchmarks/results/engine.md.
 """
@@ -57,12 +58,12 @@ def run_match(root: Path, case: str, cache: Path) -> dict:
             "accuracy": data["evaluation"]["accuracy_at_0"] if data["evaluation"] else None}
 
 
-def bench_case(root: Path, case: str, runs: int) -> None:
-    rows = {"cold": [], "warm": []}
+def bench_case(root: Path, case: str, runs: int, warm: bool) -> None:
+    rows = {"cold": [], "warm": []} if warm else {"cold": []}
     for _ in range(runs):
         with tempfile.TemporaryDirectory() as cache:
-            rows["cold"].append(run_match(root, case, Path(cache)))
-            rows["warm"].append(run_match(root, case, Path(cache)))
+            for results in rows.values():
+                results.append(run_match(root, case, Path(cache)))
     source, target, _ = CASES[case]
     for mode, results in rows.items():
         median = {key: statistics.median(r[key] for r in results) for key in ("wall", "preprocess", "iterations", "peak_mb")}
@@ -133,6 +134,8 @@ def main() -> None:
     parser.add_argument("--root", type=Path, default=REPO.parent / "shared" / "datasets")
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--only", default="scape,topkids,cat,zoomout,greedy")
+    parser.add_argument("--no-warm", action="store_true", help="cold runs only (a busy machine)")
+    parser.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "engine.md")
     parser.add_argument("--zoomout-once", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.zoomout_once:
@@ -145,11 +148,10 @@ def main() -> None:
         elif name == "zoomout":
             bench_zoomout(args.root, args.runs)
         else:
-            bench_case(args.root, name, args.runs)
+            bench_case(args.root, name, args.runs, not args.no_warm)
     report(f"load average after: {os.getloadavg()[0]:.2f}")
-    out = REPO / "benchmarks" / "results" / "engine.md"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text("# Engine speed (benchmarks/bench_engine.py)\n\n```\n" + "\n".join(LINES) + "\n```\n")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text("# Engine speed (benchmarks/bench_engine.py)\n\n```\n" + "\n".join(LINES) + "\n```\n")
 
 
 if __name__ == "__main__":

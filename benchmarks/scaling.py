@@ -14,7 +14,7 @@ vertices. Each measurement runs in a fresh process, so its peak resident memory
 - grampa: the GRAMPA baseline of gem-bench (two dense eigendecompositions, always two here
   so that the cost is that of two different triangulations), up to --grampa-max vertices.
 
-    python benchmarks/scaling.py [--root ../shared/datasets] [--max-vertices 60000] [--grampa-max 7000]
+    python benchmarks/scaling.py [--root ../shared/datasets] [--max-vertices 60000] [--grampa-max 7000] [--kinds gem,greedy,dense,grampa]
 
 Writes benchmarks/results/scaling.{json,md,png}.
 """
@@ -229,6 +229,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--root", default=str(REPO.parent / "shared" / "datasets"))
     parser.add_argument("--max-vertices", type=int, default=60_000)
     parser.add_argument("--grampa-max", type=int, default=7_000)
+    parser.add_argument("--kinds", default=",".join(MEASURES), help="measurements to make (a busy machine: gem)")
     parser.add_argument("--measure", nargs=3, metavar=("KIND", "BASE", "LEVELS"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     root = Path(args.root)
@@ -254,6 +255,7 @@ def main(argv: list[str] | None = None) -> int:
                 kinds.append("dense")
             if n <= args.grampa_max:
                 kinds.append("grampa")
+            kinds = [kind for kind in kinds if kind in args.kinds.split(",")]
             for kind in kinds:
                 # A fresh, empty eigenpair cache per measurement: eigenpairs are always computed.
                 cache = Path(tempfile.mkdtemp(dir=scratch))
