@@ -1,12 +1,14 @@
-"""The engine's speed-ups change no map: final maps against those of the code before them.
+"""The engine's speed-ups change no map: every state's map against those of the code before them.
 
-Each reference is the first 16 hex digits of the SHA-256 of the final map (int64, the
-caller's direction), with the number of states, as printed by
+Each reference is the first 16 hex digits of the SHA-256 of the maps of all states, in
+order (int64, the caller's direction: the initial SHOT map, each iteration's, the final
+one; a final map alone is the identity on several of these pairs), with the number of
+states, as printed by
 
     python -m tests.engine.test_same_maps
 
 run on main at 4a6c6cd (before issue 11's speed work), cold (empty eigenpair cache).
-A change that moves any vertex of any of these maps fails here.
+A change that moves any vertex in any state of these runs fails here.
 """
 
 from __future__ import annotations
@@ -34,24 +36,26 @@ DATASET_PAIRS = [
     ("kid03->kid00 non-isometric", "TOPKIDS/kid03.off", "TOPKIDS/kid00.off", "non-isometric"),
     ("kid07->kid00 non-isometric", "TOPKIDS/kid07.off", "TOPKIDS/kid00.off", "non-isometric"),
 ]
-REFERENCE = {  # name: (hash of the final map, number of states), from main at 4a6c6cd
-    'creature isometric': ('0f398dd55d585046', 11),
-    'creature-glued non-isometric': ('104396ef400eb70d', 61),
-    'wolf0->wolf2 isometric': ('81fcd141e38dec10', 11),
-    'tr_reg_000->tr_reg_012 isometric': ('8d69b426d16551e6', 11),
-    'kid03->kid00 non-isometric': ('5619ff08b4d4ad06', 61),
-    'kid07->kid00 non-isometric': ('7628af0844b4db17', 61),
+REFERENCE = {  # name: (digest of every state's map, number of states), from main at 4a6c6cd
+    'creature isometric': ('ff98fff5b4e64e06', 11),
+    'creature-glued non-isometric': ('a0cdd2cc782d9124', 61),
+    'wolf0->wolf2 isometric': ('de64654d033d9f7e', 11),
+    'tr_reg_000->tr_reg_012 isometric': ('30c406945eac32ef', 11),
+    'kid03->kid00 non-isometric': ('22ba64b80caa300a', 61),
+    'kid07->kid00 non-isometric': ('3e7275cf359456c9', 61),
 }
 
 
 def map_digest(source_path, target_path, preset: str, cache_dir=None) -> tuple[str, int]:
-    """The final map's digest and the number of IterationStates of a run from scratch."""
+    """The digest of every state's map and the number of IterationStates of a run from scratch."""
     states = [event for event in run_gem(Shape(load_mesh(source_path), cache_dir=cache_dir),
                                          Shape(load_mesh(target_path), cache_dir=cache_dir),
                                          GemParameters.preset(preset))
               if isinstance(event, IterationState)]
-    final = np.ascontiguousarray(states[-1].correspondence, dtype=np.int64)
-    return hashlib.sha256(final.tobytes()).hexdigest()[:16], len(states)
+    digest = hashlib.sha256()
+    for state in states:
+        digest.update(np.ascontiguousarray(state.correspondence, dtype=np.int64).tobytes())
+    return digest.hexdigest()[:16], len(states)
 
 
 def _paths(source: str, target: str | None, root):
