@@ -204,7 +204,8 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
                 timings["spectral"] = time.perf_counter() - started
             if params.rigid_passes and rigid:
                 started = time.perf_counter()
-                mapping = rigid_replacement(frame, mapping, landmarks, params, threshold, check_cancel)
+                kept = keeps_every_edge(shape_m.adjacency, shape_n.adjacency, mapping) & ~landmarks
+                mapping = rigid_replacement(frame, mapping, landmarks, kept, params, threshold, check_cancel)
                 timings["rigid re-placement"] = time.perf_counter() - started
         state = output.state(params.two_hop_rounds + iteration, mapping, landmarks, lmd, threshold, timings)
         yield state
@@ -223,15 +224,26 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
                 return
 
 
-def rigid_replacement(frame: RigidFrame, mapping: np.ndarray, landmarks: np.ndarray, params: GemParameters,
-                      threshold: float, cancel: Callable[[], bool] | None = None) -> np.ndarray:
+def keeps_every_edge(adjacency_m: sp.csr_matrix, adjacency_n: sp.csr_matrix, mapping: np.ndarray) -> np.ndarray:
+    """Per source vertex: the map carries each of its edges onto an edge of the target."""
+    rows = np.repeat(np.arange(len(mapping)), np.diff(adjacency_m.indptr))
+    carried = np.asarray(adjacency_n[mapping[rows], mapping[adjacency_m.indices]]).ravel() > 0
+    return np.bincount(rows, weights=~carried, minlength=len(mapping)) == 0
+
+
+def rigid_replacement(frame: RigidFrame, mapping: np.ndarray, landmarks: np.ndarray, kept: np.ndarray,
+                      params: GemParameters, threshold: float,
+                      cancel: Callable[[], bool] | None = None) -> np.ndarray:
     """Up to `params.rigid_passes` passes of RigidFrame.replace: the first anchored on the
     landmarks, each next one also on the vertices the previous passes placed surely, so that
     each pass reaches a ring further into a patch the landmark test refused; they stop when
-    a pass adds no anchor."""
+    a pass adds no anchor. The `kept` vertices stay where they are without anchoring: a
+    vertex whose every edge lands on an edge is right on a shape of the same triangulation
+    (FAUST, TOSCA), even where the skin stretches too much for a rigid fit, and a slid patch
+    loses that property from its border inwards as the right region grows into it."""
     anchors = landmarks
     for _ in range(params.rigid_passes):
-        mapping, sure = frame.replace(mapping, anchors, params.rigid_neighbours, threshold, cancel=cancel)
+        mapping, sure = frame.replace(mapping, anchors, kept, params.rigid_neighbours, threshold, cancel=cancel)
         if not (sure & ~anchors).any():
             break
         anchors = anchors | sure

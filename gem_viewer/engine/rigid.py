@@ -112,9 +112,9 @@ class RigidFrame:
         result[fitted] = residual
         return result
 
-    def replace(self, mapping: np.ndarray, anchors: np.ndarray, size: int, threshold: float,
+    def replace(self, mapping: np.ndarray, anchors: np.ndarray, kept: np.ndarray, size: int, threshold: float,
                 cancel: Callable[[], bool] | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Re-place the vertices that are not anchors: each goes to the target vertex nearest
+        """Re-place the vertices that are neither anchors nor `kept`: each goes to the target vertex nearest
         to where its anchor neighbours' rigid motion carries it, in order of that distance
         plus the fit's residual (the surest first), among the targets anchors do not use.
         Vertices with too few anchor neighbours, and those whose candidates are all taken,
@@ -122,10 +122,11 @@ class RigidFrame:
 
         Also returns which vertices were placed surely: a fit within `threshold` that lands
         within half an edge of the chosen vertex (anchors for a next pass)."""
-        movable = np.flatnonzero(~anchors)
+        fixed = anchors | kept
+        movable = np.flatnonzero(~fixed)
         fitted, residual, predicted = self.fit(movable, mapping, anchors, size, place=True, cancel=cancel)
         taken = np.zeros(len(self.target), dtype=bool)
-        taken[mapping[anchors]] = True
+        taken[mapping[fixed]] = True
         sources = movable[fitted]
         count = min(SNAP_CANDIDATES, len(self.target))
         distance, candidates = self.tree.query(predicted, k=count)
@@ -136,9 +137,9 @@ class RigidFrame:
         rows, cols, cost = rows[open_rows], cols[open_rows], cost.ravel()[open_rows]
         order = np.lexsort((rows, cost))  # exact ties (measure zero) by target index
         updated = np.full(len(mapping), -1, dtype=np.int64)
-        updated[anchors] = mapping[anchors]
+        updated[fixed] = mapping[fixed]
         col_of_row = np.full(len(self.target), -1, dtype=np.int64)
-        col_of_row[mapping[anchors]] = np.flatnonzero(anchors)
+        col_of_row[mapping[fixed]] = np.flatnonzero(fixed)
         take_in_order(rows[order], cols[order], updated, col_of_row)
         placed = updated[sources] >= 0
         landing = np.linalg.norm(self.target[updated[sources[placed]]] - predicted[placed], axis=1) / self.unit

@@ -6,7 +6,7 @@ import hashlib
 import numpy as np
 import pytest
 
-from gem_viewer.engine.gem import IterationState, run_gem
+from gem_viewer.engine.gem import IterationState, keeps_every_edge, run_gem
 from gem_viewer.engine.geodesics import local_geodesics
 from gem_viewer.engine.mesh import load_mesh, mesh_from_arrays
 from gem_viewer.engine.params import GemParameters
@@ -158,7 +158,7 @@ def test_rigid_replacement_puts_vertices_back_from_their_anchors(sample_shapes):
     scrambled[lost] = scrambled[np.roll(lost, 7)]  # a patch whose vertices swapped places
     anchors = np.ones(mesh.n_vertices, dtype=bool)
     anchors[lost] = False
-    updated, sure = frame.replace(scrambled, anchors, 8, 0.3)
+    updated, sure = frame.replace(scrambled, anchors, np.zeros_like(anchors), 8, 0.3)
     assert np.array_equal(updated, identity)
     assert sure[lost].all() and not sure[anchors].any()
     assert len(np.unique(updated)) == len(updated)
@@ -171,3 +171,20 @@ def test_rigid_landmarks_on_a_scape_tuning_pair():
     mapping = final_map(source, target, GemParameters())
     # Measured 84.5%; the paper's isometric preset, honest, gets 38-60% on such pairs.
     assert np.mean(mapping == np.arange(source.n_vertices)) > 0.80
+
+
+def test_vertices_whose_edges_all_land_on_edges_stay_put(sample_shapes):
+    source, target = sample_shapes
+    identity = np.arange(source.n_vertices)
+    kept = keeps_every_edge(source.adjacency, target.adjacency, identity)
+    assert kept.all()  # one triangulation: the identity carries every edge
+    swapped = identity.copy()
+    a, b = 10, int(source.adjacency.indices[source.adjacency.indptr[10]])
+    swapped[[a, b]] = swapped[[b, a]]  # two neighbours swapped: their other edges break
+    kept = keeps_every_edge(source.adjacency, target.adjacency, swapped)
+    assert not kept[[a, b]].any() and kept.sum() > source.n_vertices - 20
+    frame = RigidFrame(source.mesh, target.mesh, local_geodesics(source.mesh, 120))
+    anchors = np.zeros(source.n_vertices, dtype=bool)
+    anchors[::2] = True
+    updated, _ = frame.replace(swapped, anchors & kept, kept & ~anchors, 8, 0.3)
+    assert np.array_equal(updated[kept], swapped[kept])  # never moved, right or not
