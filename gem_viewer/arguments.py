@@ -7,7 +7,9 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 from pathlib import Path
+from typing import Iterable
 
+from .engine.atomic import check_output
 from .engine.errors import GemError, ParameterError
 from .engine.params import LANDMARK_TESTS, PRESETS, PROTOCOLS, GemParameters
 
@@ -75,11 +77,9 @@ def parse_thresholds(text: str) -> tuple[float, ...] | None:
         raise ParameterError(f"--thresholds must be numbers separated by commas, or 'off'; got {text!r}") from error
 
 
-def check_output_path(path: Path, extensions: tuple[str, ...]) -> None:
-    """Refuse a bad output path before the run, not after it."""
+def check_output_path(path: Path, extensions: tuple[str, ...], inputs: Iterable[str | Path | None] = ()) -> None:
+    """Refuse a bad output path before the run, not after it: its format, and what
+    engine.atomic.check_output refuses (an unwritable place, or one of the run's `inputs`)."""
     if path.suffix.lower() not in extensions:
         raise UsageError(f"{path}: unsupported format '{path.suffix}' (expected {', '.join(extensions)})")
-    if not path.parent.is_dir():
-        raise UsageError(f"{path}: folder {path.parent} does not exist")
-    if path.is_dir():
-        raise UsageError(f"{path}: is a directory")
+    check_output(path, inputs)

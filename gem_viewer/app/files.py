@@ -10,9 +10,10 @@ from typing import TYPE_CHECKING
 
 from PyQt5 import QtCore, QtGui, QtWidgets
 
-from ..engine.atomic import atomic_open
+from ..engine.atomic import atomic_open, check_output
 from ..engine.correspondence import CORRESPONDENCE_EXTENSIONS, provenance_header, write_correspondence
 from ..engine.errors import GemError
+from ..engine.evaluate import ground_truth_files
 from ..engine.mesh import MESH_EXTENSIONS
 from ..engine.params import GemParameters
 from .jobs import PairSpec
@@ -83,7 +84,9 @@ class FileActions:
                    else {"opened_from": session.map_label})
         header = provenance_header(session.pair.source.label, session.pair.target.label, session.history_params,
                                    **made_by)
-        try:
+        spec = session.pair.spec
+        try:  # never over one of the pair's own files
+            check_output(path, [spec.source, spec.target, *ground_truth_files(spec.ground_truth, spec.references)])
             write_correspondence(path, state.correspondence, header=header)
         except GemError as error:
             self.window.report_error("Export failed", str(error), 2)

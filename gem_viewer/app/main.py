@@ -16,8 +16,10 @@ from pathlib import Path
 from .. import __version__
 from ..arguments import (ErrorRaisingParser, UsageError, add_parameter_arguments, check_output_path,
                          parameters_from_arguments)
+from ..engine.atomic import check_distinct_outputs
 from ..engine.correspondence import CORRESPONDENCE_EXTENSIONS
 from ..engine.errors import GemError
+from ..engine.evaluate import ground_truth_files
 from ..engine.params import GemParameters
 from ..engine.samples import sample_pair
 from .display import DISPLAYS
@@ -71,12 +73,14 @@ def plan(args: argparse.Namespace) -> tuple[PairSpec, GemParameters, ScriptOptio
         spec = PairSpec(sample.source, sample.target, truth, tuple(args.gt_refs) if args.gt_refs else None)
         default_preset = sample.preset
     params = parameters_from_arguments(args, default_preset)
+    inputs = [spec.source, spec.target, *ground_truth_files(spec.ground_truth, spec.references), args.params]
     if args.export:
         if not (args.run or args.map):
             raise UsageError("--export writes the map of a run: add --run (or --map)")
-        check_output_path(Path(args.export), CORRESPONDENCE_EXTENSIONS)
+        check_output_path(Path(args.export), CORRESPONDENCE_EXTENSIONS, inputs)
     if args.screenshot:
-        check_output_path(Path(args.screenshot), SCREENSHOT_EXTENSIONS)
+        check_output_path(Path(args.screenshot), SCREENSHOT_EXTENSIONS, inputs)
+    check_distinct_outputs([args.export, args.screenshot])
     path = lambda text: Path(text) if text else None  # noqa: E731
     scripted = args.run or args.map or args.compare or args.display or args.screenshot or args.export \
         or args.exit_after_run

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from .. import __version__
 from ..bench import datasets
+from ..engine.atomic import check_output, resolved_output
 from ..bench.methods import METHODS, select_methods
 from ..bench.report import load_results, machine_description, update_results, write_all
 from ..bench.runner import Plan, run_dataset, smallest_pairs
@@ -68,10 +69,17 @@ def _run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"{out}: exists and is not a folder")
+    resolved_out, resolved_root = resolved_output(out), resolved_output(root)
+    if resolved_out == resolved_root or resolved_root in resolved_out.parents:
+        raise UsageError(f"{out}: is inside the dataset root {root}: results and maps would be written among "
+                         "the inputs; choose another --out")
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as error:
         raise UsageError(f"{out}: cannot create the folder ({error.strerror})") from error
+    outputs = [out / "results.json", out / "results.md", out / f"curves_{args.dataset}.png"]
+    for output in outputs:
+        check_output(output, [args.params])
 
     say = (lambda text: None) if args.quiet else (lambda text: print(text, file=sys.stderr, flush=True))
     if args.baselines_limit is not None and args.baselines_limit < 0:

@@ -17,10 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from ..engine.atomic import atomic_open
+from ..engine.atomic import atomic_open, check_distinct_outputs
 from ..engine.correspondence import (CORRESPONDENCE_EXTENSIONS, provenance_header, read_correspondence,
                                      write_correspondence)
-from ..engine.evaluate import Evaluator, load_ground_truth, summarize
+from ..engine.evaluate import Evaluator, ground_truth_files, load_ground_truth, summarize
 from ..engine.gem import IterationState, StageEvent, run_gem
 from ..engine.mesh import load_mesh
 from ..engine.samples import SAMPLE_PAIRS, sample_pair
@@ -73,9 +73,11 @@ def _run(args: argparse.Namespace) -> int:
         source_path, target_path, preset = Path(args.source), Path(args.target), "rigid-landmarks"
     params = parameters_from_arguments(args, preset)
     output = Path(args.output)
-    check_output_path(output, CORRESPONDENCE_EXTENSIONS)
+    inputs = [source_path, target_path, *ground_truth_files(args.gt, args.gt_refs), args.start_map, args.params]
+    check_output_path(output, CORRESPONDENCE_EXTENSIONS, inputs)
     if args.report:
-        check_output_path(Path(args.report), (".json",))
+        check_output_path(Path(args.report), (".json",), inputs)
+        check_distinct_outputs([output, args.report])
 
     say = (lambda text: None) if args.quiet else (lambda text: print(text, file=sys.stderr))
 

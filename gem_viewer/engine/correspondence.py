@@ -23,7 +23,7 @@ from typing import Mapping
 import numpy as np
 
 from .atomic import atomic_open
-from .errors import CorrespondenceFileError
+from .errors import CorrespondenceFileError, OutputFileError
 
 CORRESPONDENCE_EXTENSIONS = (".txt", ".csv", ".npy", ".mat")
 
@@ -44,8 +44,6 @@ def write_correspondence(path: str | os.PathLike, mapping: np.ndarray, *, one_ba
     mapping = np.asarray(mapping)
     if mapping.ndim != 1 or not np.issubdtype(mapping.dtype, np.integer):
         raise CorrespondenceFileError(path, "a map must be a 1-D integer array indexed by source vertex")
-    if not path.parent.is_dir():
-        raise CorrespondenceFileError(path, f"folder {path.parent} does not exist")
     sources = np.flatnonzero(mapping >= 0)
     offset = 1 if one_based else 0
     pairs = np.column_stack([sources, mapping[sources]]) + offset
@@ -74,6 +72,8 @@ def write_correspondence(path: str | os.PathLike, mapping: np.ndarray, *, one_ba
             with atomic_open(path, "w", newline="\n") as stream:
                 stream.write("\n".join(lines) + "\n")
                 stream.write(body.getvalue())
+    except OutputFileError:
+        raise
     except OSError as error:
         raise CorrespondenceFileError(path, f"cannot write: {error.strerror or error}") from error
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import os
 
 
@@ -32,6 +33,22 @@ class CorrespondenceFileError(GemError, ValueError):
         self.path = str(path)
         self.problem = problem
         super().__init__(f"{self.path}: {problem}")
+
+    def __reduce__(self):
+        return type(self), (self.path, self.problem)
+
+
+class OutputFileError(GemError, OSError):
+    """An output file that cannot or must not be written (see engine.atomic); an OSError too,
+    with the problem as its strerror, for callers that catch write failures as OSError."""
+
+    def __init__(self, path: str | os.PathLike, problem: str):
+        super().__init__(errno.EIO, problem)
+        self.path = str(path)
+        self.problem = problem
+
+    def __str__(self) -> str:
+        return f"{self.path}: {self.problem}"
 
     def __reduce__(self):
         return type(self), (self.path, self.problem)

@@ -188,6 +188,10 @@ def summarize(errors: np.ndarray, thresholds: np.ndarray = CURVE_THRESHOLDS) -> 
     }
 
 
+def ground_truth_files(spec: str | None, references: list[str] | tuple[str, ...] | None) -> list[str]:
+    """The files a ground truth named as for `load_ground_truth` reads (none for "identity")."""
+    return [*([spec] if spec and spec != "identity" else []), *(references or ())]
+
 
 def load_ground_truth(spec: str | None, references: list[str] | None, n_source: int, n_target: int) -> GroundTruth | None:
     """The ground truth named on a command line: "identity", a map file, or TOPKIDS reference files."""
