@@ -229,8 +229,8 @@ def check_run(params: GemParameters, n_source: int, n_target: int, *, identity_g
 def estimated_bytes(n_m: int, n_n: int, params: GemParameters) -> float:
     """Peak memory of a run, from what each step keeps per vertex (all linear in n:
     no step holds an n x n matrix): eigenvectors and the eigensolver's basis, SHOT,
-    geodesic balls, the 2-hop scores, greedy candidates, plus one score block."""
-    from .matching import BLOCK_BYTES
+    geodesic balls, the 2-hop scores, greedy candidates, plus the greedy's workspace."""
+    from .matching import WORKSPACE_BYTES
 
     larger = max(n_m, n_n)
     eigen = 8 * params.k * (n_m + n_n) + 8 * (params.k + 500) * larger if params.thresholds is not None and params.spectral else 0
@@ -244,7 +244,7 @@ def estimated_bytes(n_m: int, n_n: int, params: GemParameters) -> float:
     else:
         balls = 16 * (params.source_ball * n_m + params.target_ball * n_n)
     per_vertex = 2400 + 512  # 2-hop scores (~150 per column) and greedy candidates
-    return eigen + shot + balls + per_vertex * larger + BLOCK_BYTES
+    return eigen + shot + balls + per_vertex * larger + WORKSPACE_BYTES
 
 
 def _lmd_scale(shape_m: Shape, shape_n: Shape) -> float:

@@ -28,6 +28,9 @@ import scipy.sparse as sp
 from .errors import Cancelled
 
 BLOCK_BYTES = 16 * 2**20  # one block of float64 scores: bounds memory, and a cancel is seen between blocks
+# The most one block's screening holds at once (its scores, the kept pairs' indices, their
+# exact values and sort orders), reached when every score ties: the memory guard counts it.
+WORKSPACE_BYTES = 12 * BLOCK_BYTES
 CANDIDATES_PER_ROW = 32
 REFRESH_ROWS = 256
 SAMPLE_PER_CANDIDATE = 32  # sampled columns per candidate when estimating a row's threshold
@@ -173,6 +176,10 @@ class _ScreenedProduct:
         unit = 2.0**-24
         gamma = inner * unit / (1 - inner * unit)
         self.bound = gamma * np.linalg.norm(self.left, axis=1) * float(np.linalg.norm(right, axis=0).max(initial=0))
+        # Flat, regular or symmetric meshes repeat descriptors: their scores tie, nearly every
+        # pair of a block comes to `exact`, and each distinct pair of factor rows is scored once.
+        self.left_groups = _duplicate_rows(self.left)
+        self.right_groups = _duplicate_rows(self.right_t)
 
     def approximate(self, rows: np.ndarray, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         # All columns (the first pass): no copy of the right factor.
@@ -180,8 +187,43 @@ class _ScreenedProduct:
         return self.left32[rows] @ right, self.bound[rows]
 
     def exact(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-        """Exact scores of the pairs (rows[i], cols[i])."""
-        return np.einsum("ij,ij->i", self.left[rows], self.right_t[cols])
+        """Exact scores of the pairs (rows[i], cols[i]); memory linear in the number of pairs."""
+        if self.left_groups is None and self.right_groups is None:
+            return _pair_dots(self.left, self.right_t, rows, cols)
+        left, row_ids = self.left_groups or (self.left, np.arange(len(self.left)))
+        right_t, col_ids = self.right_groups or (self.right_t, np.arange(len(self.right_t)))
+        keys, inverse = np.unique(row_ids[rows] * len(right_t) + col_ids[cols], return_inverse=True)
+        return _pair_dots(left, right_t, keys // len(right_t), keys % len(right_t))[inverse]
+
+
+def _pair_dots(left: np.ndarray, right_t: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """left[rows[i]] . right_t[cols[i]], gathering at most a block of factor rows at a time.
+    Sums of exact integer products: chunking changes no bit."""
+    values = np.empty(len(rows))
+    chunk = max(1, BLOCK_BYTES // (16 * max(1, left.shape[1])))
+    for start in range(0, len(rows), chunk):
+        part = slice(start, start + chunk)
+        values[part] = np.einsum("ij,ij->i", left[rows[part]], right_t[cols[part]])
+    return values
+
+
+def _duplicate_rows(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(distinct rows, index of each row among them) when rows repeat, else None.
+
+    Rows are grouped by a random projection, then each is compared with its group's first
+    row; a collision of projections (never seen) only turns the shortcut off."""
+    if len(matrix) < 2:
+        return None
+    projection = matrix @ np.random.default_rng(0).standard_normal(matrix.shape[1])
+    _, first, ids = np.unique(projection, return_index=True, return_inverse=True)
+    if len(first) == len(matrix):
+        return None
+    chunk = max(1, BLOCK_BYTES // (8 * max(1, matrix.shape[1])))
+    for start in range(0, len(matrix), chunk):
+        part = slice(start, start + chunk)
+        if not np.array_equal(matrix[part], matrix[first[ids[part]]]):
+            return None
+    return matrix[first], ids.ravel()
 
 
 def greedy_dense(scores: np.ndarray, *, candidates: int = CANDIDATES_PER_ROW,
@@ -231,10 +273,17 @@ def _greedy_candidates(scores, n_rows: int, n_cols: int, *, candidates: int,
     heap: list[tuple[float, int, int, int]] = []
 
     def refresh(rows: np.ndarray) -> None:
-        _check_cancel(cancel)
         free = np.flatnonzero(~col_taken)
         count = min(candidates, len(free))
-        local, vals = _row_prefixes(scores, rows, free, count)
+        # Rows in blocks of at most BLOCK_BYTES of scores: rows are independent, so this only
+        # bounds memory (and lets a cancel be seen between blocks).
+        per_block = max(1, BLOCK_BYTES // (8 * len(free)))
+        local = np.empty((len(rows), count), dtype=np.int64)
+        vals = np.empty((len(rows), count))
+        for start in range(0, len(rows), per_block):
+            _check_cancel(cancel)
+            part = slice(start, start + per_block)
+            local[part], vals[part] = _row_prefixes(scores, rows[part], free, count)
         cand_cols[rows, :count] = free[local]
         cand_vals[rows, :count] = vals
         cand_count[rows] = count
@@ -244,9 +293,7 @@ def _greedy_candidates(scores, n_rows: int, n_cols: int, *, candidates: int,
         for entry in heads:
             heapq.heappush(heap, entry)
 
-    block_rows = max(1, min(n_rows, BLOCK_BYTES // (8 * n_cols)))
-    for start in range(0, n_rows, block_rows):
-        refresh(np.arange(start, min(start + block_rows, n_rows)))
+    refresh(np.arange(n_rows))
 
     matched = 0
     while matched < n_pairs:

@@ -107,3 +107,33 @@ def test_wide_rows_take_the_sampled_threshold_path_exactly(integers):
     expected = greedy_dense_reference(exact_left @ exact_right)
     assert np.array_equal(greedy_lowrank(left, right), expected)
     assert np.array_equal(greedy_lowrank(right.T, left.T), greedy_dense_reference((exact_left @ exact_right).T))
+
+
+def _grid_descriptors(side: int) -> np.ndarray:
+    from gem_viewer.engine.shape import Shape
+    from tests.catalogue import planar_grid
+
+    return Shape(planar_grid(side), cache_dir=None).descriptors(0.05, 10, 3)
+
+
+def test_a_planar_grid_ties_almost_every_score_and_still_equals_the_reference():
+    # 40 x 40 vertices with 4 distinct SHOT descriptors: nearly every pair ties (issue 10).
+    descriptors = _grid_descriptors(40)
+    assert len(np.unique(descriptors, axis=0)) < 10
+    left, right = exact_factors(descriptors, descriptors.T)
+    assert np.array_equal(greedy_lowrank(descriptors, descriptors.T), greedy_dense_reference(left @ right))
+
+
+def test_the_exact_tie_break_stays_within_the_guarded_workspace():
+    import tracemalloc
+
+    from gem_viewer.engine.matching import WORKSPACE_BYTES
+
+    descriptors = _grid_descriptors(25)  # one block: before the fix, 625^2 pairs x 352 values (1.2 GB) at once
+    tracemalloc.start()
+    try:
+        greedy_lowrank(descriptors, descriptors.T)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < WORKSPACE_BYTES
