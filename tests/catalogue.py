@@ -80,13 +80,15 @@ def write_off(path: Path, vertices: np.ndarray, faces: np.ndarray) -> Path:
     return path
 
 
-def planar_grid(side: int) -> Mesh:
-    """A flat side x side grid of unit squares, each split in two: every interior vertex looks alike."""
+def planar_grid(side: int, width: int | None = None) -> Mesh:
+    """A flat side x width (default: square) grid of unit squares, each split in two: every
+    interior vertex looks alike."""
     from gem_viewer.engine.mesh import mesh_from_arrays
 
-    x, y = np.meshgrid(np.arange(side), np.arange(side), indexing="ij")
-    vertices = np.column_stack([x.ravel(), y.ravel(), np.zeros(side * side)]).astype(float)
-    index = np.arange(side * side).reshape(side, side)
+    width = width or side
+    x, y = np.meshgrid(np.arange(side), np.arange(width), indexing="ij")
+    vertices = np.column_stack([x.ravel(), y.ravel(), np.zeros(side * width)]).astype(float)
+    index = np.arange(side * width).reshape(side, width)
     a, b, c, d = index[:-1, :-1].ravel(), index[1:, :-1].ravel(), index[1:, 1:].ravel(), index[:-1, 1:].ravel()
     faces = np.vstack([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
     return mesh_from_arrays(vertices, faces, name=f"grid{side}")

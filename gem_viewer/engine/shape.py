@@ -7,6 +7,7 @@ on the same mesh (another process, another day) skips them.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import threading
 from collections import OrderedDict
@@ -18,12 +19,12 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import operators
-from .atomic import atomic_open
+from .atomic import atomic_open, input_problem
 from .errors import ParameterError
 from .geodesics import LocalGeodesics, local_geodesics
 from .mesh import Mesh
 
-EIGEN_CACHE_VERSION = 2  # bump when the eigensolver's output changes
+EIGEN_CACHE_VERSION = 3  # bump when the eigensolver's output or the entry's layout changes (3: checksum)
 # In memory, per operator, the results of this many parameter values (the current and the
 # previous run's, so that going back is free); the disk keeps the eigenpairs of every k.
 KEPT_IN_MEMORY = 2
@@ -105,16 +106,23 @@ class Shape:
         return self.cache_dir / "eigen" / f"{self.mesh.content_hash[:40]}-k{k}-v{EIGEN_CACHE_VERSION}.npz"
 
     def _load_eigen(self, k: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """The cached eigenpairs if they are verified, else None (then they are recomputed and
+        the entry replaced): a cache must never change a result, nor stop or hang a run."""
         path = self._cache_file(k)
-        if path is None or not path.exists():
-            return None
+        if path is None or not os.path.lexists(path) or input_problem(path) is not None:
+            return None  # absent, or a FIFO, device or folder where the entry should be: never opened
         try:
             with np.load(path, allow_pickle=False) as data:
-                values, vectors = data["values"], data["vectors"]
+                values, vectors, checksum = data["values"], data["vectors"], str(data["checksum"])
         except Exception:
-            return None  # a damaged cache entry is recomputed and overwritten
-        if values.shape != (k,) or vectors.shape != (self.n_vertices, k):
+            return None  # damaged, truncated or of another layout
+        if (values.shape != (k,) or vectors.shape != (self.n_vertices, k) or values.dtype != np.float64
+                or vectors.dtype != np.float64 or checksum != _eigen_checksum(values, vectors)):
             return None
+        from .spectrum import eigenpairs_look_right, normalized_laplacian
+
+        if not eigenpairs_look_right(normalized_laplacian(self.adjacency), values, vectors):
+            return None  # well-formed but not this mesh's eigenpairs
         return values, vectors
 
     def _store_eigen(self, k: int, pair: tuple[np.ndarray, np.ndarray]) -> None:
@@ -123,10 +131,18 @@ class Shape:
             return
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
+            if os.path.lexists(path) and not path.is_dir() and input_problem(path) is not None:
+                path.unlink()  # a FIFO or device in the cache's own folder: not the user's file
             with atomic_open(path, "wb") as stream:
-                np.savez(stream, values=pair[0], vectors=pair[1])
+                np.savez(stream, values=pair[0], vectors=pair[1], checksum=_eigen_checksum(*pair))
         except OSError:
             pass  # the cache is an optimisation: a read-only or full disk must not stop a run
+
+
+def _eigen_checksum(values: np.ndarray, vectors: np.ndarray) -> str:
+    digest = hashlib.sha256(np.ascontiguousarray(values, dtype="<f8").tobytes())
+    digest.update(np.ascontiguousarray(vectors, dtype="<f8").tobytes())
+    return digest.hexdigest()
 
 
 class _Recent(OrderedDict):

@@ -96,6 +96,25 @@ def normalized_laplacian(adjacency: sp.spmatrix) -> sp.csr_matrix:
     return lap
 
 
+def eigenpairs_look_right(laplacian: sp.csr_matrix, values: np.ndarray, vectors: np.ndarray,
+                          tolerance: float = 1e-8) -> bool:
+    """A cheap check of pairs read back from a cache: finite, ascending values in the
+    Laplacian's range [0, 2], and four spread columns that are orthonormal eigenvectors
+    (residual ||L v - lambda v|| within `tolerance` ||L||; this module's pairs are within 1e-11)."""
+    if not (np.isfinite(values).all() and np.isfinite(vectors).all()):
+        return False
+    norm = _norm_bound(laplacian)
+    slack = tolerance * norm
+    if values.size and (np.any(np.diff(values) < -slack) or values[0] < -slack or values[-1] > 2 + slack):
+        return False
+    k = len(values)
+    columns = np.unique([0, k // 3, 2 * k // 3, k - 1]) if k else np.empty(0, dtype=np.int64)
+    sample = vectors[:, columns]
+    residual = np.linalg.norm(laplacian @ sample - sample * values[columns], axis=0)
+    gram = sample.T @ sample
+    return bool(np.all(residual <= slack) and np.abs(gram - np.eye(len(columns))).max(initial=0) <= tolerance)
+
+
 def smallest_eigenpairs(
     laplacian, k: int, *, cancel: Callable[[], bool] | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
