@@ -11,7 +11,7 @@ from typing import Iterable
 
 from .engine.atomic import check_output
 from .engine.errors import GemError, ParameterError
-from .engine.params import LANDMARK_TESTS, PRESETS, PROTOCOLS, GemParameters
+from .engine.params import LANDMARK_TESTS, PRESETS, PROTOCOLS, GemParameters, parameters_from_file
 
 
 class UsageError(GemError):
@@ -48,13 +48,7 @@ def add_parameter_arguments(parser: argparse.ArgumentParser) -> None:
 
 def parameters_from_arguments(args: argparse.Namespace, default_preset: str = "rigid-landmarks") -> GemParameters:
     if args.params:
-        path = Path(args.params)
-        try:
-            params = GemParameters.from_json(path.read_text())
-        except OSError as error:
-            raise ParameterError(f"{path}: cannot read ({error.strerror})") from error
-        except ParameterError as error:
-            raise ParameterError(f"{path}: {error}") from error
+        params = parameters_from_file(args.params)
         if args.preset:
             raise UsageError("give either --preset or --params, not both")
     else:

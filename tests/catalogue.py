@@ -12,6 +12,7 @@ healthy partner and the base of the awkward variants.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -47,8 +48,8 @@ class Case:
         return GemParameters.preset("isometric", **self.overrides)
 
     def cli_arguments(self) -> list[str]:
-        return ["--preset", "isometric",
-                *(text for name, value in self.overrides.items() for text in (f"--{name}", str(value)))]
+        return ["--preset", "isometric", *(text for name, value in self.overrides.items()
+                                           for text in (f"--{name}", "off" if value is None else str(value)))]
 
 
 def creature() -> tuple[Path, Path]:
@@ -64,6 +65,47 @@ def _text_source(filename: str, content: str | bytes | None) -> Callable[[Path],
             path.write_bytes(content if isinstance(content, bytes) else content.encode())
         return path, creature()[1]
     return write
+
+
+def _fifo(folder: Path) -> tuple[Path, Path]:
+    path = folder / "pipe.off"
+    os.mkfifo(path)  # reading it would wait for a writer for ever
+    return path, creature()[1]
+
+
+def _link_to_zero(folder: Path) -> tuple[Path, Path]:
+    path = folder / "zero.off"
+    path.symlink_to("/dev/zero")  # reading it would never end
+    return path, creature()[1]
+
+
+def _many_loose_vertices(folder: Path) -> tuple[Path, Path]:
+    path = folder / "loose.obj"  # 100,000 vertices, one face (the issue's 10^6 ran 72 s to an out-of-memory)
+    path.write_text("v 0 0 0\n" * 99_997 + "v 1 0 0\nv 0 1 0\nv 0 0 1\nf 99998 99999 100000\n")
+    return path, creature()[1]
+
+
+def _latin1_comment(suffix: str) -> Callable[[Path], tuple[Path, Path]]:
+    """The creature's source with a Latin-1 byte in a comment (trimesh alone needs charset_normalizer)."""
+    def write(folder: Path) -> tuple[Path, Path]:
+        mesh = load_mesh(creature()[0])
+        if suffix == ".off":
+            text = write_off(folder / "plain.off", mesh.vertices, mesh.faces).read_bytes()
+            content = text.replace(b"OFF\n", b"OFF\n# mod\xe8le r\xe9vis\xe9\n", 1)
+        else:
+            lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in mesh.vertices]
+            lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in mesh.faces]
+            content = b"# mod\xe8le\n" + "\n".join(lines).encode() + b"\n"
+        path = folder / f"latin1{suffix}"
+        path.write_bytes(content)
+        return path, creature()[1]
+    return write
+
+
+def _flat_grid(folder: Path) -> tuple[Path, Path]:
+    grid = planar_grid(30)
+    path = write_off(folder / "flat.off", grid.vertices, grid.faces)
+    return path, path
 
 
 def _directory(folder: Path) -> tuple[Path, Path]:
@@ -207,6 +249,17 @@ CASES = [
     Case("only degenerate faces", _text_source("degenerate.off", TRIANGLE_OFF.replace("3 0 1 2", "3 0 0 1")),
          "no proper triangles"),
     Case("fewer vertices than k", _single_triangle, "k = 500", error="ParameterError", overrides={}),
+    Case("a FIFO named .off", _fifo, "is not a regular file (a FIFO)"),
+    Case("a link to /dev/zero", _link_to_zero, "is not a regular file (a device)"),
+    Case("all vertices coincide", _text_source("point.off", "OFF\n3 1 0\n1 1 1\n1 1 1\n1 1 1\n3 0 1 2\n"),
+         "has no surface area"),
+    Case("coordinates of 1e308", _text_source("huge.off", TRIANGLE_OFF.replace("\n1 0 0", "\n1e308 0 0")),
+         "coordinates beyond 1e+100"),
+    Case("an OFF face declaring 10^6 corners", _text_source("corners.off", TRIANGLE_OFF.replace("3 0 1 2", "1000000 0 1 2")),
+         "face 0 declares 1,000,000 corners and lists 3"),
+    Case("PLY content named .off", _text_source("ply.off", PLY_HEADER + "0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"),
+         "holds PLY data, not OFF"),
+    Case("10^5 vertices and one face", _many_loose_vertices, "only 3 of its 100,000 vertices belong to a face"),
     # handled: the run completes
     Case("degenerate (zero-area) faces", _variant("flat.off", _with_flat_triangle), note="zero area",
          check=_creature_vertices_keep_partners),
@@ -223,6 +276,12 @@ CASES = [
     Case("wildly different scales (target x 1000)", _scaled, note="rescaled", check=_creature_vertices_keep_partners),
     Case("source larger than target", _larger_source, note="nearest matched vertex", check=_larger_source_is_filled),
     Case("two identical meshes", _identical, check=_is_identity),
+    Case("a Latin-1 byte in an OFF comment", _latin1_comment(".off"), check=_creature_vertices_keep_partners),
+    Case("a Latin-1 byte in an OBJ comment", _latin1_comment(".obj"), check=_creature_vertices_keep_partners),
+    # Every interior vertex has the same SHOT descriptor: nearly every score ties (issue 10's
+    # 40 x 40 grid needed 4.6 GB; tests/engine/test_matching.py checks memory and exactness).
+    Case("a flat grid matched to itself", _flat_grid, overrides={"k": 10, "iterations": 2, "thresholds": None},
+         check=_is_a_permutation),
 ]
 
 REFUSED = [case for case in CASES if case.refused]
@@ -231,3 +290,124 @@ HANDLED = [case for case in CASES if not case.refused]
 
 def case_ids(cases: list[Case]) -> list[str]:
     return [case.name for case in cases]
+
+
+# ---------------------------------------------------------------- other input files
+@dataclass(frozen=True)
+class FileCase:
+    """A bad ground-truth, start-map or parameters file for the healthy creature pair: refused
+    with one line naming the file (GemError in the library, exit 2, a message box)."""
+
+    name: str
+    kind: str  # "gt", "start-map" or "params": the gem-match flag that reads it
+    write: Callable[[Path], Path]
+    problem: str
+
+
+def _file(filename: str, content: str | bytes | Callable[[Path], None]) -> Callable[[Path], Path]:
+    def write(folder: Path) -> Path:
+        path = folder / filename
+        if callable(content):
+            content(path)
+        else:
+            path.write_bytes(content if isinstance(content, bytes) else content.encode())
+        return path
+    return write
+
+
+def _mat(value) -> Callable[[Path], None]:
+    def write(path: Path) -> None:
+        from scipy.io import savemat
+
+        savemat(path, {"map": value})
+    return write
+
+
+FILE_CASES = [
+    FileCase("a ground-truth index of 10^26", "gt", _file("huge.txt", "0 100000000000000000000000000\n"),
+             "line 1 holds an index beyond any mesh"),
+    FileCase("a .mat map that is a string", "gt", _file("string.mat", _mat("abc")), "not a string"),
+    FileCase("a .mat map that is a cell array", "gt", _file("cell.mat", _mat(np.array([[1], [2]], dtype=object))),
+             "not a cell array"),
+    FileCase("a .mat map that is a struct", "gt", _file("struct.mat", _mat({"a": 1})), "not a struct"),
+    FileCase("a .mat value of 1e300", "gt", _file("big.mat", _mat(np.full((3298, 1), 1e300))),
+             "holds target index 1e+300, beyond any mesh"),
+    FileCase("a ground truth of 10 pairs for 3,298 vertices", "gt",
+             _file("short.txt", "".join(f"{i} {i}\n" for i in range(10))),
+             "covers source vertices 0..9, the source mesh has 3298"),
+    FileCase("a FIFO as ground truth", "gt", _file("pipe.txt", os.mkfifo), "is not a regular file (a FIFO)"),
+    FileCase("a start map index of 10^26", "start-map", _file("start.txt", "0 100000000000000000000000000\n"),
+             "line 1 holds an index beyond any mesh"),
+    FileCase("parameters nested 100,000 deep", "params", _file("deep.json", "[" * 100_000), "nested too deeply"),
+    FileCase("a 5,000-digit integer in the parameters", "params", _file("digits.json", '{"k": ' + "9" * 5000 + "}"),
+             "a number too long"),
+    FileCase("thresholds given as a string", "params", _file("string.json", '{"thresholds": "0.5"}'),
+             "must be a list of numbers (or None for LMD off). Got '0.5'"),
+    FileCase("a SHOT radius of 1e300", "params", _file("radius.json", '{"shot_radius": 1e300}'),
+             "'shot_radius' parameter must be a finite number > 0 and at most 1"),
+    FileCase("25 million thresholds", "params", _file("many.json", '{"thresholds": [' + "0.5, " * 10_000 + "0.5]}"),
+             "holds 10,001 values; at most 10,000"),
+    FileCase("a FIFO as parameters", "params", _file("pipe.json", os.mkfifo), "is not a regular file (a FIFO)"),
+]
+
+
+# ---------------------------------------------------------------- outputs
+@dataclass(frozen=True)
+class OutputCase:
+    """An output the run must refuse before it starts, leaving every file as it was.
+    `write(folder, inputs)` prepares the folder and returns the output path; `inputs` are the
+    run's input files (source, target, a ground truth and a parameters file in `folder`)."""
+
+    name: str
+    write: Callable[[Path, dict], Path]
+    problem: str
+    flag: str = "-o"  # gem-match's option that names it ("--report": a JSON report)
+
+
+def run_inputs(folder: Path) -> dict:
+    """The creature pair with a ground-truth file and a parameters file beside it, in `folder`."""
+    source, target = creature()
+    truth = folder / "gt.txt"
+    truth.write_text("".join(f"{i} {i}\n" for i in range(load_mesh(source).n_vertices)))
+    params = folder / "p.json"
+    params.write_text(GemParameters.preset("isometric", **QUICK).to_json())
+    return {"source": source, "target": target, "gt": truth, "params": params}
+
+
+def _symlink_to(target: str) -> Callable[[Path, dict], Path]:
+    def write(folder: Path, inputs: dict) -> Path:
+        path = folder / "linked.txt"
+        path.symlink_to(target)
+        return path
+    return write
+
+
+def _read_only(folder: Path, inputs: dict) -> Path:
+    path = folder / "kept.txt"
+    path.write_text("the user's own file\n")
+    path.chmod(0o444)
+    return path
+
+
+def _link_to_input(folder: Path, inputs: dict) -> Path:
+    path = folder / "alias.txt"
+    path.symlink_to(inputs["gt"])
+    return path
+
+
+def _by_another_path(folder: Path, inputs: dict) -> Path:
+    (folder / "sub").mkdir()
+    return folder / "sub" / ".." / "gt.txt"  # resolves to the ground truth
+
+
+OUTPUT_CASES = [
+    OutputCase("the map over the ground truth", lambda folder, inputs: inputs["gt"], "is also an input"),
+    OutputCase("the map over a link to the ground truth", _link_to_input, "is also an input"),
+    OutputCase("the map over the ground truth by another path", _by_another_path, "is also an input"),
+    OutputCase("the report over the parameters file", lambda folder, inputs: inputs["params"], "is also an input",
+               flag="--report"),
+    OutputCase("a read-only output", _read_only, "is read-only"),
+    OutputCase("a link to /dev/full", _symlink_to("/dev/full"), "is a device, not a regular file"),
+    OutputCase("a folder that does not exist", lambda folder, inputs: folder / "missing" / "map.txt",
+               "does not exist"),
+]

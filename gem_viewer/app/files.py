@@ -15,7 +15,7 @@ from ..engine.correspondence import CORRESPONDENCE_EXTENSIONS, provenance_header
 from ..engine.errors import GemError
 from ..engine.evaluate import ground_truth_files
 from ..engine.mesh import MESH_EXTENSIONS
-from ..engine.params import GemParameters
+from ..engine.params import GemParameters, parameters_from_file
 from .jobs import PairSpec
 
 if TYPE_CHECKING:
@@ -149,12 +149,9 @@ class FileActions:
             if not path:
                 return False
         try:
-            params = GemParameters.from_json(Path(path).read_text())
-        except OSError as error:
-            self.window.report_error("Parameters not loaded", f"{path}: cannot read ({error.strerror})", 2)
-            return False
+            params = parameters_from_file(path)
         except GemError as error:
-            self.window.report_error("Parameters not loaded", f"{path}: {error}", 2)
+            self.window.report_error("Parameters not loaded", str(error), 2)
             return False
         self.window.parameters.set_parameters(params)
         return True

@@ -22,10 +22,11 @@ from typing import Mapping
 
 import numpy as np
 
-from .atomic import atomic_open
+from .atomic import atomic_open, input_problem
 from .errors import CorrespondenceFileError, OutputFileError
 
 CORRESPONDENCE_EXTENSIONS = (".txt", ".csv", ".npy", ".mat")
+MAX_INDEX = 2**31 - 1  # far beyond any mesh (see mesh.MAX_VERTICES); larger ones would overflow int64 sums
 
 
 def _extension(path: Path) -> str:
@@ -72,8 +73,8 @@ def write_correspondence(path: str | os.PathLike, mapping: np.ndarray, *, one_ba
             with atomic_open(path, "w", newline="\n") as stream:
                 stream.write("\n".join(lines) + "\n")
                 stream.write(body.getvalue())
-    except OutputFileError:
-        raise
+    except OutputFileError as error:
+        raise CorrespondenceFileError(path, error.problem) from error
     except OSError as error:
         raise CorrespondenceFileError(path, f"cannot write: {error.strerror or error}") from error
 
@@ -87,8 +88,9 @@ def read_correspondence(path: str | os.PathLike, *, n_source: int | None = None,
     """
     path = Path(path)
     suffix = _extension(path)
-    if not path.is_file():
-        raise CorrespondenceFileError(path, "file not found" if not path.exists() else "is not a file")
+    problem = input_problem(path)
+    if problem is not None:
+        raise CorrespondenceFileError(path, problem)
     try:
         if suffix == ".npy":
             mapping = _read_npy(path)
@@ -131,13 +133,27 @@ def _read_mat(path: Path) -> np.ndarray:
         raise CorrespondenceFileError(path, f"not a readable .mat file ({error})") from error
     if "map" not in content:
         raise CorrespondenceFileError(path, "has no variable 'map'")
-    values = np.asarray(content["map"], dtype=np.float64)
+    values = np.asarray(content["map"])
+    if values.dtype.kind not in "biuf":  # a string, cell array, struct or complex values
+        raise CorrespondenceFileError(path, f"variable 'map' must be a vector of integer indices, "
+                                            f"not {_matlab_kind(values)}")
+    values = values.astype(np.float64)
     if values.ndim != 2 or min(values.shape) != 1 or not np.isfinite(values).all() or np.any(values != np.round(values)):
         raise CorrespondenceFileError(path, "variable 'map' must be a vector of integer indices")
-    values = values.ravel().astype(np.int64)
+    values = values.ravel()
     if values.size and values.min() < 0:
-        raise CorrespondenceFileError(path, f"holds target index {int(values.min())} (1-based, 0 means none)")
-    return values - 1
+        raise CorrespondenceFileError(path, f"holds target index {values.min():.0f} (1-based, 0 means none)")
+    if values.size and values.max() > MAX_INDEX:
+        raise CorrespondenceFileError(path, f"holds target index {values.max():g}, beyond any mesh")
+    return values.astype(np.int64) - 1
+
+
+def _matlab_kind(values: np.ndarray) -> str:
+    if values.dtype.kind == "U":
+        return "a string"
+    if values.dtype.names:
+        return "a struct"
+    return "a cell array" if values.dtype.kind == "O" else f"{values.dtype} values"
 
 
 def _read_pairs(path: Path, suffix: str, one_based: bool | None) -> tuple[np.ndarray, np.ndarray]:
@@ -159,6 +175,8 @@ def _read_pairs(path: Path, suffix: str, one_based: bool | None) -> tuple[np.nda
             continue
         if len(fields) != 2 or not all(_is_int(field) for field in fields):
             raise CorrespondenceFileError(path, f"line {number} is not two integer indices: {stripped[:60]!r}")
+        if any(len(field.lstrip("+-")) > len(str(MAX_INDEX)) or abs(int(field)) > MAX_INDEX for field in fields):
+            raise CorrespondenceFileError(path, f"line {number} holds an index beyond any mesh: {stripped[:60]!r}")
         rows.append((int(fields[0]), int(fields[1])))
     if not rows:
         raise CorrespondenceFileError(path, "holds no correspondence pairs")

@@ -51,8 +51,15 @@ def identity_ground_truth(n_source: int, n_target: int) -> GroundTruth:
 
 
 def ground_truth_from_file(path: str | os.PathLike, n_source: int, n_target: int) -> GroundTruth:
-    """A correspondence file (any format `read_correspondence` reads) from source to target."""
-    return GroundTruth(read_correspondence(path, n_source=n_source, n_target=n_target), f"file {path}")
+    """A correspondence file (any format `read_correspondence` reads) from source to target.
+
+    It must reach the source's last vertex (a pair file may leave vertices out before it):
+    a shorter one is another mesh's, or truncated."""
+    targets = read_correspondence(path, n_target=n_target)
+    if len(targets) != n_source:
+        raise GroundTruthError(f"{path}: covers source vertices 0..{len(targets) - 1}, the source mesh has "
+                               f"{n_source} (another mesh's ground truth, or a truncated file?)")
+    return GroundTruth(targets, f"file {path}")
 
 
 def read_reference_file(path: str | os.PathLike, n_vertices: int) -> np.ndarray:

@@ -36,6 +36,7 @@ from .errors import Cancelled, ParameterError
 from .geodesics import LocalGeodesics, edge_graph
 from .matching import greedy_lowrank, greedy_sparse
 from .memory import require as require_memory
+from .mesh import Mesh, require_area
 from .params import GemParameters
 from .rigid import RigidFrame
 from .shape import Shape
@@ -87,6 +88,7 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
     `identity_ground_truth` must be True for the "released-code" protocol.
     `start_map` (target per source vertex, -1 for none) replaces the SHOT initial map.
     """
+    _check_arguments(source, target, params)
     clock = time.perf_counter()
     swapped = source.n_vertices > target.n_vertices
     shape_m, shape_n = (target, source) if swapped else (source, target)
@@ -204,6 +206,18 @@ def rigid_replacement(frame: RigidFrame, mapping: np.ndarray, landmarks: np.ndar
             break
         anchors = anchors | sure
     return mapping
+
+
+def _check_arguments(source, target, params) -> None:
+    """Say what run_gem expected, rather than fail inside it."""
+    for role, shape in (("source", source), ("target", target)):
+        if not isinstance(shape, Shape):
+            hint = f" (wrap it: Shape({role}))" if isinstance(shape, Mesh) else ""
+            raise ParameterError(f"run_gem needs the {role} as a Shape, got {type(shape).__name__}{hint}")
+        require_area(shape.mesh)
+    if not isinstance(params, GemParameters):
+        hint = " (GemParameters.from_dict(params))" if isinstance(params, dict) else " (e.g. GemParameters())"
+        raise ParameterError(f"run_gem needs GemParameters, got {type(params).__name__}{hint}")
 
 
 def _other(role: str) -> str:

@@ -8,6 +8,7 @@ reordered (STL is the one exception, see `load_mesh`).
 from __future__ import annotations
 
 import hashlib
+import io
 import logging
 import os
 import warnings
@@ -17,9 +18,15 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import input_problem
 from .errors import MeshError
 
 MESH_EXTENSIONS = (".off", ".ply", ".obj", ".stl")
+# Bounds on what can be meant: 2D-GEM's largest benchmark meshes have ~50k vertices.
+MAX_VERTICES = 2_000_000
+MAX_FILE_BYTES = 2 * 2**30
+MAX_COORDINATE = 1e100  # squared, still far from float64's overflow at 1.8e308
+UNREFERENCED_RATIO = 10  # refused: ten times more vertices than the faces use
 
 
 @dataclass(frozen=True, eq=False)
@@ -98,12 +105,20 @@ def mesh_from_arrays(vertices, faces, name: str = "mesh", path: str | None = Non
                         f"vertices must be an (n, 3) array, got shape {vertices.shape}")
     if not np.issubdtype(vertices.dtype, np.number):
         raise MeshError(label, f"vertex coordinates are not numbers (dtype {vertices.dtype})")
+    if len(vertices) > MAX_VERTICES:
+        raise MeshError(label, f"has {len(vertices):,} vertices; 2D-GEM here matches at most {MAX_VERTICES:,} "
+                               "(its per-vertex operators would not fit in memory)")
     vertices = np.array(vertices, dtype=np.float64)
     bad = ~np.isfinite(vertices).all(axis=1)
     if bad.any():
         first = int(np.flatnonzero(bad)[0])
         raise MeshError(label, f"{int(bad.sum())} vertices have non-finite coordinates "
                                f"(first: vertex {first} = {vertices[first].tolist()})")
+    huge = np.abs(vertices).max(axis=1) > MAX_COORDINATE
+    if huge.any():
+        first = int(np.flatnonzero(huge)[0])
+        raise MeshError(label, f"{int(huge.sum())} vertices have coordinates beyond {MAX_COORDINATE:g}, where "
+                               f"areas overflow (first: vertex {first} = {vertices[first].tolist()}); rescale it")
     if faces.size == 0:
         raise MeshError(label, f"has {len(vertices)} vertices but no faces (a point cloud); "
                                "2D-GEM needs a triangle mesh")
@@ -121,6 +136,10 @@ def mesh_from_arrays(vertices, faces, name: str = "mesh", path: str | None = Non
     faces, notes = _repair_faces(faces)
     if len(faces) == 0:
         raise MeshError(label, "has no proper triangles (every face repeats a vertex)")
+    referenced = np.unique(faces).size
+    if referenced * UNREFERENCED_RATIO < len(vertices):
+        raise MeshError(label, f"only {referenced} of its {len(vertices):,} vertices belong to a face: a point "
+                               "cloud with a few faces? 2D-GEM needs a triangle mesh")
     notes += _observe(vertices, faces)
     vertices.setflags(write=False)
     faces.setflags(write=False)
@@ -180,10 +199,9 @@ def load_mesh(path: str | os.PathLike) -> Mesh:
     path = Path(path)
     label = str(path)
     suffix = path.suffix.lower()
-    if not path.exists():
-        raise MeshError(label, "file not found")
-    if path.is_dir():
-        raise MeshError(label, "is a directory, not a mesh file")
+    problem = input_problem(path)
+    if problem is not None:
+        raise MeshError(label, "is a directory, not a mesh file" if problem.startswith("is a directory") else problem)
     if suffix not in MESH_EXTENSIONS:
         raise MeshError(label, f"unsupported format '{path.suffix}' (expected one of {', '.join(MESH_EXTENSIONS)})")
     try:
@@ -192,21 +210,68 @@ def load_mesh(path: str | os.PathLike) -> Mesh:
         raise MeshError(label, f"cannot read: {error.strerror}") from error
     if size == 0:
         raise MeshError(label, "file is empty")
+    if size > MAX_FILE_BYTES:
+        raise MeshError(label, f"is {size / 2**30:.1f} GB: larger than any mesh 2D-GEM can match "
+                               f"(at most {MAX_VERTICES:,} vertices)")
     vertices, faces = _read_with_trimesh(path, suffix)
     if suffix == ".stl" and len(faces):
         vertices, faces = _weld_by_position(vertices, faces)
-    return mesh_from_arrays(vertices, faces, name=path.stem, path=label)
+    return require_area(mesh_from_arrays(vertices, faces, name=path.stem, path=label))
+
+
+def require_area(mesh: Mesh) -> Mesh:
+    """The mesh, or MeshError if it has no surface area: SHOT's radius and the LMD's
+    distances are measured in units of the area (a valid array, but nothing to match)."""
+    if not mesh.area > 0:
+        raise MeshError(mesh.label, "has no surface area: every face has zero area (do all its vertices coincide?)")
+    return mesh
+
+
+def _text_content(path: Path, suffix: str) -> bytes:
+    """The bytes of an OFF or OBJ file as UTF-8: a file that is not UTF-8 (a Latin-1 byte in
+    a comment, say) is decoded as Latin-1, which reads every byte, so that trimesh never
+    guesses the encoding (it would need charset_normalizer)."""
+    content = path.read_bytes()
+    if content[:3].lower() == b"ply":
+        raise MeshError(str(path), f"holds PLY data, not {suffix[1:].upper()}: rename it to .ply")
+    try:
+        content.decode("utf-8")
+    except UnicodeDecodeError:
+        content = content.decode("latin-1").encode("utf-8")
+    if suffix == ".off":
+        _check_off_faces(path, content)
+    return content
+
+
+def _check_off_faces(path: Path, content: bytes) -> None:
+    """trimesh reads an OFF face by its listed indices, whatever corner count it declares;
+    a face declaring more corners than it lists is a damaged file, not a triangle."""
+    lines = [line.split(b"#", 1)[0].split() for line in content.splitlines()]
+    lines = [words for words in lines if words]
+    if not lines or not lines[0][0].upper().endswith(b"OFF"):
+        return  # trimesh's reader says what is wrong
+    counts = lines[0][1:] or (lines[1] if len(lines) > 1 else [])
+    start = 1 if lines[0][1:] else 2
+    try:
+        n_vertices, n_faces = int(counts[0]), int(counts[1])
+    except (IndexError, ValueError):
+        return
+    for number, words in enumerate(lines[start + n_vertices:start + n_vertices + n_faces]):
+        if words[0].isdigit() and int(words[0]) > len(words) - 1:
+            raise MeshError(str(path), f"cannot be read as OFF: face {number} declares {int(words[0]):,} "
+                                       f"corners and lists {len(words) - 1}")
 
 
 def _read_with_trimesh(path: Path, suffix: str) -> tuple[np.ndarray, np.ndarray]:
     import trimesh
 
     logging.getLogger("trimesh").setLevel(logging.ERROR)
+    source = io.BytesIO(_text_content(path, suffix)) if suffix in (".off", ".obj") else str(path)
     try:
         # Malformed numbers make trimesh's casts warn; the validation below reports them.
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore")
-            loaded = trimesh.load(str(path), file_type=suffix[1:], process=False, maintain_order=True)
+            loaded = trimesh.load(source, file_type=suffix[1:], process=False, maintain_order=True)
     except MemoryError as error:
         raise MeshError(str(path), "too large to read into memory") from error
     except IndexError as error:  # what trimesh's OBJ reader raises for a face past the last vertex

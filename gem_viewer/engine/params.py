@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
+
+import numpy as np
 
 from .errors import ParameterError
 
@@ -16,6 +19,14 @@ LANDMARK_TESTS = ("lmd", "rigid")
 RIGID_THRESHOLDS = (0.3,)  # fit residual in mean edge lengths; on SCAPE tuning pairs 93-97% of the pairs under it are right
 # What the paper's method is, against this project's defaults (the rigid-landmarks preset).
 _PAPER = {"two_hop_rounds": 0, "landmark_test": "lmd", "rigid_passes": 0, "spectral": True}
+# Bounds on what can be meant (the paper: k = 500, 10-60 iterations, balls of 30/120 vertices,
+# e = 10, a SHOT radius of 0.05 sqrt(area)); beyond them a run only wastes hours or memory.
+MAX_K = 100_000  # k x n eigenvector entries: 40 GB at 50k vertices
+MAX_ITERATIONS = 10_000
+MAX_BALL = 5000
+MAX_SHOT_BINS = 100
+MAX_E = 1000.0  # 2^e stays finite in float64
+MAX_SHOT_RADIUS = 1.0  # a fraction of sqrt(area): 1 already reaches across most shapes
 
 
 @dataclass(frozen=True)
@@ -74,8 +85,8 @@ class GemParameters:
     spectral: bool = False
 
     def __post_init__(self):
-        if self.thresholds is not None and not isinstance(self.thresholds, tuple):
-            object.__setattr__(self, "thresholds", tuple(self.thresholds))
+        for name, value in _plain_numbers(self):
+            object.__setattr__(self, name, value)
         self.validate()
 
     @classmethod
@@ -95,16 +106,16 @@ class GemParameters:
         return replace(base, **overrides) if overrides else base
 
     def validate(self) -> "GemParameters":
-        _integer("k", self.k, 1)
-        _integer("iterations", self.iterations, 0)
-        _integer("source_ball", self.source_ball, 2)
-        _integer("target_ball", self.target_ball, 2)
-        _integer("shot_bins", self.shot_bins, 1)
-        _integer("shot_min_neighbors", self.shot_min_neighbors, 1)
-        _integer("two_hop_rounds", self.two_hop_rounds, 0)
-        _integer("rigid_neighbours", self.rigid_neighbours, 4)
-        _integer("rigid_passes", self.rigid_passes, 0)
-        _integer("rigid_ball", self.rigid_ball, 5)
+        _integer("k", self.k, 1, MAX_K)
+        _integer("iterations", self.iterations, 0, MAX_ITERATIONS)
+        _integer("source_ball", self.source_ball, 2, MAX_BALL)
+        _integer("target_ball", self.target_ball, 2, MAX_BALL)
+        _integer("shot_bins", self.shot_bins, 1, MAX_SHOT_BINS)
+        _integer("shot_min_neighbors", self.shot_min_neighbors, 1, MAX_BALL)
+        _integer("two_hop_rounds", self.two_hop_rounds, 0, MAX_ITERATIONS)
+        _integer("rigid_neighbours", self.rigid_neighbours, 4, MAX_BALL)
+        _integer("rigid_passes", self.rigid_passes, 0, MAX_ITERATIONS)
+        _integer("rigid_ball", self.rigid_ball, 5, MAX_BALL)
         if self.rigid_neighbours >= self.rigid_ball:
             raise ParameterError(f"The 'rigid_neighbours' parameter must be below 'rigid_ball' ({self.rigid_ball}). "
                                  f"Got {self.rigid_neighbours}.")
@@ -116,11 +127,17 @@ class GemParameters:
         if self.protocol == "released-code" and self.landmark_test != "lmd":
             raise ParameterError("The released-code protocol is a way of computing the LMD: it needs "
                                  "landmark_test 'lmd'.")
-        _positive("e", self.e)
-        _positive("shot_radius", self.shot_radius)
+        _positive("e", self.e, MAX_E)
+        _positive("shot_radius", self.shot_radius, MAX_SHOT_RADIUS)
         if self.thresholds is not None:
+            if not isinstance(self.thresholds, tuple):
+                raise ParameterError(f"The 'thresholds' parameter must be a list of numbers (or None for LMD off). "
+                                     f"Got {self.thresholds!r}.")
             if len(self.thresholds) == 0:
                 raise ParameterError("The 'thresholds' parameter needs at least one value (or None for LMD off).")
+            if len(self.thresholds) > MAX_ITERATIONS:
+                raise ParameterError(f"The 'thresholds' parameter holds {len(self.thresholds):,} values; at most "
+                                     f"{MAX_ITERATIONS:,} can be used (one per iteration).")
             for value in self.thresholds:
                 _positive("thresholds", value)
         if self.protocol not in PROTOCOLS:
@@ -129,6 +146,8 @@ class GemParameters:
 
     def threshold(self, iteration: int) -> float | None:
         """Landmark threshold of iteration 1..iterations (the last value repeats); None = test off."""
+        if isinstance(iteration, bool) or not isinstance(iteration, (int, np.integer)) or iteration < 1:
+            raise ParameterError(f"iterations are numbered from 1; got {iteration!r}")
         if self.thresholds is None:
             return None
         return self.thresholds[min(iteration, len(self.thresholds)) - 1]
@@ -143,7 +162,8 @@ class GemParameters:
         known = {field.name for field in fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
-            raise ParameterError(f"unknown parameter(s): {', '.join(unknown)}")
+            more = f" and {len(unknown) - 5} more" if len(unknown) > 5 else ""
+            raise ParameterError(f"unknown parameter(s): {', '.join(_short(name) for name in unknown[:5])}{more}")
         return cls(**data)
 
     def to_json(self) -> str:
@@ -155,16 +175,66 @@ class GemParameters:
             data = json.loads(text)
         except json.JSONDecodeError as error:
             raise ParameterError(f"not valid JSON: {error.msg} (line {error.lineno})") from error
+        except RecursionError as error:
+            raise ParameterError("not parameters: nested too deeply") from error
+        except ValueError as error:  # Python refuses integers of more than 4,300 digits
+            raise ParameterError("not valid parameters JSON: it holds a number too long to be a parameter") from error
         if not isinstance(data, dict):
             raise ParameterError("parameters JSON must be an object")
         return cls.from_dict(data)
 
 
-def _integer(name: str, value: Any, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ParameterError(f"The '{name}' parameter must be an int in [{minimum}, inf). Got {value!r}.")
+def _plain_numbers(params: "GemParameters"):
+    """(field, value) to replace: numpy scalars as Python numbers (they fail JSON), a
+    thresholds list as a tuple. A string stays as it is, for `validate` to refuse."""
+    for item in fields(params):
+        value = getattr(params, item.name)
+        if isinstance(value, np.generic):
+            yield item.name, value.item()
+        elif item.name == "thresholds" and isinstance(value, (list, np.ndarray)):
+            yield item.name, tuple(number.item() if isinstance(number, np.generic) else number for number in value)
 
 
-def _positive(name: str, value: Any) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-        raise ParameterError(f"The '{name}' parameter must be a finite number > 0. Got {value!r}.")
+def _integer(name: str, value: Any, minimum: int, maximum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or not minimum <= value <= maximum:
+        raise ParameterError(f"The '{name}' parameter must be an int in [{minimum}, {maximum:,}]. Got {_short(value)}.")
+
+
+def _positive(name: str, value: Any, maximum: float = math.inf) -> None:
+    if (isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0
+            or value > maximum):
+        limit = "" if maximum == math.inf else f" and at most {maximum:g}"
+        raise ParameterError(f"The '{name}' parameter must be a finite number > 0{limit}. Got {_short(value)}.")
+
+
+def _short(value: Any) -> str:
+    """repr, cut to one readable line (a 5,000-digit integer, a long list)."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 200:
+        return f"an integer of about {int(value.bit_length() * math.log10(2)):,} digits"
+    text = repr(value)
+    return text if len(text) <= 60 else f"{text[:40]}... ({len(text):,} characters)"
+
+
+
+MAX_PARAMETERS_BYTES = 2**20  # the app saves ~300 bytes; 10,000 thresholds take ~80 KB
+
+
+def parameters_from_file(path: str | os.PathLike) -> GemParameters:
+    """A parameters JSON file (as the app saves it); ParameterError naming the file otherwise.
+    A FIFO or device is refused unopened, so reading never blocks."""
+    from .atomic import input_problem
+
+    problem = input_problem(path)
+    if problem is None and os.stat(path).st_size > MAX_PARAMETERS_BYTES:
+        problem = f"is {os.stat(path).st_size:,} bytes: too large for a parameters file"
+    if problem is not None:
+        raise ParameterError(f"{path}: {problem}")
+    try:
+        with open(path, "rb") as stream:
+            return GemParameters.from_json(stream.read().decode("utf-8"))
+    except OSError as error:
+        raise ParameterError(f"{path}: cannot read ({error.strerror})") from error
+    except UnicodeDecodeError as error:
+        raise ParameterError(f"{path}: not a parameters file (not UTF-8 text)") from error
+    except ParameterError as error:
+        raise ParameterError(f"{path}: {error}") from error

@@ -43,6 +43,9 @@ class Shape:
     """Operators of one mesh for 2D-GEM; safe to share between runs with other parameters."""
 
     def __init__(self, mesh: Mesh, cache_dir: Path | None | str = "default"):
+        if not isinstance(mesh, Mesh):
+            raise ParameterError(f"Shape needs a Mesh (load_mesh(path) or mesh_from_arrays(vertices, faces)), "
+                                 f"got {type(mesh).__name__}")
         self.mesh = mesh
         self.cache_dir = default_cache_dir() if cache_dir == "default" else (Path(cache_dir) if cache_dir else None)
         self._eigen = _Recent()

@@ -1,6 +1,9 @@
 """gem-match as a user runs it: outputs, report, and one-line errors with exit code 2."""
 
+import errno
 import json
+import os
+import signal
 import subprocess
 import sys
 
@@ -10,7 +13,7 @@ import pytest
 from gem_viewer.cli.match import main
 from gem_viewer.engine.correspondence import read_correspondence
 from gem_viewer.engine.samples import sample_pair
-from tests.catalogue import CASES, case_ids
+from tests.catalogue import CASES, FILE_CASES, OUTPUT_CASES, case_ids, creature, run_inputs
 
 
 def test_demo_writes_the_map_and_a_report(tmp_path, capsys):
@@ -88,3 +91,69 @@ def test_the_catalogue_of_bad_and_awkward_inputs(tmp_path, capsys, case):
     assert all(line.startswith("note: ") for line in err.splitlines())
     assert (case.note is None and err == "") or (case.note is not None and case.note in err)
     case.check(source, target, read_correspondence(output))
+
+
+@pytest.mark.parametrize("case", FILE_CASES, ids=case_ids(FILE_CASES))
+def test_a_bad_input_file_exits_2_with_one_line_naming_it(tmp_path, capsys, case):
+    path = case.write(tmp_path)
+    source, target = creature()
+    output = tmp_path / "map.txt"
+    code = main([str(source), str(target), "-o", str(output), "--quiet", "--k", "40", "--iterations", "2",
+                 f"--{case.kind}", str(path)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith("error: ") and err.count("\n") == 1
+    assert case.problem in err and str(path) in err and not output.exists()
+
+
+@pytest.mark.parametrize("case", OUTPUT_CASES, ids=case_ids(OUTPUT_CASES))
+def test_an_output_that_would_destroy_or_fail_is_refused_before_the_run(tmp_path, capsys, case):
+    inputs = run_inputs(tmp_path)
+    output = case.write(tmp_path, inputs)
+    before = {path: path.read_bytes() for path in tmp_path.iterdir() if path.is_file()}
+    outputs = [case.flag, str(output)] if case.flag == "-o" else ["-o", str(tmp_path / "m.txt"), case.flag, str(output)]
+    code = main([str(inputs["source"]), str(inputs["target"]), "--gt", str(inputs["gt"]), "--params",
+                 str(inputs["params"]), "--quiet", *outputs])
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith(f"error: {output}: ") and case.problem in err and err.count("\n") == 1
+    assert {path: path.read_bytes() for path in tmp_path.iterdir() if path.is_file()} == before
+
+
+def test_a_report_that_cannot_be_written_is_one_line_and_exit_2(tmp_path, capsys, monkeypatch):
+    from gem_viewer.engine import atomic
+
+    source, target = creature()
+    report = tmp_path / "report.json"
+    real_fdopen = atomic.os.fdopen
+
+    def full_disk_for_reports(handle, mode, **kwargs):
+        stream = real_fdopen(handle, mode, **kwargs)
+        if ".report.json." in os.readlink(f"/proc/self/fd/{handle}"):
+            stream.close()
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return stream
+
+    monkeypatch.setattr(atomic.os, "fdopen", full_disk_for_reports)
+    code = main([str(source), str(target), "-o", str(tmp_path / "m.txt"), "--report", str(report), "--quiet",
+                 "--k", "40", "--iterations", "1"])
+    err = capsys.readouterr().err
+    assert code == 2 and err == f"error: {report}: cannot write: No space left on device\n"
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["m.txt"]  # no report, no temporary file
+
+
+def test_sigterm_ends_with_one_line_no_temporary_files_and_the_earlier_map(tmp_path):
+    source, target = creature()
+    output = tmp_path / "map.txt"
+    output.write_text("the earlier map\n")
+    cache = tmp_path / "cache"
+    process = subprocess.Popen([sys.executable, "-m", "gem_viewer.cli.match", str(source), str(target), "-o",
+                                str(output), "--k", "40", "--iterations", "5000"],
+                               stderr=subprocess.PIPE, text=True, env={**os.environ, "GEM_VIEWER_CACHE": str(cache)})
+    for line in process.stderr:
+        if "initial map" in line:
+            break
+    process.send_signal(signal.SIGTERM)
+    err = process.stderr.read()
+    assert process.wait(timeout=60) == 128 + signal.SIGTERM
+    assert err.strip().splitlines()[-1] == "error: terminated (SIGTERM)" and "Traceback" not in err
+    assert output.read_text() == "the earlier map\n"
+    assert not [path for path in tmp_path.rglob("*.part")]

@@ -1,5 +1,6 @@
 """Fuzzing the readers: random bytes and mutated valid files give a valid result or the documented error."""
 
+import json
 import os
 
 import numpy as np
@@ -9,8 +10,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from gem_viewer.engine.correspondence import read_correspondence, write_correspondence
-from gem_viewer.engine.errors import CorrespondenceFileError, MeshError
+from gem_viewer.engine.errors import CorrespondenceFileError, MeshError, ParameterError
 from gem_viewer.engine.mesh import Mesh, load_mesh
+from gem_viewer.engine.params import GemParameters
 
 EXAMPLES = int(os.environ.get("GEM_VIEWER_FUZZ_EXAMPLES", "150"))
 FUZZ = settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -104,3 +106,38 @@ def test_mutated_and_random_correspondence_files(tmp_path, valid_maps, data):
         return
     assert mapping.shape == (10,) and mapping.dtype == np.int64
     assert mapping.min() >= -1 and mapping.max() < 10
+
+
+JSON_VALUES = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False) | st.text(max_size=8),
+    lambda children: st.lists(children, max_size=5) | st.dictionaries(st.text(max_size=8), children, max_size=5),
+    max_leaves=20)
+FIELD_NAMES = [name for name in GemParameters().to_dict()]
+
+
+@st.composite
+def parameters_json(draw):
+    """A valid parameters file with fields replaced, removed or added, or its text mutated."""
+    data = GemParameters().to_dict()
+    for _ in range(draw(st.integers(0, 4))):
+        name = draw(st.sampled_from(FIELD_NAMES + ["unknown"]))
+        if draw(st.booleans()) and name in data:
+            del data[name]
+        else:
+            data[name] = draw(JSON_VALUES)
+    text = json.dumps(data)
+    if draw(st.booleans()):
+        position = draw(st.integers(0, len(text)))
+        text = text[:position] + draw(st.sampled_from(["[", "]", "{", "1e400", "9" * 5000, '"', ",", ""])) + text[position:]
+    return text
+
+
+@FUZZ
+@given(parameters_json())
+def test_fuzzed_parameters_json_gives_parameters_or_one_line(text):
+    try:
+        params = GemParameters.from_json(text)
+    except ParameterError as error:
+        assert "\n" not in str(error) and len(str(error)) < 300
+        return
+    assert GemParameters.from_json(params.to_json()) == params  # what is accepted is valid and writable

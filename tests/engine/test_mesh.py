@@ -1,5 +1,7 @@
 """Mesh loading keeps the file's vertices exactly and refuses what cannot be matched."""
 
+import sys
+
 import numpy as np
 import pytest
 import trimesh
@@ -116,3 +118,17 @@ def test_errors_survive_pickling():
     for error in (MeshError("a.off", "file is empty"), CorrespondenceFileError("m.txt", "holds no pairs")):
         copy = pickle.loads(pickle.dumps(error))
         assert type(copy) is type(error) and str(copy) == str(error)
+
+
+@pytest.mark.parametrize("suffix, content", [
+    (".off", b"OFF\n# mod\xe8le\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"),
+    (".obj", b"# mod\xe8le\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n"),
+])
+def test_a_latin1_comment_reads_without_charset_normalizer(tmp_path, monkeypatch, suffix, content):
+    # trimesh guesses the encoding of non-UTF-8 text with charset_normalizer, which nothing
+    # declares: it must not be needed (None in sys.modules makes its import fail).
+    monkeypatch.setitem(sys.modules, "charset_normalizer", None)
+    path = tmp_path / f"latin1{suffix}"
+    path.write_bytes(content)
+    mesh = load_mesh(path)
+    assert mesh.n_vertices == 3 and mesh.faces.tolist() == [[0, 1, 2]]

@@ -16,7 +16,13 @@ def test_presets_are_the_papers():
 
 
 @pytest.mark.parametrize("overrides, message", [
-    ({"k": 0}, "'k' parameter must be an int in \\[1, inf\\). Got 0."),
+    ({"k": 0}, "'k' parameter must be an int in \\[1, 100,000\\]. Got 0."),
+    ({"k": 10**5000}, "Got an integer of about 5,000 digits"),
+    ({"thresholds": "0.5"}, "'thresholds' parameter must be a list of numbers .* Got '0.5'"),
+    ({"thresholds": (0.5,) * 10_001}, "holds 10,001 values; at most 10,000"),
+    ({"shot_radius": 1e300}, "'shot_radius' parameter must be a finite number > 0 and at most 1. Got 1e\\+300"),
+    ({"e": 1e4}, "'e' parameter .* at most 1000"),
+    ({"iterations": 10**6}, "'iterations' parameter must be an int in \\[0, 10,000\\]"),
     ({"k": 2.5}, "'k'"),
     ({"e": -1.0}, "'e' parameter must be a finite number > 0"),
     ({"iterations": -1}, "'iterations'"),
@@ -40,3 +46,28 @@ def test_lmd_off_and_json_round_trip():
         GemParameters.from_json("{k: 1")
     with pytest.raises(ParameterError, match="unknown preset"):
         GemParameters.preset("fast")
+
+
+def test_numpy_numbers_are_accepted_as_plain_ones():
+    import numpy as np
+
+    params = GemParameters(k=np.int64(50), e=np.float32(2.5), thresholds=np.array([0.5, 0.25]))
+    assert params.k == 50 and type(params.k) is int and params.e == 2.5 and params.thresholds == (0.5, 0.25)
+    assert GemParameters.from_json(params.to_json()) == params
+
+
+@pytest.mark.parametrize("iteration", [0, -1, 1.5, True])
+def test_threshold_of_an_iteration_that_does_not_exist_is_refused(iteration):
+    with pytest.raises(ParameterError, match="numbered from 1"):
+        GemParameters().threshold(iteration)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("[" * 100_000, "nested too deeply"),
+    ('{"k": ' + "9" * 5000 + "}", "a number too long"),
+    ('{"thresholds": "0.5"}', "Got '0.5'"),
+])
+def test_hostile_json_is_refused_with_one_line(text, message):
+    with pytest.raises(ParameterError, match=message) as raised:
+        GemParameters.from_json(text)
+    assert "\n" not in str(raised.value)
