@@ -69,10 +69,13 @@ def _run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"{out}: exists and is not a folder")
-    resolved_out, resolved_root = resolved_output(out), resolved_output(root)
-    if resolved_out == resolved_root or resolved_root in resolved_out.parents:
-        raise UsageError(f"{out}: is inside the dataset root {root}: results and maps would be written among "
-                         "the inputs; choose another --out")
+    # Maps are written as maps/SOURCE__TARGET__METHOD.txt, beside TOPKIDS' *_ref.txt inputs
+    # when --out is a dataset's own folder.
+    resolved_out = resolved_output(out)
+    for folder in (resolved_output(root / dataset.folder) for dataset in datasets.DATASETS.values()):
+        if folder in (resolved_out, resolved_out / "maps") or folder in resolved_out.parents:
+            raise UsageError(f"{out}: is a dataset folder ({folder}): results and maps would be written among its "
+                             "files; choose another --out")
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as error:

@@ -4,12 +4,14 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 from PyQt5 import QtGui
 
 from gem_viewer.app.main import main
 from gem_viewer.cli.match import main as gem_match
 from gem_viewer.engine.correspondence import read_correspondence
 from gem_viewer.engine.samples import sample_pair
+from tests.catalogue import OUTPUT_CASES, case_ids, run_inputs
 
 QUICK_FLAGS = ["--k", "30", "--iterations", "2"]
 
@@ -77,3 +79,23 @@ def test_a_display_that_needs_ground_truth_is_refused_without_it(display, tmp_pa
                      "--screenshot", str(tmp_path / "never.png"))
     assert result.returncode == 2
     assert "error: the geodesic error display needs ground truth (--gt)" in result.stderr
+
+
+@pytest.mark.parametrize("case", [case for case in OUTPUT_CASES if case.flag == "-o"],
+                         ids=case_ids([case for case in OUTPUT_CASES if case.flag == "-o"]))
+def test_an_export_that_would_destroy_or_fail_is_refused_before_any_window(tmp_path, capsys, case):
+    inputs = run_inputs(tmp_path)
+    output = case.write(tmp_path, inputs)
+    before = {path: path.read_bytes() for path in tmp_path.iterdir() if path.is_file()}
+    assert main([str(inputs["source"]), str(inputs["target"]), "--gt", str(inputs["gt"]), "--params",
+                 str(inputs["params"]), "--run", "--export", str(output)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: {output}: ") and case.problem in err and err.count("\n") == 1
+    assert {path: path.read_bytes() for path in tmp_path.iterdir() if path.is_file()} == before
+
+
+def test_the_screenshot_and_the_export_cannot_be_one_file(tmp_path, capsys):
+    export, shot = tmp_path / "map.txt", tmp_path / "shot.png"
+    shot.symlink_to(export.name)
+    assert main(["--run", "--export", str(export), "--screenshot", str(shot)]) == 2
+    assert capsys.readouterr().err == f"error: {shot}: is given as two different outputs of this run\n"

@@ -18,7 +18,7 @@ from gem_viewer.app.window import MainWindow
 from gem_viewer.engine.correspondence import read_correspondence, write_correspondence
 from gem_viewer.engine.params import GemParameters
 from gem_viewer.engine.samples import sample_pair
-from tests.catalogue import HANDLED, REFUSED, case_ids
+from tests.catalogue import FILE_CASES, HANDLED, OUTPUT_CASES, REFUSED, case_ids, run_inputs
 
 QUICK = GemParameters.preset("isometric", k=30, iterations=3)
 RUN_TIMEOUT_MS = 60000
@@ -500,3 +500,40 @@ def test_the_distortion_display_shows_the_lmd_of_the_shown_map(qtbot, finished_r
     assert np.array_equal(_source_colors(window), colors.error_colors(distortion, cap=colors.DISTORTION_CAP))
     assert "distortion (LMD)" in window.legend.text() and "0.6" in window.legend.text()
     window.set_display("colour")
+
+
+VIEWER_FILE_CASES = [case for case in FILE_CASES if case.kind in ("gt", "params")]
+
+
+@pytest.mark.parametrize("case", VIEWER_FILE_CASES, ids=case_ids(VIEWER_FILE_CASES))
+def test_a_bad_ground_truth_or_parameters_file_gives_a_message_and_keeps_the_state(finished_run, tmp_path, case):
+    window = finished_run
+    path = case.write(tmp_path)
+    truth, params = window.pair.truth, window.parameters.parameters()
+    loaded = window.set_ground_truth(str(path)) if case.kind == "gt" else window.files.load_parameters(path)
+    assert not loaded
+    assert str(path) in window.message_box.text() and case.problem in window.message_box.text()
+    window.message_box.close()
+    window.message_box = None
+    assert window.pair.truth is truth and window.parameters.parameters() == params
+
+
+EXPORT_CASES = [case for case in OUTPUT_CASES if case.flag == "-o"]
+
+
+@pytest.mark.parametrize("case", EXPORT_CASES, ids=case_ids(EXPORT_CASES))
+def test_an_export_that_would_destroy_or_fail_is_refused(finished_run, tmp_path, case):
+    window = finished_run
+    inputs = run_inputs(tmp_path)
+    assert window.set_ground_truth(str(inputs["gt"]))  # the pair's ground truth is now one of its files
+    try:
+        output = case.write(tmp_path, inputs)
+        before = {path: path.read_bytes() for path in tmp_path.iterdir() if path.is_file()}
+        assert not window.files.export_correspondence(output)
+        assert str(output) in window.message_box.text() and case.problem in window.message_box.text()
+        assert {path: path.read_bytes() for path in tmp_path.iterdir() if path.is_file()} == before
+    finally:
+        if window.message_box is not None:
+            window.message_box.close()
+            window.message_box = None
+        assert window.set_ground_truth("identity")

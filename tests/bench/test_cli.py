@@ -8,6 +8,7 @@ import pytest
 from gem_viewer.bench.methods import METHODS, zoomout_available
 from gem_viewer.cli.bench import main
 from gem_viewer.engine.correspondence import read_correspondence
+from gem_viewer.engine.params import GemParameters
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -108,9 +109,15 @@ def test_a_failing_method_is_recorded_and_the_run_goes_on(sample_root, tmp_path)
     (["--dataset", "faust", "--root", "{tmp}/nowhere"], "dataset root not found"),
     (["--dataset", "faust", "--out", "{tmp}/file.txt"], "is not a folder"),
     (["--root", "{root}", "--dataset", "faust"], "required: --out"),
+    (["--dataset", "faust", "--out", "{root}/FAUST"], "is a dataset folder"),
+    (["--dataset", "faust", "--out", "{root}/SCAPE/results"], "is a dataset folder"),
+    (["--dataset", "faust", "--params", "{tmp}/out/results.json", "--out", "{tmp}/out"], "is also an input"),
 ])
 def test_bad_arguments_end_with_one_line_and_code_2(sample_root, tmp_path, capsys, arguments, message):
     (tmp_path / "file.txt").write_text("")
+    if "is also an input" in message:
+        (tmp_path / "out").mkdir()
+        (tmp_path / "out" / "results.json").write_text(GemParameters().to_json())
     (sample_root / "FAUST").mkdir()
     for name in ("tr_reg_000", "tr_reg_001"):
         (sample_root / "FAUST" / f"{name}.off").write_bytes((sample_root / "SCAPE" / "mesh000.off").read_bytes())
@@ -120,7 +127,7 @@ def test_bad_arguments_end_with_one_line_and_code_2(sample_root, tmp_path, capsy
     assert main([*root, *[a.format(**values) for a in arguments], *defaults]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and message in err and err.count("\n") == 1, err
-    assert not (tmp_path / "out").exists()
+    assert not (tmp_path / "out").exists() or "is also an input" in message
 
 
 def test_baselines_limit_runs_grampa_on_the_smallest_pairs_only(sample_root, tmp_path):
