@@ -132,7 +132,7 @@ class GemParameters:
         if self.thresholds is not None:
             if not isinstance(self.thresholds, tuple):
                 raise ParameterError(f"The 'thresholds' parameter must be a list of numbers (or None for LMD off). "
-                                     f"Got {self.thresholds!r}.")
+                                     f"Got {_short(self.thresholds)}.")
             if len(self.thresholds) == 0:
                 raise ParameterError("The 'thresholds' parameter needs at least one value (or None for LMD off).")
             if len(self.thresholds) > MAX_ITERATIONS:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import os
 import threading
+import time
 from collections import OrderedDict
 from functools import cached_property
 from pathlib import Path
@@ -28,6 +29,7 @@ EIGEN_CACHE_VERSION = 3  # bump when the eigensolver's output or the entry's lay
 # In memory, per operator, the results of this many parameter values (the current and the
 # previous run's, so that going back is free); the disk keeps the eigenpairs of every k.
 KEPT_IN_MEMORY = 2
+STALE_PART_SECONDS = 3600
 
 
 def default_cache_dir() -> Path | None:
@@ -136,10 +138,22 @@ class Shape:
             path.parent.mkdir(parents=True, exist_ok=True)
             if os.path.lexists(path) and not path.is_dir() and input_problem(path) is not None:
                 path.unlink()  # a FIFO or device in the cache's own folder: not the user's file
+            _remove_stale_parts(path.parent)
             with atomic_open(path, "wb") as stream:
                 np.savez(stream, values=pair[0], vectors=pair[1], checksum=_eigen_checksum(*pair))
         except OSError:
             pass  # the cache is an optimisation: a read-only or full disk must not stop a run
+
+
+def _remove_stale_parts(folder: Path) -> None:
+    """Temporary files of writes killed outright (SIGKILL, out of memory), which no handler
+    could remove; an hour old, no write is still going on in them."""
+    for part in folder.glob(".*.part"):
+        try:
+            if time.time() - part.lstat().st_mtime > STALE_PART_SECONDS:
+                part.unlink()
+        except OSError:
+            pass  # removed by another process meanwhile
 
 
 def _eigen_checksum(values: np.ndarray, vectors: np.ndarray) -> str:

@@ -120,3 +120,15 @@ def test_an_entry_of_an_older_layout_is_not_read(tmp_path, fresh):
     with zipfile.ZipFile(path, "w"):
         pass  # an empty archive: no arrays at all
     assert np.array_equal(shape.eigenpairs(K)[1], fresh[1])
+
+
+def test_temporary_files_of_killed_writes_are_removed_once_stale(tmp_path, fresh):
+    shape = _cached_shape(tmp_path)
+    folder = shape._cache_file(K).parent
+    folder.mkdir(parents=True)
+    stale, recent = folder / ".old-k12-v3.npz.abc.part", folder / ".new-k12-v3.npz.def.part"
+    for path in (stale, recent):
+        path.write_bytes(b"half an entry")
+    os.utime(stale, (0, 0))
+    shape.eigenpairs(K)
+    assert not stale.exists() and recent.exists()  # a recent one may be another process's write
