@@ -246,17 +246,19 @@ def _text_content(path: Path, suffix: str) -> bytes:
 def _check_off_faces(path: Path, content: bytes) -> None:
     """trimesh reads an OFF face by its listed indices, whatever corner count it declares;
     a face declaring more corners than it lists is a damaged file, not a triangle."""
-    lines = [line.split(b"#", 1)[0].split() for line in content.splitlines()]
-    lines = [words for words in lines if words]
-    if not lines or not lines[0][0].upper().endswith(b"OFF"):
+    # Lines with data, as trimesh counts them; only the few header and the face lines are split.
+    lines = [line for line in content.splitlines() if line.split(b"#", 1)[0].strip()]
+    head = [line.split(b"#", 1)[0].split() for line in lines[:2]]
+    if not head or not head[0][0].upper().endswith(b"OFF"):
         return  # trimesh's reader says what is wrong
-    counts = lines[0][1:] or (lines[1] if len(lines) > 1 else [])
-    start = 1 if lines[0][1:] else 2
+    counts = head[0][1:] or (head[1] if len(head) > 1 else [])
+    start = 1 if head[0][1:] else 2
     try:
         n_vertices, n_faces = int(counts[0]), int(counts[1])
     except (IndexError, ValueError):
         return
-    for number, words in enumerate(lines[start + n_vertices:start + n_vertices + n_faces]):
+    for number, line in enumerate(lines[start + n_vertices:start + n_vertices + n_faces]):
+        words = line.split(b"#", 1)[0].split()
         if words[0].isdigit() and int(words[0]) > len(words) - 1:
             raise MeshError(str(path), f"cannot be read as OFF: face {number} declares {int(words[0]):,} "
                                        f"corners and lists {len(words) - 1}")
