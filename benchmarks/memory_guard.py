@@ -4,8 +4,8 @@ more than 1.5x what `engine.gem.estimated_bytes` said before it started.
 Each run is one fresh process: it loads the two meshes, resets the kernel's peak-RSS mark
 (/proc/self/clear_refs, Linux), runs 2D-GEM to the end without any disk cache (so the
 eigensolver runs), and reports its peak RSS above the RSS it had before the run. Runs: every
-handled case of tests/catalogue.py (with its parameters) and three real pairs (SCAPE and
-TOSCA with the isometric preset, TOPKIDS with the non-isometric one).
+handled case of tests/catalogue.py (with its parameters), issue 10's 40 x 40 planar grid, and
+three real pairs (SCAPE and TOSCA with the isometric preset, TOPKIDS with the non-isometric one).
 
     python benchmarks/memory_guard.py [--root ../shared/datasets] [--only catalogue|real]
 
@@ -74,7 +74,7 @@ def _runs(root: Path | None, only: str | None):
     """(label, source, target, params), the catalogue's first."""
     sys.path.insert(0, str(REPO))
     from gem_viewer.engine.params import GemParameters
-    from tests.catalogue import HANDLED
+    from tests.catalogue import HANDLED, planar_grid, write_off
 
     if only in (None, "catalogue"):
         folder = Path(tempfile.mkdtemp(prefix="gem-guard-"))
@@ -83,6 +83,9 @@ def _runs(root: Path | None, only: str | None):
             case_folder.mkdir()
             source, target = case.write(case_folder)
             yield f"catalogue: {case.name}", source, target, case.parameters()
+        grid = planar_grid(40)  # issue 10's case: 4.6 GB asked for while the guard said 29 MB
+        path = write_off(folder / "grid40.off", grid.vertices, grid.faces)
+        yield "40 x 40 planar grid to itself (non-isometric)", path, path, GemParameters.preset("non-isometric")
     if only in (None, "real"):
         if root is None:
             print("no dataset root: real pairs skipped", file=sys.stderr)
