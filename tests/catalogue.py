@@ -395,6 +395,12 @@ def _link_to_input(folder: Path, inputs: dict) -> Path:
     return path
 
 
+def _hard_link_to_input(folder: Path, inputs: dict) -> Path:
+    path = folder / "hard.txt"
+    os.link(inputs["gt"], path)  # the same file under another name
+    return path
+
+
 def _by_another_path(folder: Path, inputs: dict) -> Path:
     (folder / "sub").mkdir()
     return folder / "sub" / ".." / "gt.txt"  # resolves to the ground truth
@@ -404,6 +410,7 @@ OUTPUT_CASES = [
     OutputCase("the map over the ground truth", lambda folder, inputs: inputs["gt"], "is also an input"),
     OutputCase("the map over a link to the ground truth", _link_to_input, "is also an input"),
     OutputCase("the map over the ground truth by another path", _by_another_path, "is also an input"),
+    OutputCase("the map over a hard link to the ground truth", _hard_link_to_input, "is also an input"),
     OutputCase("the report over the parameters file", lambda folder, inputs: inputs["params"], "is also an input",
                flag="--report"),
     OutputCase("a read-only output", _read_only, "is read-only"),
