@@ -5,7 +5,8 @@ Each run is one fresh process: it loads the two meshes, resets the kernel's peak
 (/proc/self/clear_refs, Linux), runs 2D-GEM to the end without any disk cache (so the
 eigensolver runs), and reports its peak RSS above the RSS it had before the run. Runs: every
 handled case of tests/catalogue.py (with its parameters), issue 10's 40 x 40 planar grid, and
-three real pairs (SCAPE and TOSCA with the isometric preset, TOPKIDS with the non-isometric one).
+three real pairs (SCAPE and TOSCA with the paper's isometric preset and with the default
+rigid-landmarks one, TOPKIDS with the non-isometric one).
 
     python benchmarks/memory_guard.py [--root ../shared/datasets] [--only catalogue|real]
 
@@ -27,8 +28,10 @@ REPO = Path(__file__).resolve().parents[1]
 ALLOWED_RATIO = 1.5
 REAL_PAIRS = [  # (source, target, preset)
     ("SCAPE/mesh000.off", "SCAPE/mesh001.off", "isometric"),
+    ("SCAPE/mesh000.off", "SCAPE/mesh001.off", "rigid-landmarks"),
     ("TOPKIDS/kid01.off", "TOPKIDS/kid00.off", "non-isometric"),
     ("TOSCA/cat0.off", "TOSCA/cat1.off", "isometric"),
+    ("TOSCA/cat0.off", "TOSCA/cat1.off", "rigid-landmarks"),
 ]
 
 
