@@ -120,10 +120,10 @@ class GemParameters:
             raise ParameterError(f"The 'rigid_neighbours' parameter must be below 'rigid_ball' ({self.rigid_ball}). "
                                  f"Got {self.rigid_neighbours}.")
         if not isinstance(self.spectral, bool):
-            raise ParameterError(f"The 'spectral' parameter must be true or false. Got {self.spectral!r}.")
+            raise ParameterError(f"The 'spectral' parameter must be true or false. Got {_short(self.spectral)}.")
         if self.landmark_test not in LANDMARK_TESTS:
             raise ParameterError(f"The 'landmark_test' parameter must be one of {', '.join(LANDMARK_TESTS)}. "
-                                 f"Got {self.landmark_test!r}.")
+                                 f"Got {_short(self.landmark_test)}.")
         if self.protocol == "released-code" and self.landmark_test != "lmd":
             raise ParameterError("The released-code protocol is a way of computing the LMD: it needs "
                                  "landmark_test 'lmd'.")
@@ -141,7 +141,7 @@ class GemParameters:
             for value in self.thresholds:
                 _positive("thresholds", value)
         if self.protocol not in PROTOCOLS:
-            raise ParameterError(f"The 'protocol' parameter must be one of {', '.join(PROTOCOLS)}. Got {self.protocol!r}.")
+            raise ParameterError(f"The 'protocol' parameter must be one of {', '.join(PROTOCOLS)}. Got {_short(self.protocol)}.")
         return self
 
     def threshold(self, iteration: int) -> float | None:
