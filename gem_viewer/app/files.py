@@ -15,7 +15,7 @@ from ..engine.correspondence import CORRESPONDENCE_EXTENSIONS, provenance_header
 from ..engine.errors import GemError
 from ..engine.evaluate import ground_truth_files
 from ..engine.mesh import MESH_EXTENSIONS
-from ..engine.params import GemParameters, parameters_from_file
+from ..engine.params import parameters_from_file
 from .jobs import PairSpec
 
 if TYPE_CHECKING:
