@@ -7,9 +7,11 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 from pathlib import Path
+from typing import Iterable
 
+from .engine.atomic import check_output
 from .engine.errors import GemError, ParameterError
-from .engine.params import LANDMARK_TESTS, PRESETS, PROTOCOLS, GemParameters
+from .engine.params import LANDMARK_TESTS, PRESETS, PROTOCOLS, GemParameters, parameters_from_file
 
 
 class UsageError(GemError):
@@ -46,13 +48,7 @@ def add_parameter_arguments(parser: argparse.ArgumentParser) -> None:
 
 def parameters_from_arguments(args: argparse.Namespace, default_preset: str = "rigid-landmarks") -> GemParameters:
     if args.params:
-        path = Path(args.params)
-        try:
-            params = GemParameters.from_json(path.read_text())
-        except OSError as error:
-            raise ParameterError(f"{path}: cannot read ({error.strerror})") from error
-        except ParameterError as error:
-            raise ParameterError(f"{path}: {error}") from error
+        params = parameters_from_file(args.params)
         if args.preset:
             raise UsageError("give either --preset or --params, not both")
     else:
@@ -75,11 +71,9 @@ def parse_thresholds(text: str) -> tuple[float, ...] | None:
         raise ParameterError(f"--thresholds must be numbers separated by commas, or 'off'; got {text!r}") from error
 
 
-def check_output_path(path: Path, extensions: tuple[str, ...]) -> None:
-    """Refuse a bad output path before the run, not after it."""
+def check_output_path(path: Path, extensions: tuple[str, ...], inputs: Iterable[str | Path | None] = ()) -> None:
+    """Refuse a bad output path before the run, not after it: its format, and what
+    engine.atomic.check_output refuses (an unwritable place, or one of the run's `inputs`)."""
     if path.suffix.lower() not in extensions:
         raise UsageError(f"{path}: unsupported format '{path.suffix}' (expected {', '.join(extensions)})")
-    if not path.parent.is_dir():
-        raise UsageError(f"{path}: folder {path.parent} does not exist")
-    if path.is_dir():
-        raise UsageError(f"{path}: is a directory")
+    check_output(path, inputs)

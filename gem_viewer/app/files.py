@@ -10,11 +10,12 @@ from typing import TYPE_CHECKING
 
 from PyQt5 import QtCore, QtGui, QtWidgets
 
-from ..engine.atomic import atomic_open
+from ..engine.atomic import atomic_open, check_output
 from ..engine.correspondence import CORRESPONDENCE_EXTENSIONS, provenance_header, write_correspondence
 from ..engine.errors import GemError
+from ..engine.evaluate import ground_truth_files
 from ..engine.mesh import MESH_EXTENSIONS
-from ..engine.params import GemParameters
+from ..engine.params import parameters_from_file
 from .jobs import PairSpec
 
 if TYPE_CHECKING:
@@ -83,7 +84,9 @@ class FileActions:
                    else {"opened_from": session.map_label})
         header = provenance_header(session.pair.source.label, session.pair.target.label, session.history_params,
                                    **made_by)
-        try:
+        spec = session.pair.spec
+        try:  # never over one of the pair's own files
+            check_output(path, [spec.source, spec.target, *ground_truth_files(spec.ground_truth, spec.references)])
             write_correspondence(path, state.correspondence, header=header)
         except GemError as error:
             self.window.report_error("Export failed", str(error), 2)
@@ -146,12 +149,9 @@ class FileActions:
             if not path:
                 return False
         try:
-            params = GemParameters.from_json(Path(path).read_text())
-        except OSError as error:
-            self.window.report_error("Parameters not loaded", f"{path}: cannot read ({error.strerror})", 2)
-            return False
+            params = parameters_from_file(path)
         except GemError as error:
-            self.window.report_error("Parameters not loaded", f"{path}: {error}", 2)
+            self.window.report_error("Parameters not loaded", str(error), 2)
             return False
         self.window.parameters.set_parameters(params)
         return True

@@ -36,6 +36,7 @@ from .errors import Cancelled, ParameterError
 from .geodesics import LocalGeodesics, edge_graph
 from .matching import greedy_lowrank, greedy_sparse
 from .memory import require as require_memory
+from .mesh import Mesh, require_area
 from .params import GemParameters
 from .rigid import RigidFrame
 from .shape import Shape
@@ -88,6 +89,7 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
     `identity_ground_truth` must be True for the "released-code" protocol.
     `start_map` (target per source vertex, -1 for none) replaces the SHOT initial map.
     """
+    _check_arguments(source, target, params)
     clock = time.perf_counter()
     swapped = source.n_vertices > target.n_vertices
     shape_m, shape_n = (target, source) if swapped else (source, target)
@@ -250,6 +252,18 @@ def rigid_replacement(frame: RigidFrame, mapping: np.ndarray, landmarks: np.ndar
     return mapping
 
 
+def _check_arguments(source, target, params) -> None:
+    """Say what run_gem expected, rather than fail inside it."""
+    for role, shape in (("source", source), ("target", target)):
+        if not isinstance(shape, Shape):
+            hint = f" (wrap it: Shape({role}))" if isinstance(shape, Mesh) else ""
+            raise ParameterError(f"run_gem needs the {role} as a Shape, got {type(shape).__name__}{hint}")
+        require_area(shape.mesh)
+    if not isinstance(params, GemParameters):
+        hint = " (GemParameters.from_dict(params))" if isinstance(params, dict) else " (e.g. GemParameters())"
+        raise ParameterError(f"run_gem needs GemParameters, got {type(params).__name__}{hint}")
+
+
 def _other(role: str) -> str:
     return "target" if role == "source" else "source"
 
@@ -273,8 +287,9 @@ def check_run(params: GemParameters, n_source: int, n_target: int, *, identity_g
 def estimated_bytes(n_m: int, n_n: int, params: GemParameters) -> float:
     """Peak memory of a run, from what each step keeps per vertex (all linear in n:
     no step holds an n x n matrix): eigenvectors and the eigensolvers' bases, SHOT,
-    geodesic balls, the 2-hop scores, greedy candidates, plus one score block."""
-    from .matching import BLOCK_BYTES
+    geodesic balls, the 2-hop scores, greedy candidates, plus the greedy's workspace and
+    the score blocks its parallel first pass has in flight."""
+    from .matching import BLOCK_BYTES, WORKSPACE_BYTES
 
     larger = max(n_m, n_n)
     # Both eigensolvers' bases at once: the shapes are preprocessed side by side.
@@ -289,7 +304,7 @@ def estimated_bytes(n_m: int, n_n: int, params: GemParameters) -> float:
     else:
         balls = 16 * (params.source_ball * n_m + params.target_ball * n_n)
     per_vertex = 2400 + 512  # 2-hop scores (~150 per column) and greedy candidates
-    return eigen + shot + balls + per_vertex * larger + (WORKERS + 1) * BLOCK_BYTES  # blocks in flight
+    return eigen + shot + balls + per_vertex * larger + WORKSPACE_BYTES + WORKERS * BLOCK_BYTES
 
 
 def _lmd_scale(shape_m: Shape, shape_n: Shape) -> float:

@@ -7,8 +7,10 @@ on the same mesh (another process, another day) skips them.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import threading
+import time
 from collections import OrderedDict
 from functools import cached_property
 from pathlib import Path
@@ -18,15 +20,16 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import operators
-from .atomic import atomic_open
+from .atomic import atomic_open, input_problem
 from .errors import ParameterError
 from .geodesics import LocalGeodesics, local_geodesics
 from .mesh import Mesh
 
-EIGEN_CACHE_VERSION = 3  # bump when the eigensolver's output changes (3: COLAMD from 40k vertices)
+EIGEN_CACHE_VERSION = 4  # bump when the eigensolver's output or the entry's layout changes (4: checksum, COLAMD from 40k)
 # In memory, per operator, the results of this many parameter values (the current and the
 # previous run's, so that going back is free); the disk keeps the eigenpairs of every k.
 KEPT_IN_MEMORY = 2
+STALE_PART_SECONDS = 3600
 
 
 def default_cache_dir() -> Path | None:
@@ -42,6 +45,9 @@ class Shape:
     """Operators of one mesh for 2D-GEM; safe to share between runs with other parameters."""
 
     def __init__(self, mesh: Mesh, cache_dir: Path | None | str = "default"):
+        if not isinstance(mesh, Mesh):
+            raise ParameterError(f"Shape needs a Mesh (load_mesh(path) or mesh_from_arrays(vertices, faces)), "
+                                 f"got {type(mesh).__name__}")
         self.mesh = mesh
         self.cache_dir = default_cache_dir() if cache_dir == "default" else (Path(cache_dir) if cache_dir else None)
         self._eigen = _Recent()
@@ -105,16 +111,23 @@ class Shape:
         return self.cache_dir / "eigen" / f"{self.mesh.content_hash[:40]}-k{k}-v{EIGEN_CACHE_VERSION}.npz"
 
     def _load_eigen(self, k: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """The cached eigenpairs if they are verified, else None (then they are recomputed and
+        the entry replaced): a cache must never change a result, nor stop or hang a run."""
         path = self._cache_file(k)
-        if path is None or not path.exists():
-            return None
+        if path is None or not os.path.lexists(path) or input_problem(path) is not None:
+            return None  # absent, or a FIFO, device or folder where the entry should be: never opened
         try:
             with np.load(path, allow_pickle=False) as data:
-                values, vectors = data["values"], data["vectors"]
+                values, vectors, checksum = data["values"], data["vectors"], str(data["checksum"])
         except Exception:
-            return None  # a damaged cache entry is recomputed and overwritten
-        if values.shape != (k,) or vectors.shape != (self.n_vertices, k):
+            return None  # damaged, truncated or of another layout
+        if (values.shape != (k,) or vectors.shape != (self.n_vertices, k) or values.dtype != np.float64
+                or vectors.dtype != np.float64 or checksum != _eigen_checksum(values, vectors)):
             return None
+        from .spectrum import eigenpairs_look_right, normalized_laplacian
+
+        if not eigenpairs_look_right(normalized_laplacian(self.adjacency), values, vectors):
+            return None  # well-formed but not this mesh's eigenpairs
         return values, vectors
 
     def _store_eigen(self, k: int, pair: tuple[np.ndarray, np.ndarray]) -> None:
@@ -123,10 +136,30 @@ class Shape:
             return
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
+            if os.path.lexists(path) and not path.is_dir() and input_problem(path) is not None:
+                path.unlink()  # a FIFO or device in the cache's own folder: not the user's file
+            _remove_stale_parts(path.parent)
             with atomic_open(path, "wb") as stream:
-                np.savez(stream, values=pair[0], vectors=pair[1])
+                np.savez(stream, values=pair[0], vectors=pair[1], checksum=_eigen_checksum(*pair))
         except OSError:
             pass  # the cache is an optimisation: a read-only or full disk must not stop a run
+
+
+def _remove_stale_parts(folder: Path) -> None:
+    """Temporary files of writes killed outright (SIGKILL, out of memory), which no handler
+    could remove; an hour old, no write is still going on in them."""
+    for part in folder.glob(".*.part"):
+        try:
+            if time.time() - part.lstat().st_mtime > STALE_PART_SECONDS:
+                part.unlink()
+        except OSError:
+            pass  # removed by another process meanwhile
+
+
+def _eigen_checksum(values: np.ndarray, vectors: np.ndarray) -> str:
+    digest = hashlib.sha256(np.ascontiguousarray(values, dtype="<f8").tobytes())
+    digest.update(np.ascontiguousarray(vectors, dtype="<f8").tobytes())
+    return digest.hexdigest()
 
 
 class _Recent(OrderedDict):
