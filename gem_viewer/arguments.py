@@ -83,3 +83,14 @@ def check_output_path(path: Path, extensions: tuple[str, ...]) -> None:
         raise UsageError(f"{path}: folder {path.parent} does not exist")
     if path.is_dir():
         raise UsageError(f"{path}: is a directory")
+
+
+def output_folder(path: Path) -> Path:
+    """Create an output folder (and its parents) unless it exists; refuse a file in its place."""
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"{path}: exists and is not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise UsageError(f"{path}: cannot create the folder ({error.strerror})") from error
+    return path

@@ -17,7 +17,8 @@ from ..bench import datasets
 from ..bench.methods import METHODS, select_methods
 from ..bench.report import load_results, machine_description, update_results, write_all
 from ..bench.runner import Plan, run_dataset, smallest_pairs
-from ..arguments import ErrorRaisingParser, UsageError, add_parameter_arguments, parameters_from_arguments
+from ..arguments import (ErrorRaisingParser, UsageError, add_parameter_arguments, output_folder,
+                         parameters_from_arguments)
 from .common import run_command
 
 
@@ -65,13 +66,7 @@ def _run(args: argparse.Namespace) -> int:
     if root is None:
         raise UsageError("no dataset root found: give --root (folders TOPKIDS/, SCAPE/, TOSCA/, FAUST/)")
     pairs = datasets.parse_pairs(root, args.dataset, args.pairs) if args.pairs else datasets.default_pairs(root, args.dataset)
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"{out}: exists and is not a folder")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise UsageError(f"{out}: cannot create the folder ({error.strerror})") from error
+    out = output_folder(Path(args.out))
 
     say = (lambda text: None) if args.quiet else (lambda text: print(text, file=sys.stderr, flush=True))
     if args.baselines_limit is not None and args.baselines_limit < 0:

@@ -49,6 +49,15 @@ class Shape:
         self._balls = _Recent()
         self._lock = threading.Lock()
 
+    def __getstate__(self) -> dict:  # picklable with its operators (a lock is not), e.g. to a Dask worker
+        state = self.__dict__.copy()
+        del state["_lock"]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._lock = threading.Lock()
+
     @property
     def n_vertices(self) -> int:
         return self.mesh.n_vertices

@@ -1,0 +1,10 @@
+"""Match a collection of pairs on Dask: one laptop (a LocalCluster) or a cluster, resumable.
+
+    from gem_viewer.batch import read_pairs, run_batch
+    rows = run_batch(read_pairs("pairs.csv"), GemParameters.preset("non-isometric"), "out/", workers=2)
+"""
+
+from .pairs import BatchError, BatchPair, read_pairs
+from .runner import run_batch
+
+__all__ = ["BatchError", "BatchPair", "read_pairs", "run_batch"]

@@ -1,0 +1,55 @@
+"""The Dask client of a batch: a LocalCluster of processes here, or a cluster the user started."""
+
+from __future__ import annotations
+
+import logging
+import os
+from contextlib import contextmanager
+from typing import Iterator
+
+from .pairs import BatchError
+
+
+def default_workers() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+@contextmanager
+def connect(workers: int | None = None, scheduler: str | None = None) -> Iterator["distributed.Client"]:
+    """A client of the scheduler at `scheduler` (`tcp://host:8786`, started with `dask scheduler`),
+    else of a new LocalCluster of `workers` processes (default: one per core) of one thread each,
+    listening on 127.0.0.1 only. The cluster is closed on exit, even on Ctrl-C."""
+    from distributed import Client, LocalCluster
+
+    if scheduler and workers:
+        raise BatchError("give either --workers (a local cluster) or --scheduler (yours), not both")
+    if workers is not None and workers < 1:
+        raise BatchError(f"--workers must be at least 1, got {workers}")
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError, ValueError) as error:
+            raise BatchError(f"cannot reach the Dask scheduler at {scheduler} ({error})") from error
+        with client:
+            yield client
+        return
+    # Failures reach the user through summary.csv, not the workers' logs.
+    # One thread per process: the engine is single-threaded numpy/scipy (BLAS pinned to one
+    # thread), so processes, not threads, use the cores. The nanny also sets OMP/MKL/OPENBLAS
+    # threads to 1 in each worker (distributed's pre-spawn-environ default).
+    cluster = LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
+                           host="127.0.0.1", dashboard_address="127.0.0.1:8787", silence_logs=logging.CRITICAL)
+    try:
+        with Client(cluster) as client:
+            yield client
+    finally:
+        cluster.close()
+
+
+def dashboard(client) -> str | None:
+    """The dashboard's address, or None (it needs bokeh)."""
+    try:
+        import bokeh  # noqa: F401  (distributed serves the dashboard only with bokeh)
+    except ImportError:
+        return None
+    return client.dashboard_link

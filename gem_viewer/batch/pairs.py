@@ -1,0 +1,112 @@
+"""PAIRS.csv: the pairs of a batch, their output names and the hashes that decide a resume.
+
+Header `source,target` and optionally `gt` (`identity` or a correspondence file) and
+`gt_refs` (SHREC'16 TOPKIDS reference files, `SRC_REF [TGT_REF]` separated by a space);
+relative paths are taken from the CSV's folder. A row whose mesh is missing is not refused
+here: that pair fails alone when the batch runs.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..engine.errors import GemError
+from ..engine.params import GemParameters
+
+MAP_SUFFIX = ".txt"
+
+
+class BatchError(GemError):
+    """A pairs file or output folder that cannot be used."""
+
+
+@dataclass(frozen=True)
+class BatchPair:
+    """One row of PAIRS.csv with its paths resolved. `row` is its line in the file (header: 1)."""
+
+    source: Path
+    target: Path
+    gt: str | None = None  # "identity" or a resolved path
+    gt_refs: tuple[Path, ...] = ()
+    row: int = 0
+
+    @property
+    def name(self) -> str:
+        """The map's file name: `<source stem>__<target stem>.txt`."""
+        return f"{self.source.stem}__{self.target.stem}{MAP_SUFFIX}"
+
+    @property
+    def ground_truth_files(self) -> tuple[Path, ...]:
+        return ((Path(self.gt),) if self.gt and self.gt != "identity" else ()) + self.gt_refs
+
+
+def read_pairs(path: str | os.PathLike) -> list[BatchPair]:
+    """The pairs of a PAIRS.csv; BatchError names the file, the line and the problem."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise BatchError(f"{path}: file not found") from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise BatchError(f"{path}: cannot be read ({getattr(error, 'strerror', None) or error})") from error
+    reader = csv.DictReader(text.splitlines())
+    columns = [name.strip() for name in reader.fieldnames or []]
+    if "source" not in columns or "target" not in columns:
+        raise BatchError(f"{path}: the first line must be a header with columns source,target[,gt][,gt_refs]; "
+                         f"got {','.join(columns) or 'nothing'}")
+    unknown = sorted(set(columns) - {"source", "target", "gt", "gt_refs"})
+    if unknown:
+        raise BatchError(f"{path}: unknown column(s) {', '.join(unknown)} (expected source,target,gt,gt_refs)")
+    folder = path.parent
+    pairs, names = [], {}
+    for line, raw in enumerate(reader, start=2):
+        row = {key.strip(): (value or "").strip() for key, value in raw.items() if key is not None}
+        if not any(row.values()):
+            continue
+        if not row.get("source") or not row.get("target"):
+            raise BatchError(f"{path}: line {line}: needs both a source and a target")
+        gt = row.get("gt") or None
+        refs = tuple(folder / part for part in (row.get("gt_refs") or "").split())
+        if gt and refs:
+            raise BatchError(f"{path}: line {line}: give either gt or gt_refs, not both")
+        if len(refs) > 2:
+            raise BatchError(f"{path}: line {line}: gt_refs takes one or two reference files")
+        pair = BatchPair(folder / row["source"], folder / row["target"],
+                         gt if gt in (None, "identity") else str(folder / gt), refs, line)
+        if pair.name in names:
+            raise BatchError(f"{path}: lines {names[pair.name]} and {line} would both write {pair.name}")
+        names[pair.name] = line
+        pairs.append(pair)
+    if not pairs:
+        raise BatchError(f"{path}: no pairs (only a header)")
+    return pairs
+
+
+def file_hash(path: Path) -> str | None:
+    """SHA-256 of the file's bytes, None when it cannot be read (the pair then fails when run)."""
+    digest = hashlib.sha256()
+    try:
+        with open(path, "rb") as stream:
+            for block in iter(lambda: stream.read(1 << 20), b""):
+                digest.update(block)
+    except OSError:
+        return None
+    return digest.hexdigest()
+
+
+def parameters_hash(params: GemParameters) -> str:
+    return hashlib.sha256(json.dumps(params.to_dict(), sort_keys=True).encode()).hexdigest()
+
+
+def inputs_key(pair: BatchPair, hashes: dict[Path, str | None], params_hash: str) -> str | None:
+    """What a finished map depends on: both meshes' and the ground truth's bytes, and the parameters.
+    None when a file cannot be read (such a pair is never taken as done)."""
+    parts = [hashes[pair.source], hashes[pair.target], *(hashes[path] for path in pair.ground_truth_files)]
+    if any(part is None for part in parts):
+        return None
+    return hashlib.sha256("|".join([*parts, pair.gt or "", params_hash]).encode()).hexdigest()

@@ -1,0 +1,117 @@
+"""What a Dask worker runs: a mesh's inspection, a shape's operators, and one pair.
+
+Plain functions of picklable arguments, so that any `dask worker` with gem_viewer installed
+can run them. Each pins BLAS to one thread: a worker process has one core of its own, and
+the engine's thin products were 5-15x slower with two threads on a busy machine.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from .. import __version__
+from ..engine.correspondence import write_correspondence
+from ..engine.errors import describe_error
+from ..engine.evaluate import Evaluator, load_ground_truth, summarize
+from ..engine.gem import IterationState, StageEvent, run_gem
+from ..engine.mesh import load_mesh
+from ..engine.params import GemParameters
+from ..engine.shape import Shape
+from .pairs import BatchPair
+
+
+@dataclass(frozen=True)
+class MeshInfo:
+    n_vertices: int
+    notes: tuple[str, ...]
+
+
+def inspect_mesh(path: Path) -> MeshInfo | str:
+    """Its size (which shape of a pair is mapped into the other) and its notes, or the one-line
+    reason it cannot be used. Errors are returned, not raised: they are the user's, not the
+    worker's, and a raised one would be logged with a traceback by the worker."""
+    try:
+        mesh = load_mesh(path)
+    except Exception as error:
+        return describe_error(error)[0]
+    return MeshInfo(mesh.n_vertices, tuple(f"{mesh.label}: {note}" for note in mesh.notes))
+
+
+def prepare_shape(path: Path, params: dict, ball_sizes: tuple[int, ...]) -> Shape:
+    """The mesh with every operator its pairs need (SHOT, 2-rings; with the LMD on, eigenpairs,
+    vertex areas and the geodesic balls of its roles), computed once for all of them."""
+    parameters = GemParameters.from_dict(params)
+    with threadpool_limits(limits=1, user_api="blas"):
+        shape = Shape(load_mesh(path))
+        shape.descriptors(parameters.shot_radius, parameters.shot_bins, parameters.shot_min_neighbors)
+        shape.two_ring
+        if parameters.thresholds is not None:
+            shape.eigenpairs(parameters.k)
+            shape.vertex_areas
+            for size in ball_sizes:
+                shape.geodesic_balls(size)
+    return shape
+
+
+def match_pair(pair: BatchPair, source: Shape, target: Shape, params: dict, out_dir: Path) -> dict:
+    """2D-GEM on one pair, called as gem-match calls it; the map is written atomically to
+    out_dir/pair.name. Returns the pair's summary fields, or {"error": one line}."""
+    try:
+        return _match(pair, source, target, params, out_dir)
+    except Exception as error:
+        return {"error": describe_error(error)[0]}
+
+
+def _match(pair: BatchPair, source: Shape, target: Shape, params: dict, out_dir: Path) -> dict:
+    started = time.perf_counter()
+    measured = _reset_peak_memory()
+    parameters = GemParameters.from_dict(params)
+    truth = load_ground_truth(pair.gt, [str(path) for path in pair.gt_refs] or None,
+                              source.n_vertices, target.n_vertices)
+    identity = truth is not None and truth.description == "identity"
+    notes, final = [], None
+    with threadpool_limits(limits=1, user_api="blas"):
+        for event in run_gem(source, target, parameters, identity_ground_truth=identity):
+            if isinstance(event, StageEvent):
+                if event.stage == "note":
+                    notes.append(event.detail)
+            else:
+                final = event
+    assert isinstance(final, IterationState)
+    header = {"source": str(pair.source), "target": str(pair.target),
+              "parameters": json.dumps(parameters.to_dict()), "gem_viewer": __version__}
+    write_correspondence(out_dir / pair.name, final.correspondence, header=header)
+    accuracy = None
+    if truth is not None:
+        errors = Evaluator(target.mesh).errors(final.correspondence, truth, cap=0.25)
+        accuracy = summarize(errors)["accuracy_at_0"]
+    return {"seconds": round(time.perf_counter() - started, 3),
+            "peak_memory_mb": round(_peak_memory_mb() or 0, 1) if measured else None,
+            "landmarks": final.n_landmarks, "accuracy_at_0": accuracy,
+            "filled": int(np.count_nonzero(final.filled)), "notes": notes}
+
+
+def _reset_peak_memory() -> bool:
+    """Restart the process's peak-RSS count (Linux), so that the peak of a long-lived worker is
+    the pair's own: one thread per worker runs one pair at a time. False where unsupported."""
+    try:
+        with open("/proc/self/clear_refs", "w") as stream:
+            stream.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def _peak_memory_mb() -> float | None:
+    """VmHWM since the last reset, in MB (includes the worker itself and the shapes it holds)."""
+    with open("/proc/self/status") as stream:
+        for line in stream:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    return None

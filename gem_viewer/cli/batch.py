@@ -1,0 +1,56 @@
+"""gem-batch: match every pair of PAIRS.csv on Dask (a local cluster by default), resumably.
+
+Exit status: 0 when every pair is done (or was already), 1 when some pair failed (each failure
+is one line in DIR/summary.csv and on stderr), 2 with one line `error: ...` on bad input or
+usage, 130 when interrupted (every finished map and its summary row are kept).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .. import __version__
+from ..batch import read_pairs, run_batch
+from ..arguments import ErrorRaisingParser, add_parameter_arguments, output_folder, parameters_from_arguments
+from .common import run_command
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = ErrorRaisingParser(prog="gem-batch", description="Match every pair of a CSV with 2D-GEM on a Dask "
+                                "cluster. Writes DIR/<source stem>__<target stem>.txt per pair and DIR/summary.csv; "
+                                "run it again to skip the pairs already done with the same meshes and parameters.")
+    parser.add_argument("pairs", help="CSV with a header source,target[,gt][,gt_refs]; paths relative to its folder; "
+                                      "gt: 'identity' or a correspondence file; gt_refs: TOPKIDS reference files")
+    parser.add_argument("--out-dir", required=True, help="folder of the maps and summary.csv (created if needed)")
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
+    where.add_argument("--scheduler", metavar="ADDRESS",
+                       help="a running Dask scheduler, e.g. tcp://host:8786 (see README, Batch)")
+    add_parameter_arguments(parser)
+    parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    parser.add_argument("--version", action="version", version=f"gem-batch {__version__}")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_command(build_parser, _run, argv)
+
+
+def _run(args: argparse.Namespace) -> int:
+    params = parameters_from_arguments(args)
+    pairs = read_pairs(args.pairs)
+    out = output_folder(Path(args.out_dir))
+    say = None if args.quiet else (lambda text: print(text, file=sys.stderr, flush=True))
+    rows = run_batch(pairs, params, out, workers=args.workers, scheduler=args.scheduler, say=say)
+    count = {status: sum(row["status"] == status for row in rows) for status in ("done", "skipped", "failed")}
+    failed = count["failed"]
+    if say:
+        say(f"wrote {out / 'summary.csv'}: {count['done']} done, {count['skipped']} skipped (done before), "
+            f"{failed} failed")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
