@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import os
+import warnings
 from contextlib import contextmanager
 from typing import Iterator
 
@@ -37,8 +38,10 @@ def connect(workers: int | None = None, scheduler: str | None = None) -> Iterato
     # One thread per process: the engine is single-threaded numpy/scipy (BLAS pinned to one
     # thread), so processes, not threads, use the cores. The nanny also sets OMP/MKL/OPENBLAS
     # threads to 1 in each worker (distributed's pre-spawn-environ default).
-    cluster = LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
-                           host="127.0.0.1", dashboard_address="127.0.0.1:8787", silence_logs=logging.CRITICAL)
+    with warnings.catch_warnings():  # "port 8787 is in use": another port is taken, and said below
+        warnings.simplefilter("ignore", UserWarning)
+        cluster = LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
+                               host="127.0.0.1", dashboard_address="127.0.0.1:8787", silence_logs=logging.CRITICAL)
     try:
         with Client(cluster) as client:
             yield client

@@ -1,0 +1,177 @@
+"""gem-batch and run_batch on the bundled samples: a LocalCluster of two processes, a worker killed
+mid-pair, resume, bad rows, Ctrl-C."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from gem_viewer.batch import BatchError, read_pairs, run_batch
+from gem_viewer.batch.runner import COLUMNS
+from gem_viewer.cli.batch import main
+from gem_viewer.cli.match import main as gem_match
+from gem_viewer.engine.correspondence import read_correspondence
+from gem_viewer.engine.params import GemParameters
+
+ISOMETRIC = GemParameters.preset("isometric", k=30, iterations=2)  # every operator, in seconds
+FAST = GemParameters.preset("non-isometric", iterations=5)
+NAMES = ["creature_a__creature_b.txt", "creature_glued__creature_a.txt", "creature_b__creature_a.txt"]
+
+
+def summary(out):
+    with open(out / "summary.csv", newline="") as stream:
+        return list(csv.DictReader(stream))
+
+
+def test_a_local_cluster_of_two_processes_matches_every_pair_as_gem_match_does(client, folder):
+    from distributed import get_task_stream
+
+    out = folder / "out"
+    out.mkdir()
+    with get_task_stream(client) as stream:
+        rows = run_batch(read_pairs(folder / "pairs.csv"), ISOMETRIC, out, client=client)
+    assert [row["map"] for row in rows] == NAMES and {row["status"] for row in rows} == {"done"}
+    for row, n in zip(rows, (3298, 3282, 3298)):
+        mapping = read_correspondence(out / row["map"])
+        assert len(mapping) == row["n_source"] == n and row["n_target"] in (3298,)
+        assert row["seconds"] > 0 and row["peak_memory_mb"] > 0 and 0 < row["landmarks"] <= n
+        if row["map"] != "creature_glued__creature_a.txt":
+            assert row["accuracy_at_0"] == pytest.approx(np.mean(mapping == np.arange(n)))
+    # One shape task per distinct mesh: creature_a, in all three pairs, is preprocessed once.
+    prefixes = [task["key"].split("-")[0] for task in stream.data]
+    assert sorted(prefixes) == ["inspect"] * 3 + ["pair"] * 3 + ["shape"] * 3
+    written = summary(out)
+    assert list(written[0]) == list(COLUMNS)
+    assert [(r["map"], r["status"]) for r in written] == [(name, "done") for name in NAMES]
+    # The same map as gem-match writes for the pair.
+    assert gem_match([str(folder / "meshes" / "creature_glued.off"), str(folder / "meshes" / "creature_a.off"),
+                      "-o", str(folder / "single.txt"), "--k", "30", "--iterations", "2", "--quiet"]) == 0
+    np.testing.assert_array_equal(read_correspondence(folder / "single.txt"),
+                                  read_correspondence(out / "creature_glued__creature_a.txt"))
+
+
+def _executing(dask_worker):
+    return [task.key for task in dask_worker.state.executing]
+
+
+def test_a_worker_killed_during_a_pair_has_the_pair_retried(client, folder):
+    out = folder / "out"
+    out.mkdir()
+    reference = folder / "reference"
+    reference.mkdir()
+    rows = run_batch(read_pairs(folder / "pairs.csv"), FAST, reference, client=client)
+    assert {row["status"] for row in rows} == {"done"}
+
+    result, killed = {}, []
+    runner = threading.Thread(target=lambda: result.update(
+        rows=run_batch(read_pairs(folder / "pairs.csv"), FAST, out, client=client)))
+    runner.start()
+    deadline = time.monotonic() + 120
+    while not killed and runner.is_alive() and time.monotonic() < deadline:
+        for address, keys in client.run(_executing).items():
+            if any(key.startswith("pair-") for key in keys):
+                pid = client.run(os.getpid, workers=[address])[address]
+                os.kill(pid, signal.SIGKILL)
+                killed.append(pid)
+                break
+        time.sleep(0.05)
+    runner.join(180)
+    assert killed, "no pair was seen running"
+    assert [row["status"] for row in result["rows"]] == ["done"] * 3
+    for name in NAMES:  # every map, identical to the undisturbed run's
+        np.testing.assert_array_equal(read_correspondence(out / name), read_correspondence(reference / name))
+    client.wait_for_workers(2, timeout=60)  # the nanny restarted the killed worker
+    assert killed[0] not in client.run(os.getpid).values()
+
+
+def test_resume_skips_what_is_done_and_redoes_what_changed(client, folder):
+    out = folder / "out"
+    out.mkdir()
+    pairs = read_pairs(folder / "pairs.csv")
+    first = run_batch(pairs, FAST, out, client=client)
+    assert [row["status"] for row in first] == ["done"] * 3
+    # Nothing to do: no cluster is contacted (this address has no scheduler).
+    nowhere = "tcp://127.0.0.1:9"
+    again = run_batch(pairs, FAST, out, scheduler=nowhere)
+    assert [row["status"] for row in again] == ["skipped"] * 3
+    assert [row["seconds"] for row in again] == [str(row["seconds"]) for row in first]  # the first run's numbers
+    # creature_glued's geometry changes, and creature_a__creature_b's map is deleted: those two run again.
+    mesh = folder / "meshes" / "creature_glued.off"
+    lines = mesh.read_text().splitlines()
+    x, y, z = map(float, lines[2].split())
+    lines[2] = f"{x + 1e-3} {y} {z}"
+    mesh.write_text("\n".join(lines) + "\n")
+    (out / "creature_a__creature_b.txt").unlink()
+    third = run_batch(pairs, FAST, out, client=client)
+    assert [row["status"] for row in third] == ["done", "done", "skipped"]
+    assert [row["status"] for row in run_batch(pairs, FAST, out, scheduler=nowhere)] == ["skipped"] * 3
+    # Other parameters: every pair runs again.
+    other = run_batch(pairs, GemParameters.preset("non-isometric", iterations=4), out, client=client)
+    assert [row["status"] for row in other] == ["done"] * 3
+
+
+def test_bad_rows_fail_alone_with_one_line_each(folder, capsys):
+    (folder / "meshes" / "garbage.off").write_text("OFF\n3 1 0\n0 0 0\n")
+    (folder / "pairs.csv").write_text(
+        "source,target,gt\n"
+        "meshes/creature_a.off,meshes/creature_b.off,identity\n"
+        "meshes/missing.off,meshes/creature_a.off,\n"
+        "meshes/garbage.off,meshes/creature_a.off,\n"
+        "meshes/creature_b.off,meshes/creature_glued.off,identity\n")
+    out = folder / "out"
+    assert main([str(folder / "pairs.csv"), "--out-dir", str(out), "--workers", "2", "--preset", "non-isometric",
+                 "--iterations", "5"]) == 1
+    rows = summary(out)
+    assert [row["status"] for row in rows] == ["done", "failed", "failed", "failed"]
+    assert rows[1]["error"] == f"{folder / 'meshes' / 'missing.off'}: file not found"
+    assert rows[2]["error"].startswith(f"{folder / 'meshes' / 'garbage.off'}: cannot be read as OFF")
+    assert "identity ground truth needs meshes with the same number of vertices" in rows[3]["error"]
+    assert sorted(path.name for path in out.iterdir()) == ["creature_a__creature_b.txt", "summary.csv"]
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "1 done, 0 skipped (done before), 3 failed" in err
+    assert "dashboard: " in err and "[1 done, 3 failed, 4 total" in err
+
+
+@pytest.mark.parametrize("content, message", [
+    (None, "pairs.csv: file not found"),
+    ("a,b\nx.off,y.off\n", "must be a header with columns source,target"),
+    ("source,target,extra\nx.off,y.off,1\n", "unknown column(s) extra"),
+    ("source,target\nx.off,\n", "line 2: needs both a source and a target"),
+    ("source,target\n", "no pairs (only a header)"),
+    ("source,target\na/x.off,y.off\nb/x.off,y.off\n", "lines 2 and 3 would both write x__y.txt"),
+])
+def test_a_bad_pairs_file_is_refused_with_one_line(tmp_path, capsys, content, message):
+    if content is not None:
+        (tmp_path / "pairs.csv").write_text(content)
+    assert main([str(tmp_path / "pairs.csv"), "--out-dir", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and message in err and err.count("\n") == 1, err
+
+
+def test_ctrl_c_keeps_every_finished_map(folder):
+    out = folder / "out"
+    command = [sys.executable, "-m", "gem_viewer.cli.batch", str(folder / "pairs.csv"), "--out-dir", str(out),
+               "--workers", "1", "--preset", "non-isometric", "--iterations", "5"]
+    # Ctrl-C in a terminal interrupts the whole foreground process group: the workers too.
+    process = subprocess.Popen(command, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and process.poll() is None:
+        if (out / "summary.csv").exists() and any(row["status"] == "done" for row in summary(out)):
+            break
+        time.sleep(0.1)
+    os.killpg(process.pid, signal.SIGINT)
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == 130 and err.rstrip().endswith("error: interrupted"), err
+    rows = summary(out)
+    assert rows and all(row["status"] == "done" for row in rows) and len(rows) < 3
+    for row in rows:
+        assert len(read_correspondence(out / row["map"])) == int(row["n_source"])
+    # A pair may have finished on its worker after the client stopped collecting: its map is
+    # whole (written atomically) but has no row yet, so the next run redoes it.
+    assert not list(out.glob(".*.part")) and {r["map"] for r in rows} <= {p.name for p in out.glob("*.txt")}
