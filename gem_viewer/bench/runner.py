@@ -1,8 +1,12 @@
-"""Run the methods on the pairs of one dataset: a worker process per job, then one evaluation per pair.
+"""Run the methods on the pairs of one dataset as Dask tasks: each job in a fresh process of
+its own (so that its peak memory is its own), then one evaluation task per pair.
 
-Jobs per pair, in order: `baseline` (a process that only loads the meshes: the floor of
-every peak-memory figure), `shot` (the SHOT map and, when wanted, SHOT + 2-hop), then
-`zoomout`, `gem` and `gem-released` (all three from that SHOT map), `grampa`.
+Jobs per pair: `baseline` (a process that only loads the meshes: the floor of every
+peak-memory figure), `shot` (the SHOT map and, when wanted, SHOT + 2-hop), `zoomout`, `gem`
+and `gem-released` (from that SHOT map; gem-released after gem), and `grampa`. The tasks of
+all pairs run on every worker of the cluster at once (batch.cluster.connect: a LocalCluster
+here, or `--scheduler`); the scratch folder of the jobs is in the output folder, which the
+workers of a cluster must share.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import uuid
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
@@ -24,6 +29,7 @@ from ..engine.evaluate import Evaluator, GroundTruth, summarize
 from ..engine.mesh import load_mesh
 from ..engine.params import GemParameters
 from ..engine.shuffle import shuffled_mesh, shuffled_truth
+from ..batch.cluster import connect, dashboard
 from . import methods
 from .datasets import Pair
 
@@ -46,34 +52,50 @@ class Plan:
         return replace(self.gem_params, protocol="released-code" if method == "gem-released" else "honest")
 
 
-class Worker:
-    """Runs jobs in fresh processes inside one scratch folder."""
-
-    def __init__(self, scratch: Path):
-        self.scratch = scratch
-        self.count = 0
-
-    def run(self, job: dict) -> dict:
-        """The job's result ({"outputs": ..., "peak_memory_mb": ...}), or {"error": one line}."""
-        self.count += 1
-        job_path = self.scratch / f"job{self.count:04d}-{job['job']}.json"
-        job_path.write_text(json.dumps(job))
-        completed = subprocess.run([sys.executable, "-m", "gem_viewer.bench.worker", str(job_path)],
-                                   stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        if completed.returncode != 0:
-            lines = [line for line in completed.stderr.splitlines() if line.startswith("error: ")]
-            if lines:
-                reason = lines[-1][len("error: "):]
-            elif completed.returncode < 0:
-                reason = f"worker killed by signal {-completed.returncode} (out of memory?)"
-            else:
-                reason = f"worker exited with status {completed.returncode}"
-            return {"error": reason}
-        return json.loads(job_path.with_suffix(".result.json").read_text())
+def run_job(job: dict, scratch: Path) -> dict:
+    """One job in a fresh process (`job["id"]` names its files in `scratch`): its result
+    ({"outputs": ..., "peak_memory_mb": ...}), or {"error": one line}."""
+    job_path = scratch / f"{job['id']}.json"
+    job_path.write_text(json.dumps(job))
+    completed = subprocess.run([sys.executable, "-m", "gem_viewer.bench.worker", str(job_path)],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    if completed.returncode != 0:
+        lines = [line for line in completed.stderr.splitlines() if line.startswith("error: ")]
+        if lines:
+            reason = lines[-1][len("error: "):]
+        elif completed.returncode < 0:
+            reason = f"worker killed by signal {-completed.returncode} (out of memory?)"
+        else:
+            reason = f"worker exited with status {completed.returncode}"
+        return {"error": reason}
+    return json.loads(job_path.with_suffix(".result.json").read_text())
 
 
-def run_pair(plan: Plan, index: int, worker: Worker, maps_dir: Path, say: Say) -> dict:
-    """Every method of the plan on pair `index`: maps written, each evaluated; the pair's record."""
+def run_job_after(job: dict, scratch: Path, shot: dict | None, *waited: dict) -> dict:
+    """A job that waits for others: ZoomOut and 2D-GEM start from the SHOT job's map (`shot`,
+    its result, when given); `waited` are results it only waits for."""
+    if shot is not None and "error" not in shot:
+        output = shot["outputs"]["shot"]
+        job = {**job, "shot_map": output["map"], "shot_seconds": output["seconds"]}
+    elif job["job"] == "zoomout":
+        return {"error": f"no SHOT map to start from ({shot['error'] if shot else 'not computed'})"}
+    return run_job(job, scratch)
+
+
+@dataclass(frozen=True)
+class PairJobs:
+    """What the client decided for one pair before submitting it: sizes, ground truth, the methods."""
+
+    index: int
+    identity: bool  # the ground truth is the identity (not after shuffling)
+    target_mesh: object  # as the methods see it (shuffled with --shuffle-target)
+    truth: GroundTruth
+    record: dict
+    skipped: dict[str, dict]
+    wanted: tuple[str, ...]
+
+
+def plan_pair(plan: Plan, index: int) -> PairJobs:
     pair = plan.pairs[index]
     source_mesh, target_mesh = load_mesh(pair.source_path), load_mesh(pair.target_path)
     truth = pair.ground_truth(source_mesh.n_vertices, target_mesh.n_vertices)
@@ -86,57 +108,69 @@ def run_pair(plan: Plan, index: int, worker: Worker, maps_dir: Path, say: Say) -
               "n_source": source_mesh.n_vertices, "n_target": target_mesh.n_vertices,
               "ground_truth": truth.description, "n_evaluated": truth.n_known,
               "mesh_notes": [f"{mesh.name}: {note}" for mesh in (source_mesh, target_mesh) for note in mesh.notes]}
-    job_base = {"source": str(pair.source_path), "target": str(pair.target_path), "identity": identity,
-                "shuffle_target": plan.shuffle_seed}
-    results: dict[str, dict] = {}
-    wanted = []
+    skipped, wanted = {}, []
     for method in plan.methods:
         reason = methods.skip_reason(method, identity, source_mesh.n_vertices, target_mesh.n_vertices)
         if not reason and method in methods.EXPENSIVE and plan.baseline_pairs is not None \
                 and index not in plan.baseline_pairs:
             reason = f"run on the {len(plan.baseline_pairs)} smallest pairs only (--baselines-limit)"
         if reason:
-            results[method] = {"status": "skipped", "reason": reason}
+            skipped[method] = {"status": "skipped", "reason": reason}
         else:
             wanted.append(method)
+    return PairJobs(index, identity, target_mesh, truth, record, skipped, tuple(wanted))
 
-    baseline = worker.run({**job_base, "job": "baseline"})
-    record["baseline_memory_mb"] = baseline.get("peak_memory_mb")
 
-    def collect(result: dict, names: list[str]) -> None:
-        for name in names:
-            if "error" in result:
-                results[name] = {"status": "failed", "reason": result["error"]}
-            else:
-                output = result["outputs"][name]
-                results[name] = {"status": "ok", **output, "map": np.load(output["map"])}
-                say(f"  {name}: {output['seconds']:.1f} s, peak {output['peak_memory_mb']:.0f} MB")
+# Longest first, so that two workers overlap GRAMPA with SHOT -> ZoomOut (the longest chain).
+JOB_PRIORITY = {"grampa": 6, "shot": 5, "zoomout": 4, "gem": 3, "gem-rigid": 3, "gem-released": 2, "baseline": 1}
 
-    shot_map_file, shot_seconds = None, None
-    if {"shot", "shot-2hop", "zoomout"} & set(wanted):
-        shot = worker.run({**job_base, "job": "shot", "params": plan.gem_params.to_dict(),
-                           "with_rounds": "shot-2hop" in wanted})
-        collect(shot, [name for name in ("shot", "shot-2hop") if name in wanted])
-        if "error" not in shot:
-            shot_map_file = shot["outputs"]["shot"]["map"]
-            shot_seconds = shot["outputs"]["shot"]["seconds"]
-        elif "zoomout" in wanted:
-            results["zoomout"] = {"status": "failed", "reason": f"no SHOT map to start from ({shot['error']})"}
-            wanted.remove("zoomout")
+
+def submit_pair(client, plan: Plan, jobs: PairJobs, scratch: Path, maps_dir: Path, priority: int):
+    """The pair's jobs as Dask tasks (shot before zoomout and gem; gem before gem-released, which
+    then reads its eigenpairs from the disk cache), and the task that evaluates their maps."""
+    pair = plan.pairs[jobs.index]
+    base = {"source": str(pair.source_path), "target": str(pair.target_path), "identity": jobs.identity,
+            "shuffle_target": plan.shuffle_seed, "shot_map": None, "shot_seconds": None}
+    token = f"{jobs.index:03d}-{pair.source}__{pair.target}"
+    wanted = set(jobs.wanted)
+
+    def submit(name: str, function, *args, **job):
+        return client.submit(function, {**base, **job, "job": name, "id": f"{token}-{name}"}, scratch, *args,
+                             key=f"{name}-{token}-{uuid.uuid4().hex[:8]}", priority=priority + JOB_PRIORITY[name])
+
+    futures = {"baseline": submit("baseline", run_job)}
+    if {"shot", "shot-2hop", "zoomout"} & wanted:
+        futures["shot"] = submit("shot", run_job, params=plan.gem_params.to_dict(), with_rounds="shot-2hop" in wanted)
+    if "grampa" in wanted:
+        futures["grampa"] = submit("grampa", run_job)
+    if "zoomout" in wanted:
+        futures["zoomout"] = submit("zoomout", run_job_after, futures["shot"])
     # When the source is the larger shape, the SHOT map as stored (inverted, gaps filled) is
     # not the one 2D-GEM builds internally: 2D-GEM then computes its own.
-    gem_start = shot_map_file if source_mesh.n_vertices <= target_mesh.n_vertices else None
-    for method in ("zoomout", "gem", "gem-rigid", "gem-released", "grampa"):
-        if method not in wanted:
-            continue
-        job = {**job_base, "job": method, "shot_map": shot_map_file, "shot_seconds": shot_seconds}
-        if method.startswith("gem"):
-            job.update(params=plan.parameters(method).to_dict(), shot_map=gem_start)
-        collect(worker.run(job), [method])
+    gem_shot = futures.get("shot") if jobs.record["n_source"] <= jobs.record["n_target"] else None
+    for name in ("gem", "gem-rigid", "gem-released"):
+        if name in wanted:
+            waited = (futures["gem"],) if name == "gem-released" and "gem" in futures else ()
+            futures[name] = submit(name, run_job_after, gem_shot, *waited, params=plan.parameters(name).to_dict())
+    return client.submit(finish_pair, plan, jobs, futures, maps_dir,
+                         key=f"evaluate-{token}-{uuid.uuid4().hex[:8]}", priority=priority)
 
+
+def finish_pair(plan: Plan, jobs: PairJobs, outputs: dict[str, dict], maps_dir: Path) -> dict:
+    """The pair's record: each method's map written and evaluated, or why it failed or was skipped."""
+    pair = plan.pairs[jobs.index]
+    record = dict(jobs.record, baseline_memory_mb=outputs["baseline"].get("peak_memory_mb"))
+    results: dict[str, dict] = dict(jobs.skipped)
+    for name in jobs.wanted:
+        result = outputs["shot" if name in ("shot", "shot-2hop") else name]
+        if "error" in result:
+            results[name] = {"status": "failed", "reason": result["error"]}
+        else:
+            output = result["outputs"][name]
+            results[name] = {"status": "ok", **output, "map": np.load(output["map"])}
     evaluated = [name for name in plan.methods if results[name]["status"] == "ok"]
-    say(f"  evaluating {len(evaluated)} maps")
-    for name, summary in zip(evaluated, evaluate_jointly(target_mesh, truth, [results[n]["map"] for n in evaluated])):
+    maps = [results[name]["map"] for name in evaluated]
+    for name, summary in zip(evaluated, evaluate_jointly(jobs.target_mesh, jobs.truth, maps)):
         entry = results[name]
         map_path = maps_dir / f"{pair.source}__{pair.target}__{name}.txt"
         write_correspondence(map_path, entry.pop("map"), header=provenance_header(
@@ -161,8 +195,12 @@ def evaluate_jointly(target_mesh, truth: GroundTruth, correspondences: list[np.n
     return [summarize(part) for part in np.split(errors, len(correspondences))]
 
 
-def run_dataset(plan: Plan, out_dir: Path, on_pair: Callable[[dict], None], say: Say) -> dict:
-    """All pairs of the plan; `on_pair(section)` after each, so partial results are kept."""
+def run_dataset(plan: Plan, out_dir: Path, on_pair: Callable[[dict], None], say: Say, *,
+                workers: int | None = None, scheduler: str | None = None) -> dict:
+    """All pairs of the plan, their methods as tasks on a Dask cluster (see batch.cluster.connect);
+    `on_pair(section)` after each pair, so partial results are kept."""
+    from distributed import as_completed
+
     maps_dir = out_dir / "maps"
     maps_dir.mkdir(parents=True, exist_ok=True)
     section = {"dataset": plan.dataset, "methods": list(plan.methods),
@@ -172,11 +210,21 @@ def run_dataset(plan: Plan, out_dir: Path, on_pair: Callable[[dict], None], say:
                "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "load_average_start": _load_average(),
                "pairs": []}
     started = time.perf_counter()
-    with tempfile.TemporaryDirectory(prefix=".gem-bench-", dir=out_dir) as scratch:
-        worker = Worker(Path(scratch))
-        for index, pair in enumerate(plan.pairs, 1):
-            say(f"[{index}/{len(plan.pairs)}] {plan.dataset} {pair.label}")
-            section["pairs"].append(run_pair(plan, index - 1, worker, maps_dir, say))
+    records: dict[int, dict] = {}
+    with tempfile.TemporaryDirectory(prefix=".gem-bench-", dir=out_dir) as scratch, \
+            connect(workers, scheduler) as client:
+        section["workers"] = len(client.scheduler_info()["workers"])
+        say(f"{section['workers']} workers; dashboard: {dashboard(client) or 'not available'}")
+        futures = {submit_pair(client, plan, plan_pair(plan, index), Path(scratch), maps_dir,
+                               10 * (len(plan.pairs) - index)): index for index in range(len(plan.pairs))}
+        for future in as_completed(futures):
+            index = futures[future]
+            record = records[index] = future.result()
+            say(f"[{len(records)}/{len(plan.pairs)}] {plan.dataset} {plan.pairs[index].label}")
+            for name, entry in record["methods"].items():
+                if entry["status"] == "ok":
+                    say(f"  {name}: {entry['seconds']:.1f} s, peak {entry['peak_memory_mb']:.0f} MB")
+            section["pairs"] = [records[i] for i in sorted(records)]
             section.update(wall_seconds=round(time.perf_counter() - started, 1), load_average_end=_load_average(),
                            averages=averages(section["pairs"], plan.methods))
             on_pair(section)

@@ -44,6 +44,11 @@ def build_parser() -> argparse.ArgumentParser:
                              "truth follows): a method blind to vertex order scores the same")
     parser.add_argument("--out", required=True, help="output folder (created if needed; results of other "
                                                      "datasets already there are kept)")
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, help="local worker processes running the methods side by side "
+                                                   "(default: one per core)")
+    where.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler, e.g. tcp://host:8786 "
+                                                              "(its workers must see --root and --out)")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
     parser.add_argument("--version", action="version", version=f"gem-bench {__version__}")
     add_parameter_arguments(parser)
@@ -78,7 +83,8 @@ def _run(args: argparse.Namespace) -> int:
     plan = Plan(args.dataset, pairs, chosen, params, baseline_pairs, args.shuffle_target, default_pairs=not args.pairs)
     results = load_results(out / "results.json")
     machine = machine_description()
-    run_dataset(plan, out, lambda section: write_all(out, update_results(results, section, machine)), say)
+    run_dataset(plan, out, lambda section: write_all(out, update_results(results, section, machine)), say,
+                workers=args.workers, scheduler=args.scheduler)
     say(f"wrote {out / 'results.json'}, {out / 'results.md'}, {out / f'curves_{args.dataset}.png'} and "
         f"{out / 'maps'}")
     return 0

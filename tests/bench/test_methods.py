@@ -5,7 +5,7 @@ import pytest
 import scipy.sparse as sp
 
 from gem_viewer.bench import methods
-from gem_viewer.bench.runner import Worker, evaluate_jointly
+from gem_viewer.bench.runner import evaluate_jointly, run_job
 from gem_viewer.engine.errors import ParameterError
 from gem_viewer.engine.evaluate import Evaluator, GroundTruth, summarize
 from gem_viewer.engine.matching import greedy_dense
@@ -69,14 +69,15 @@ def test_skip_reasons():
 
 def test_a_failing_job_reports_one_line(tmp_path):
     pair = sample_pair("creature")
-    result = Worker(tmp_path).run({"job": "gem", "source": str(tmp_path / "absent.off"), "target": str(pair.target),
-                                   "identity": True, "params": GemParameters().to_dict()})
+    result = run_job({"job": "gem", "id": "absent", "source": str(tmp_path / "absent.off"), "target": str(pair.target),
+                      "identity": True, "params": GemParameters().to_dict()}, tmp_path)
     assert result == {"error": f"{tmp_path / 'absent.off'}: file not found"}
 
 
 def test_baseline_job_measures_the_floor(tmp_path):
     pair = sample_pair("creature")
-    result = Worker(tmp_path).run({"job": "baseline", "source": str(pair.source), "target": str(pair.target)})
+    result = run_job({"job": "baseline", "id": "floor", "source": str(pair.source), "target": str(pair.target)},
+                     tmp_path)
     assert result["outputs"] == {} and 20 < result["peak_memory_mb"] < 2000
 
 
