@@ -2,8 +2,8 @@
 
 Header `source,target` and optionally `gt` (`identity` or a correspondence file) and
 `gt_refs` (SHREC'16 TOPKIDS reference files, `SRC_REF [TGT_REF]` separated by a space);
-relative paths are taken from the CSV's folder. A row whose mesh is missing is not refused
-here: that pair fails alone when the batch runs.
+relative paths are taken from the CSV's folder (and sent to the workers as absolute paths).
+A row whose mesh is missing is not refused here: that pair fails alone when the batch runs.
 """
 
 from __future__ import annotations
@@ -62,7 +62,7 @@ def read_pairs(path: str | os.PathLike) -> list[BatchPair]:
     unknown = sorted(set(columns) - {"source", "target", "gt", "gt_refs"})
     if unknown:
         raise BatchError(f"{path}: unknown column(s) {', '.join(unknown)} (expected source,target,gt,gt_refs)")
-    folder = path.parent
+    folder = path.absolute().parent  # absolute: the workers of a cluster do not share the client's folder
     pairs, names = [], {}
     for line, raw in enumerate(reader, start=2):
         row = {key.strip(): (value or "").strip() for key, value in raw.items() if key is not None}

@@ -9,8 +9,9 @@ a fraction of a second where computing them costs seconds: benchmarks/results/ba
 
 Faults: a pair that raises is recorded as failed with its one-line error and the batch goes
 on; a pair whose worker dies is retried on another worker by the scheduler (up to
-distributed.scheduler.allowed-failures times); maps and summary.csv are written atomically
-and summary.csv after every pair, so Ctrl-C or a crash keeps every finished map and its row.
+distributed.scheduler.allowed-failures times); maps and summary.csv are written atomically,
+summary.csv at most once a second and on the way out, so Ctrl-C keeps every finished map and
+its row (a crash of the client, the rows of its last second).
 Resume: a pair whose row says done, whose map exists and whose inputs (the bytes of both
 meshes and of the ground truth, and the parameters) are unchanged is skipped without
 touching the cluster.
@@ -37,6 +38,7 @@ SUMMARY = "summary.csv"
 COLUMNS = ("source", "target", "status", "error", "seconds", "peak_memory_mb", "landmarks", "accuracy_at_0",
            "map", "n_source", "n_target", "inputs")
 FINISHED = ("done", "skipped")
+SUMMARY_EVERY = 1.0  # seconds
 Say = Callable[[str], None]
 
 
@@ -65,13 +67,16 @@ def run_batch(pairs: list[BatchPair], params: GemParameters, out_dir: str | Path
     unreadable = {path: tasks.inspect_mesh(path) for pair in todo for path in (pair.source, pair.target)
                   if hashes[path] is None}
     batch = _Batch(todo, params, out_dir, keys, rows, pairs, say)
-    for pair in todo:
-        error = next((unreadable[path] for path in (pair.source, pair.target) if path in unreadable), None)
-        if isinstance(error, str):
-            batch.finish(pair, {"status": "failed", "error": error})
-    if batch.remaining():
-        with _client(client, workers, scheduler) as active:
-            batch.run(active)
+    try:
+        for pair in todo:
+            error = next((unreadable[path] for path in (pair.source, pair.target) if path in unreadable), None)
+            if isinstance(error, str):
+                batch.finish(pair, {"status": "failed", "error": error})
+        if batch.remaining():
+            with _client(client, workers, scheduler) as active:
+                batch.run(active)
+    finally:  # also on Ctrl-C: every finished pair keeps its row
+        batch.write()
     return [rows[pair.name] for pair in pairs if pair.name in rows]
 
 
@@ -112,6 +117,7 @@ class _Batch:
         self.token = uuid.uuid4().hex[:8]  # keys unique per run: a shared scheduler may hold an earlier one's
         self.done = self.failed = 0
         self.started = time.perf_counter()
+        self.written = 0.0
 
     def remaining(self) -> list[BatchPair]:
         return [pair for pair in self.todo if pair.name not in self.rows]
@@ -121,11 +127,7 @@ class _Batch:
         link = dashboard(client)
         self.say(f"{len(self.client.scheduler_info()['workers'])} workers; dashboard: "
                  f"{link or 'not available (pip install bokeh)'}")
-        try:
-            runnable = self._inspect()
-            self._match(runnable)
-        finally:  # also on Ctrl-C: every finished pair keeps its row
-            self._write()
+        self._match(self._inspect())
 
     def _inspect(self) -> list[tuple[BatchPair, tasks.MeshInfo, tasks.MeshInfo]]:
         pending = self.remaining()
@@ -210,7 +212,10 @@ class _Batch:
             self.done += 1
         else:
             self.failed += 1
-        self._write()
+        # Rewritten at most once a second (10,000 rows take ~20 ms): a crash loses at most
+        # that second's rows, whose maps are there and are redone on resume.
+        if time.perf_counter() - self.written >= SUMMARY_EVERY:
+            self.write()
         finished = self.done + self.failed
         elapsed = time.perf_counter() - self.started
         eta = elapsed / finished * (len(self.todo) - finished)
@@ -218,7 +223,8 @@ class _Batch:
         self.say(f"[{self.done} done, {self.failed} failed, {len(self.todo)} total; ETA {_duration(eta)}] "
                  f"{pair.name} {outcome}")
 
-    def _write(self) -> None:
+    def write(self) -> None:
+        self.written = time.perf_counter()
         write_summary(self.out_dir / SUMMARY, [self.rows[pair.name] for pair in self.order if pair.name in self.rows])
 
 
