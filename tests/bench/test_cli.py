@@ -67,6 +67,9 @@ def test_topkids_references_pairs_and_datasets_in_one_folder(sample_root, tmp_pa
         entry = pair["methods"][method]
         assert entry["status"] == "ok" and any(note.startswith("16 source vertices") for note in entry["notes"])
     assert not any("shared SHOT map" in note for note in pair["methods"]["gem"]["notes"])
+    # Unequal sizes as the authors' GRAMPA.m handles them (scores of the larger shape x the smaller,
+    # rounded, then the 2-hop rounds): the glued creature's 16 missing vertices do not derail it.
+    assert pair["methods"]["grampa"]["accuracy_at_0"] > 0.95
     table = (out / "results.md").read_text()
     assert "| TOPKIDS | grampa | 1/1 |" in table and "84.6" in table and "| SCAPE | shot | 1/1 |" in table
     assert (out / "curves_topkids.png").exists() and (out / "curves_scape.png").exists()
