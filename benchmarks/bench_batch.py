@@ -151,19 +151,35 @@ def bench_throughput(root: Path) -> None:
 
 
 def bench_share(root: Path) -> None:
-    """The same TOPKIDS pairs with kid00 as one shape, then through a symlink per pair (recomputed)."""
-    for label, params in (("non-isometric", NON_ISOMETRIC), ("isometric", ISOMETRIC)):
-        walls = {}
+    """The same TOPKIDS pairs with kid00 as one shape, then through a symlink per pair (so one
+    kid00 shape task per pair): the worker time in shape tasks, from the task stream (the wall
+    time on this loaded machine moves more than the gain)."""
+    from distributed import get_task_stream
+
+    for label, params, kids in (("non-isometric", NON_ISOMETRIC, 4), ("isometric", ISOMETRIC, 2)):
+        seconds = {}
         for mode in ("shared", "one per pair"):
-            with tempfile.TemporaryDirectory() as scratch, tempfile.TemporaryDirectory() as cache:
+            with tempfile.TemporaryDirectory() as scratch, tempfile.TemporaryDirectory() as cache, \
+                    tempfile.TemporaryDirectory() as out:
                 os.environ["GEM_VIEWER_CACHE"] = cache
-                pairs = topkids_pairs(root, None if mode == "shared" else Path(scratch))
-                walls[mode], rows = timed_batch(pairs, params, 1)
+                pairs = topkids_pairs(root, None if mode == "shared" else Path(scratch))[:kids]
+                cluster_, client = cluster(2)
+                try:
+                    with get_task_stream(client) as stream:
+                        rows = run_batch(pairs, params, out, client=client)
+                finally:
+                    client.close()
+                    cluster_.close()
             assert {row["status"] for row in rows} == {"done"}, rows
-        gain = walls["one per pair"] - walls["shared"]
-        report(f"share   TOPKIDS {len(KIDS)} kids -> kid00, {label}, 1 worker: kid00 shared {walls['shared']:.1f} s, "
-               f"recomputed per pair {walls['one per pair']:.1f} s: sharing saves {gain:.1f} s "
-               f"({gain / walls['one per pair'] * 100:.0f}%); load {load()}")
+            spans = [(task["key"].split("-")[0], sum(part["stop"] - part["start"] for part in task["startstops"]
+                                                      if part["action"] == "compute")) for task in stream.data]
+            seconds[mode] = {kind: sum(t for k, t in spans if k == kind) for kind in ("shape", "pair")}
+        saved = seconds["one per pair"]["shape"] - seconds["shared"]["shape"]
+        total = sum(seconds["one per pair"].values())
+        report(f"share   TOPKIDS {kids} kids -> kid00, {label}: worker seconds in shape tasks "
+               f"{seconds['shared']['shape']:.1f} shared, {seconds['one per pair']['shape']:.1f} with kid00 once per "
+               f"pair (pair tasks {seconds['shared']['pair']:.1f} / {seconds['one per pair']['pair']:.1f}): sharing "
+               f"saves {saved:.1f} s, {saved / total * 100:.0f}% of the batch's worker time; load {load()}")
 
 
 def main() -> None:
@@ -171,7 +187,7 @@ def main() -> None:
     parser.add_argument("--root", default=str(REPO.parent / "shared" / "datasets"))
     parser.add_argument("--only", default="ship,overhead,throughput,share")
     args = parser.parse_args()
-    root = Path(args.root)
+    root = Path(args.root).absolute()  # symlinks to its meshes must not be relative
     report(f"{time.strftime('%Y-%m-%d %H:%M')}, {len(os.sched_getaffinity(0))} CPUs, load before: {load()}")
     for name in args.only.split(","):
         {"ship": lambda: bench_ship(root), "overhead": bench_overhead,

@@ -51,7 +51,8 @@ def test_a_local_cluster_of_two_processes_matches_every_pair_as_gem_match_does(c
     assert [(r["map"], r["status"]) for r in written] == [(name, "done") for name in NAMES]
     # The same map as gem-match writes for the pair.
     assert gem_match([str(folder / "meshes" / "creature_glued.off"), str(folder / "meshes" / "creature_a.off"),
-                      "-o", str(folder / "single.txt"), "--k", "30", "--iterations", "2", "--quiet"]) == 0
+                      "-o", str(folder / "single.txt"), "--preset", "isometric", "--k", "30", "--iterations", "2",
+                      "--quiet"]) == 0
     np.testing.assert_array_equal(read_correspondence(folder / "single.txt"),
                                   read_correspondence(out / "creature_glued__creature_a.txt"))
 
