@@ -156,7 +156,7 @@ def bench_share(root: Path) -> None:
     time on this loaded machine moves more than the gain)."""
     from distributed import get_task_stream
 
-    for label, params, kids in (("non-isometric", NON_ISOMETRIC, 4), ("isometric", ISOMETRIC, 2)):
+    for label, params, kids in (("non-isometric", NON_ISOMETRIC, 2), ("isometric", ISOMETRIC, 2)):
         seconds = {}
         for mode in ("shared", "one per pair"):
             with tempfile.TemporaryDirectory() as scratch, tempfile.TemporaryDirectory() as cache, \

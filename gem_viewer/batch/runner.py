@@ -165,15 +165,12 @@ class _Batch:
         from distributed import as_completed
 
         params = self.params.to_dict()
-        balls: dict[Path, set[int]] = {}
+        roles: dict[Path, set[str]] = {}
         for pair, source, target in runnable:
             smaller, larger = (pair.source, pair.target) if source.n_vertices <= target.n_vertices \
                 else (pair.target, pair.source)
-            balls.setdefault(smaller, set())
-            balls.setdefault(larger, set())
-            if self.params.thresholds is not None:
-                balls[smaller].add(self.params.source_ball)
-                balls[larger].add(self.params.target_ball)
+            roles.setdefault(smaller, set()).add("smaller")
+            roles.setdefault(larger, set()).add("larger")
         shapes, users, futures = {}, {}, {}
         # Earlier pairs first, each with its shapes, so that workers finish pairs (and free
         # their shapes) instead of preprocessing every mesh before the first pair.
@@ -181,7 +178,7 @@ class _Batch:
             priority = len(runnable) - index
             for path in (pair.source, pair.target):
                 if path not in shapes:
-                    shapes[path] = self.client.submit(tasks.prepare_shape, path, params, tuple(sorted(balls[path])),
+                    shapes[path] = self.client.submit(tasks.prepare_shape, path, params, tuple(sorted(roles[path])),
                                                       key=f"shape-{path.stem}-{self.token}", priority=priority)
                 users[path] = users.get(path, 0) + 1
             future = self.client.submit(tasks.match_pair, pair, shapes[pair.source], shapes[pair.target], params,

@@ -7,7 +7,6 @@ the engine's thin products were 5-15x slower with two threads on a busy machine.
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,8 +14,7 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from .. import __version__
-from ..engine.correspondence import write_correspondence
+from ..engine.correspondence import provenance_header, write_correspondence
 from ..engine.errors import describe_error
 from ..engine.evaluate import Evaluator, load_ground_truth, summarize
 from ..engine.gem import IterationState, StageEvent, run_gem
@@ -43,19 +41,27 @@ def inspect_mesh(path: Path) -> MeshInfo | str:
     return MeshInfo(mesh.n_vertices, tuple(f"{mesh.label}: {note}" for note in mesh.notes))
 
 
-def prepare_shape(path: Path, params: dict, ball_sizes: tuple[int, ...]) -> Shape:
-    """The mesh with every operator its pairs need (SHOT, 2-rings; with the LMD on, eigenpairs,
-    vertex areas and the geodesic balls of its roles), computed once for all of them."""
-    parameters = GemParameters.from_dict(params)
+def prepare_shape(path: Path, params: dict, roles: tuple[str, ...]) -> Shape:
+    """The mesh with every operator its pairs need, computed once for all of them. `roles`:
+    "smaller" (the shape a pair maps from) and/or "larger". Mirrors run_gem's preprocessing;
+    an operator missed here is computed by the pair itself, which costs time, not correctness."""
+    p = GemParameters.from_dict(params)
+    test_on = p.thresholds is not None
     with threadpool_limits(limits=1, user_api="blas"):
         shape = Shape(load_mesh(path))
-        shape.descriptors(parameters.shot_radius, parameters.shot_bins, parameters.shot_min_neighbors)
+        shape.descriptors(p.shot_radius, p.shot_bins, p.shot_min_neighbors)
         shape.two_ring
-        if parameters.thresholds is not None:
-            shape.eigenpairs(parameters.k)
-            shape.vertex_areas
-            for size in ball_sizes:
-                shape.geodesic_balls(size)
+        if test_on and p.spectral:
+            shape.eigenpairs(p.k)
+        if test_on and p.landmark_test == "rigid":
+            if "smaller" in roles:  # the rigid fits use the source's neighbourhoods only
+                shape.geodesic_balls(p.rigid_ball)
+        elif test_on:
+            if "smaller" in roles:
+                shape.geodesic_balls(p.source_ball)
+                shape.vertex_areas
+            if "larger" in roles:
+                shape.geodesic_balls(p.target_ball)
     return shape
 
 
@@ -84,9 +90,8 @@ def _match(pair: BatchPair, source: Shape, target: Shape, params: dict, out_dir:
             else:
                 final = event
     assert isinstance(final, IterationState)
-    header = {"source": str(pair.source), "target": str(pair.target),
-              "parameters": json.dumps(parameters.to_dict()), "gem_viewer": __version__}
-    write_correspondence(out_dir / pair.name, final.correspondence, header=header)
+    write_correspondence(out_dir / pair.name, final.correspondence,
+                         header=provenance_header(source.mesh.label, target.mesh.label, parameters))
     accuracy = None
     if truth is not None:
         errors = Evaluator(target.mesh).errors(final.correspondence, truth, cap=0.25)
