@@ -20,6 +20,7 @@ touching the cluster.
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import time
 import uuid
@@ -119,6 +120,11 @@ class _Batch:
         self.started = time.perf_counter()
         self.written = 0.0
 
+    def _key(self, kind: str, path: Path) -> str:
+        """A task's name: readable on the dashboard, and unique per file (two meshes may share a stem)."""
+        digest = hashlib.sha1(str(path).encode()).hexdigest()[:8]
+        return f"{kind}-{path.stem}-{digest}-{self.token}"
+
     def remaining(self) -> list[BatchPair]:
         return [pair for pair in self.todo if pair.name not in self.rows]
 
@@ -132,7 +138,7 @@ class _Batch:
     def _inspect(self) -> list[tuple[BatchPair, tasks.MeshInfo, tasks.MeshInfo]]:
         pending = self.remaining()
         paths = list(dict.fromkeys(path for pair in pending for path in (pair.source, pair.target)))
-        futures = {path: self.client.submit(tasks.inspect_mesh, path, key=f"inspect-{path.stem}-{self.token}")
+        futures = {path: self.client.submit(tasks.inspect_mesh, path, key=self._key("inspect", path))
                    for path in paths}
         infos, errors = {}, {}
         for path, future in futures.items():
@@ -179,7 +185,7 @@ class _Batch:
             for path in (pair.source, pair.target):
                 if path not in shapes:
                     shapes[path] = self.client.submit(tasks.prepare_shape, path, params, tuple(sorted(roles[path])),
-                                                      key=f"shape-{path.stem}-{self.token}", priority=priority)
+                                                      key=self._key("shape", path), priority=priority)
                 users[path] = users.get(path, 0) + 1
             future = self.client.submit(tasks.match_pair, pair, shapes[pair.source], shapes[pair.target], params,
                                         self.out_dir, key=f"pair-{pair.name}-{self.token}", priority=priority)

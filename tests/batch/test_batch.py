@@ -117,6 +117,20 @@ def test_resume_skips_what_is_done_and_redoes_what_changed(client, folder):
     assert [row["status"] for row in other] == ["done"] * 3
 
 
+def test_meshes_with_the_same_name_in_two_folders_are_two_shapes(client, folder):
+    (folder / "other").mkdir()
+    (folder / "other" / "creature_a.off").write_bytes((folder / "meshes" / "creature_glued.off").read_bytes())
+    (folder / "pairs.csv").write_text("source,target\n"
+                                      "meshes/creature_b.off,meshes/creature_a.off\n"
+                                      "meshes/creature_glued.off,other/creature_a.off\n")
+    out = folder / "out"
+    out.mkdir()
+    rows = run_batch(read_pairs(folder / "pairs.csv"), FAST, out, client=client)
+    assert [(row["status"], row["n_target"]) for row in rows] == [("done", 3298), ("done", 3282)]
+    # The glued creature matched to its own copy: the identity.
+    np.testing.assert_array_equal(read_correspondence(out / "creature_glued__creature_a.txt"), np.arange(3282))
+
+
 def test_bad_rows_fail_alone_with_one_line_each(folder, capsys):
     (folder / "meshes" / "garbage.off").write_text("OFF\n3 1 0\n0 0 0\n")
     (folder / "pairs.csv").write_text(
