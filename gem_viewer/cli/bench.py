@@ -18,7 +18,8 @@ from ..engine.atomic import check_output, resolved_output
 from ..bench.methods import METHODS, select_methods
 from ..bench.report import load_results, machine_description, update_results, write_all
 from ..bench.runner import Plan, run_dataset, smallest_pairs
-from ..arguments import ErrorRaisingParser, UsageError, add_parameter_arguments, parameters_from_arguments
+from ..arguments import (ErrorRaisingParser, UsageError, add_parameter_arguments, output_folder,
+                         parameters_from_arguments)
 from .common import run_command
 
 
@@ -44,6 +45,11 @@ def build_parser() -> argparse.ArgumentParser:
                              "truth follows): a method blind to vertex order scores the same")
     parser.add_argument("--out", required=True, help="output folder (created if needed; results of other "
                                                      "datasets already there are kept)")
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, help="local worker processes running the methods side by side "
+                                                   "(default: one per core)")
+    where.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler, e.g. tcp://host:8786 "
+                                                              "(its workers must see --root and --out)")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
     parser.add_argument("--version", action="version", version=f"gem-bench {__version__}")
     add_parameter_arguments(parser)
@@ -67,8 +73,6 @@ def _run(args: argparse.Namespace) -> int:
         raise UsageError("no dataset root found: give --root (folders TOPKIDS/, SCAPE/, TOSCA/, FAUST/)")
     pairs = datasets.parse_pairs(root, args.dataset, args.pairs) if args.pairs else datasets.default_pairs(root, args.dataset)
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"{out}: exists and is not a folder")
     # Maps are written as maps/SOURCE__TARGET__METHOD.txt, beside TOPKIDS' *_ref.txt inputs
     # when --out is a dataset's own folder.
     resolved_out = resolved_output(out)
@@ -76,10 +80,7 @@ def _run(args: argparse.Namespace) -> int:
         if folder in (resolved_out, resolved_out / "maps") or folder in resolved_out.parents:
             raise UsageError(f"{out}: is a dataset folder ({folder}): results and maps would be written among its "
                              "files; choose another --out")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise UsageError(f"{out}: cannot create the folder ({error.strerror})") from error
+    output_folder(out)
     outputs = [out / "results.json", out / "results.md", out / f"curves_{args.dataset}.png"]
     for output in outputs:
         check_output(output, [args.params])
@@ -94,7 +95,8 @@ def _run(args: argparse.Namespace) -> int:
     plan = Plan(args.dataset, pairs, chosen, params, baseline_pairs, args.shuffle_target, default_pairs=not args.pairs)
     results = load_results(out / "results.json")
     machine = machine_description()
-    run_dataset(plan, out, lambda section: write_all(out, update_results(results, section, machine)), say)
+    run_dataset(plan, out, lambda section: write_all(out, update_results(results, section, machine)), say,
+                workers=args.workers, scheduler=args.scheduler)
     say(f"wrote {out / 'results.json'}, {out / 'results.md'}, {out / f'curves_{args.dataset}.png'} and "
         f"{out / 'maps'}")
     return 0
