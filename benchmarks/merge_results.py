@@ -34,7 +34,9 @@ def main() -> None:
         for section in other["datasets"].values():
             for record in section["pairs"]:
                 for entry in record["methods"].values():
-                    if "map" in entry and (source / entry["map"]).resolve() != (args.into / entry["map"]).resolve():
+                    # Maps are not committed: an older run's may be gone, and then stays so.
+                    found = "map" in entry and (source / entry["map"]).is_file()
+                    if found and (source / entry["map"]).resolve() != (args.into / entry["map"]).resolve():
                         shutil.copyfile(source / entry["map"], args.into / entry["map"])
             results = update_results(results, section, results.get("machine") or other["machine"])
             print(f"{source}: {section['dataset']}, {len(section['pairs'])} pairs of {', '.join(section['methods'])}")

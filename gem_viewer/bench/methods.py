@@ -133,6 +133,8 @@ def run_gem_method(source: Shape, target: Shape, params: GemParameters, identity
     """2D-GEM, from the shared SHOT map when given (its seconds are then added)."""
     if params.thresholds is None:
         notes = ["LMD off: no eigenpairs or geodesics needed"]
+    elif not params.spectral:
+        notes = ["no spectral step: no eigenpairs needed"]
     else:
         cached = source.has_eigenpairs(params.k) and target.has_eigenpairs(params.k)
         notes = ["eigenpairs read from the disk cache" if cached else "eigenpairs computed"]
