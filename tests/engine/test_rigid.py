@@ -190,3 +190,15 @@ def test_vertices_whose_edges_all_land_on_edges_stay_put(sample_shapes):
     anchors[::2] = True
     updated, _ = frame.replace(swapped, anchors & kept, kept & ~anchors, 8, 0.3)
     assert np.array_equal(updated[kept], swapped[kept])  # never moved, right or not
+
+
+@pytest.mark.dataset
+@pytest.mark.slow
+@pytest.mark.parametrize("source_name, target_name", [("mesh026", "mesh030"), ("mesh023", "mesh010")])
+def test_shuffling_a_scape_target_moves_the_accuracy_by_under_two_points(source_name, target_name):
+    source = load_mesh(dataset("SCAPE", f"{source_name}.off"))
+    target = load_mesh(dataset("SCAPE", f"{target_name}.off"))
+    plain = np.mean(final_map(Shape(source), Shape(target), GemParameters()) == np.arange(source.n_vertices))
+    shuffled, new_index = shuffled_mesh(target, seed=7)
+    moved = np.mean(final_map(Shape(source), Shape(shuffled), GemParameters()) == new_index)
+    assert abs(plain - moved) < 0.02
