@@ -39,11 +39,11 @@ def test_a_missing_mesh_exits_2_with_one_line(display, tmp_path):
     assert errors == [f"error: {tmp_path / 'missing.off'}: file not found"]
 
 
-def test_bad_usage_exits_2_before_any_window(capsys):
+def test_bad_usage_exits_2_before_any_window(capsys, tmp_path):
     assert main(["--export", "/tmp/map.txt"]) == 2
     assert capsys.readouterr().err.strip() == "error: --export writes the map of a run: add --run (or --map)"
     assert main(["--k", "zero"]) == 2
-    assert main(["--run", "--export", "/no/such/folder/map.txt"]) == 2
+    assert main(["--run", "--export", str(tmp_path / "no such folder" / "map.txt")]) == 2
     assert main(["only-one.off"]) == 2
     assert main(["--preset", "isometric", "--k", "0", "--run"]) == 2
     assert "'k' parameter must be an int" in capsys.readouterr().err
