@@ -11,7 +11,7 @@ from typing import Iterable
 
 from .engine.atomic import check_output
 from .engine.errors import GemError, ParameterError
-from .engine.params import LANDMARK_TESTS, PRESETS, PROTOCOLS, GemParameters, parameters_from_file
+from .engine.params import LANDMARK_TESTS, PRESETS, PROTOCOLS, TWO_HOP_TIES, GemParameters, parameters_from_file
 
 
 class UsageError(GemError):
@@ -39,6 +39,9 @@ def add_parameter_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--two-hop-rounds", type=int, help="rounds of the 2-hop step alone before iteration 1")
     group.add_argument("--landmark-test", choices=LANDMARK_TESTS,
                        help="'lmd' (the paper's) or 'rigid' (local rigid-fit residual, in edge lengths)")
+    group.add_argument("--two-hop-ties", choices=TWO_HOP_TIES,
+                       help="how the 2-hop step orders equal witness counts: 'index' (the paper's reference) or "
+                            "'nearest' (the target nearest to the current image: blind to vertex order)")
     group.add_argument("--rigid-neighbours", type=int, help="neighbours per local rigid fit")
     group.add_argument("--rigid-passes", type=int, help="rigid re-placement passes after each landmark test (0: none)")
     group.add_argument("--rigid-ball", type=int, help="geodesic neighbours in which the rigid fits find anchors")
@@ -55,7 +58,7 @@ def parameters_from_arguments(args: argparse.Namespace, default_preset: str = "r
         params = GemParameters.preset(args.preset or default_preset)
     overrides = {name: getattr(args, name) for name in ("k", "e", "iterations", "source_ball", "target_ball", "protocol",
                                                         "two_hop_rounds", "landmark_test", "rigid_neighbours",
-                                                        "rigid_passes", "rigid_ball")
+                                                        "rigid_passes", "rigid_ball", "two_hop_ties")
                  if getattr(args, name) is not None}
     if args.thresholds is not None:
         overrides["thresholds"] = parse_thresholds(args.thresholds)

@@ -15,7 +15,7 @@ from PyQt5 import QtCore, QtWidgets
 
 from ..arguments import parse_thresholds
 from ..engine.errors import ParameterError
-from ..engine.params import LANDMARK_TESTS, PRESETS, PROTOCOLS, GemParameters
+from ..engine.params import LANDMARK_TESTS, PRESETS, PROTOCOLS, TWO_HOP_TIES, GemParameters
 
 THRESHOLD_DECIMALS = 9  # schedule values are rounded so that a preset's list round-trips exactly
 SCHEDULE, LIST, OFF = "Schedule", "List", "LMD off"
@@ -134,6 +134,12 @@ class ParameterPanel(QtWidgets.QWidget):
         self.rigid_ball = _int_spin(0, 100000, "ball ", (
             "Geodesic neighbours of each source vertex among which the fits find their anchors. Valid: an "
             "integer >= 5."))
+        self.two_hop_ties = QtWidgets.QComboBox()
+        self.two_hop_ties.addItems(TWO_HOP_TIES)
+        self.two_hop_ties.setToolTip("How the 2-hop step orders pairs of equal witness count. index: the paper's "
+                                     "reference (lowest source, then lowest target index). nearest: the target "
+                                     "vertex nearest to the current image first, which makes the map blind to "
+                                     "the target's vertex order (rigid-landmarks).")
         self.spectral = QtWidgets.QCheckBox("spectral update")
         self.spectral.setToolTip("The paper's spectral update (eqs. 9, 10) re-matches the non-landmarks. Off: "
                                  "the rigid re-placement alone does (no eigenvectors needed; on SCAPE tuning "
@@ -182,6 +188,7 @@ class ParameterPanel(QtWidgets.QWidget):
         form.addRow("k", self.k)
         form.addRow("e", self.e)
         form.addRow("Warm-up", self.two_hop_rounds)
+        form.addRow("2-hop ties", self.two_hop_ties)
         form.addRow("Iterations", self.iterations)
         form.addRow("Landmark test", self.landmark_test)
         form.addRow("Thresholds", self.lmd_mode)
@@ -210,6 +217,7 @@ class ParameterPanel(QtWidgets.QWidget):
             spin.valueChanged.connect(self._edited)
         self.protocol.currentIndexChanged.connect(self._edited)
         self.landmark_test.currentIndexChanged.connect(self._edited)
+        self.two_hop_ties.currentIndexChanged.connect(self._edited)
         self.spectral.toggled.connect(self._edited)
         self.lmd_mode.currentIndexChanged.connect(self._mode_changed)
         self.threshold_list.editingFinished.connect(self._list_edited)
@@ -232,7 +240,8 @@ class ParameterPanel(QtWidgets.QWidget):
                        target_ball=self.target_ball.value(), protocol=self.protocol.currentText(),
                        two_hop_rounds=self.two_hop_rounds.value(), landmark_test=self.landmark_test.currentText(),
                        rigid_neighbours=self.rigid_neighbours.value(), rigid_passes=self.rigid_passes.value(),
-                       rigid_ball=self.rigid_ball.value(), spectral=self.spectral.isChecked())
+                       rigid_ball=self.rigid_ball.value(), spectral=self.spectral.isChecked(),
+                       two_hop_ties=self.two_hop_ties.currentText())
 
     def problem_text(self) -> str:
         """Empty when the parameters are valid (for the loaded pair too, see `pair_check`),
@@ -260,6 +269,7 @@ class ParameterPanel(QtWidgets.QWidget):
                 getattr(self, name).setValue(getattr(params, name))
             self.protocol.setCurrentText(params.protocol)
             self.landmark_test.setCurrentText(params.landmark_test)
+            self.two_hop_ties.setCurrentText(params.two_hop_ties)
             self.spectral.setChecked(params.spectral)
             self._show_thresholds(params.thresholds)
         finally:

@@ -19,7 +19,8 @@ reference, so ties go to the lowest source index, then the lowest target index.
 This project's additions (GemParameters, docs/rigid-landmarks.md), all off in the paper's presets:
 `two_hop_rounds` rounds of step 1 alone before iteration 1; the "rigid" landmark test
 (rigid.py) in place of step 2; after step 3, `rigid_passes` passes that re-place the
-non-landmarks by rigid fits of their landmark neighbours.
+non-landmarks by rigid fits of their landmark neighbours; step 1's ties by position
+(`two_hop_ties = "nearest"`) instead of by index.
 """
 
 from __future__ import annotations
@@ -34,13 +35,15 @@ from scipy.sparse.csgraph import dijkstra
 
 from .errors import Cancelled, ParameterError
 from .geodesics import LocalGeodesics, edge_graph
-from .matching import greedy_lowrank, greedy_sparse
+from .matching import fill_nearest_free, greedy_lowrank, greedy_sparse
 from .memory import require as require_memory
 from .mesh import Mesh, require_area
 from .params import GemParameters
 from .rigid import RigidFrame
 from .shape import Shape
 from .workers import WORKERS, SideBySide
+
+TIE_STEPS = 2**15 - 1  # closeness levels of the 2-hop step's nearest-image ties
 
 
 @dataclass(frozen=True)
@@ -170,16 +173,18 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
                        {"initial map": initial_seconds})
 
     all_landmarks, no_test = np.ones(n_m, dtype=bool), np.full(n_m, np.nan)
+    tie_positions = (shape_n.mesh.vertices / shape_n.mesh.mean_edge_length).astype(np.float32) \
+        if params.two_hop_ties == "nearest" else None  # single precision: the ties' closeness has 15 bits
     for round_ in range(1, params.two_hop_rounds + 1):
         started = time.perf_counter()
-        mapping = two_hop_step(two_ring_n, two_ring_m, mapping, cancel=check_cancel)
+        mapping = two_hop_step(two_ring_n, two_ring_m, mapping, cancel=check_cancel, positions_n=tie_positions)
         yield output.state(round_, mapping, all_landmarks, no_test, None, {"2-hop": time.perf_counter() - started})
 
     seen: list[tuple[IterationState, np.ndarray]] = []  # LMD off: the states of iterations 1.. and their maps
     for iteration in range(1, params.iterations + 1):
         timings = {}
         started = time.perf_counter()
-        mapping = two_hop_step(two_ring_n, two_ring_m, mapping, cancel=check_cancel)
+        mapping = two_hop_step(two_ring_n, two_ring_m, mapping, cancel=check_cancel, positions_n=tie_positions)
         timings["2-hop"] = time.perf_counter() - started
         if check_cancel():
             raise Cancelled("cancelled")
@@ -337,13 +342,36 @@ def _targets(row_of_col: np.ndarray) -> np.ndarray:
 
 
 def two_hop_step(two_ring_n: sp.csr_matrix, two_ring_m: sp.csr_matrix, mapping: np.ndarray,
-                 cancel: Callable[[], bool] | None = None) -> np.ndarray:
-    """One round of the 2-hop algorithm: greedy(W2_N P W2_M)."""
+                 cancel: Callable[[], bool] | None = None, positions_n: np.ndarray | None = None) -> np.ndarray:
+    """One round of the 2-hop algorithm: greedy(W2_N P W2_M).
+
+    Ties of witness counts go by vertex index (the reference), or, given the target's
+    `positions_n` (in mean edge lengths), to the target vertex nearest to the column's current
+    image (closeness 1 / (1 + distance), in steps of 2^-15), and the columns left with no
+    witness take the free target nearest to their image: nothing then depends on the target's
+    vertex order but exact ties of closeness, which go by index."""
     n_n, n_m = two_ring_n.shape[0], two_ring_m.shape[0]
     mapped = np.flatnonzero(mapping >= 0)  # all of them, except in a partial start map
     permutation = sp.csr_matrix((np.ones(len(mapped)), (mapping[mapped], mapped)), shape=(n_n, n_m))
     scores = (two_ring_n @ permutation @ two_ring_m).tocoo()
-    return _targets(greedy_sparse(scores, cancel=cancel))
+    if positions_n is None:
+        return _targets(greedy_sparse(scores, cancel=cancel))
+
+    def closeness(rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        image = mapping[cols]
+        offset = positions_n[rows] - positions_n[np.maximum(image, 0)]
+        distance = np.sqrt(np.einsum("ij,ij->i", offset, offset))
+        return np.where(image >= 0, np.rint(TIE_STEPS / (1.0 + distance)), 0)
+
+    row_of_col = greedy_sparse(scores, cancel=cancel, tie_key=closeness, pair_zeros=False)
+    col_of_row = np.full(n_n, -1, dtype=np.int64)
+    col_of_row[row_of_col[row_of_col >= 0]] = np.flatnonzero(row_of_col >= 0)
+    # Without an image (a partial start map) a column left over takes a free target in index order.
+    imageless = (row_of_col < 0) & (mapping < 0)
+    row_of_col[imageless] = n_n  # set aside while the others are filled
+    fill_nearest_free(row_of_col, col_of_row, mapping, positions_n)
+    row_of_col[imageless] = np.flatnonzero(col_of_row < 0)[:imageless.sum()]
+    return _targets(row_of_col)
 
 
 def local_mapping_distortion(balls_m: LocalGeodesics, balls_n: LocalGeodesics, areas_m: np.ndarray,

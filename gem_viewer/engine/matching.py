@@ -24,6 +24,7 @@ from typing import Callable
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.spatial import cKDTree
 
 from .errors import Cancelled
 from .workers import ordered_map
@@ -63,14 +64,19 @@ def greedy_dense_reference(scores: np.ndarray) -> np.ndarray:
     return row_of_col
 
 
-def greedy_sparse(scores: sp.spmatrix, cancel: Callable[[], bool] | None = None) -> np.ndarray:
+def greedy_sparse(scores: sp.spmatrix, cancel: Callable[[], bool] | None = None, *,
+                  tie_key: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+                  pair_zeros: bool = True) -> np.ndarray:
     """Greedy matching of a non-negative sparse score matrix, identical to the dense reference.
 
     Pairs with positive scores are taken in rounds of "locally dominant" pairs (the best
     remaining pair of both its row and its column): under a strict order these are
     exactly the pairs the sequential scan takes. The rows and columns left over only
     see zeros, which the reference pairs in column-major order: the i-th free column
-    with the i-th free row.
+    with the i-th free row (with `pair_zeros` False they stay -1, for the caller to pair).
+
+    `tie_key(rows, cols)`, for integer scores, gives each entry a key in [0, 2^15) that orders
+    equal scores first (higher first), before the column-major order.
     """
     csc = sp.csc_matrix(scores)
     csc.sum_duplicates()  # also sorts the rows within each column: column-major order
@@ -82,7 +88,13 @@ def greedy_sparse(scores: sp.spmatrix, cancel: Callable[[], bool] | None = None)
     # A stable sort by score keeps column-major order among equal scores; small integer
     # scores (2-hop witness counts) sort by radix in linear time.
     small_integers = values.size and values.max() < 2**15 and np.array_equal(values, np.round(values))
-    order = np.argsort(-(values.astype(np.int16) if small_integers else values), kind="stable")
+    if tie_key is None:
+        order = np.argsort(-(values.astype(np.int16) if small_integers else values), kind="stable")
+    elif not small_integers:
+        raise ValueError("a tie key orders integer scores below 2^15 only")
+    else:  # two stable radix passes: by key, then by score
+        by_key = np.argsort(-tie_key(csc.indices, cols).astype(np.int16), kind="stable")
+        order = by_key[np.argsort(-values[by_key].astype(np.int16), kind="stable")]
     order = order[values[order] > 0]
     rows = csc.indices[order].astype(np.int64)
     cols = cols[order]
@@ -107,11 +119,29 @@ def greedy_sparse(scores: sp.spmatrix, cancel: Callable[[], bool] | None = None)
         alive = (col_of_row[rows] < 0) & (row_of_col[cols] < 0)
         rows, cols, rank = rows[alive], cols[alive], rank[alive]
 
-    free_cols = np.flatnonzero(row_of_col < 0)
-    free_rows = np.flatnonzero(col_of_row < 0)
-    count = min(len(free_cols), len(free_rows))
-    row_of_col[free_cols[:count]] = free_rows[:count]
+    if pair_zeros:
+        free_cols = np.flatnonzero(row_of_col < 0)
+        free_rows = np.flatnonzero(col_of_row < 0)
+        count = min(len(free_cols), len(free_rows))
+        row_of_col[free_cols[:count]] = free_rows[:count]
     return row_of_col
+
+
+def fill_nearest_free(row_of_col: np.ndarray, col_of_row: np.ndarray, previous: np.ndarray,
+                      positions: np.ndarray) -> None:
+    """Give each unmatched column (-1 in `row_of_col`) the free row whose position is nearest
+    to that of its `previous` row, in place; a row wanted by several columns goes to the
+    lowest column, and the others try again among the rows still free (rare: a few
+    columns, so one k-d tree of the free rows per round)."""
+    left = np.flatnonzero(row_of_col < 0)
+    while len(left):
+        free = np.flatnonzero(col_of_row < 0)
+        _, nearest = cKDTree(positions[free]).query(positions[previous[left]], k=1)
+        rows = free[np.asarray(nearest).reshape(-1)]
+        first = np.unique(rows, return_index=True)[1]
+        row_of_col[left[first]] = rows[first]
+        col_of_row[rows[first]] = left[first]
+        left = np.flatnonzero(row_of_col < 0)
 
 
 def take_in_order(rows: np.ndarray, cols: np.ndarray, row_of_col: np.ndarray, col_of_row: np.ndarray) -> None:

@@ -73,6 +73,15 @@ class Mesh:
         return float(self.face_areas.sum())
 
     @cached_property
+    def mean_edge_length(self) -> float:
+        """Mean length of the faces' edges (each interior edge counted twice): the unit of
+        the rigid fits and the 2-hop step's nearest-image ties; 1 for a mesh without extent."""
+        edges = self.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+        lengths = np.linalg.norm(self.vertices[edges[:, 0]] - self.vertices[edges[:, 1]], axis=1)
+        mean = float(lengths.mean()) if len(lengths) else 0.0
+        return mean if mean > 0 else 1.0
+
+    @cached_property
     def vertex_normals(self) -> np.ndarray:
         """Area-weighted vertex normals, unit length; zero for vertices without area."""
         normals = np.zeros_like(self.vertices)

@@ -16,9 +16,10 @@ ISOMETRIC_THRESHOLDS = (0.528, 0.456, 0.384, 0.312, 0.240, 0.168)
 PROTOCOLS = ("honest", "released-code")
 PRESETS = ("rigid-landmarks", "isometric", "non-isometric")
 LANDMARK_TESTS = ("lmd", "rigid")
+TWO_HOP_TIES = ("index", "nearest")
 RIGID_THRESHOLDS = (0.3,)  # fit residual in mean edge lengths; on SCAPE tuning pairs 93-97% of the pairs under it are right
 # What the paper's method is, against this project's defaults (the rigid-landmarks preset).
-_PAPER = {"two_hop_rounds": 0, "landmark_test": "lmd", "rigid_passes": 0, "spectral": True}
+_PAPER = {"two_hop_rounds": 0, "landmark_test": "lmd", "rigid_passes": 0, "spectral": True, "two_hop_ties": "index"}
 # Bounds on what can be meant (the paper: k = 500, 10-60 iterations, balls of 30/120 vertices,
 # e = 10, a SHOT radius of 0.05 sqrt(area)); beyond them a run only wastes hours or memory.
 MAX_K = 100_000  # k x n eigenvector entries: 40 GB at 50k vertices
@@ -34,10 +35,10 @@ class GemParameters:
     """Everything that decides a 2D-GEM run (defaults = the rigid-landmarks preset).
 
     The paper's presets (section 5.5) are `preset("isometric")` and
-    `preset("non-isometric")`; the defaults change three things of the isometric preset's
+    `preset("non-isometric")`; the defaults change four things of the isometric preset's
     loop (this project's, docs/rigid-landmarks.md): a warm-up of 2-hop rounds, landmarks from local
-    rigid fits instead of the LMD, and rigid re-placement of the other vertices instead of
-    the spectral update.
+    rigid fits instead of the LMD, rigid re-placement of the other vertices instead of
+    the spectral update, and 2-hop ties broken by position instead of vertex index.
 
     k: eigenvectors of each shape's normalised graph Laplacian.
     e: exponent of the 2D filter 1 / ((l^e - m^e)^2 + 1).
@@ -65,6 +66,11 @@ class GemParameters:
         their anchors.
     spectral: the spectral update (eqs. 9, 10) re-matches the non-landmarks (the paper);
         False leaves them to the rigid re-placement (no eigenpairs needed: k is then unused).
+    two_hop_ties: how the 2-hop step orders pairs of equal witness count: "index" (the
+        reference's: lowest source, then lowest target index; vertices left with no witness
+        pair up in index order) or "nearest" (the target vertex nearest to the source
+        vertex's current image first, and the leftovers take the free target nearest to it:
+        blind to the target's vertex order).
     """
 
     k: int = 500
@@ -83,6 +89,7 @@ class GemParameters:
     rigid_passes: int = 30
     rigid_ball: int = 120
     spectral: bool = False
+    two_hop_ties: str = "nearest"
 
     def __post_init__(self):
         for name, value in _plain_numbers(self):
@@ -124,6 +131,9 @@ class GemParameters:
         if self.landmark_test not in LANDMARK_TESTS:
             raise ParameterError(f"The 'landmark_test' parameter must be one of {', '.join(LANDMARK_TESTS)}. "
                                  f"Got {_short(self.landmark_test)}.")
+        if self.two_hop_ties not in TWO_HOP_TIES:
+            raise ParameterError(f"The 'two_hop_ties' parameter must be one of {', '.join(TWO_HOP_TIES)}. "
+                                 f"Got {_short(self.two_hop_ties)}.")
         if self.protocol == "released-code" and self.landmark_test != "lmd":
             raise ParameterError("The released-code protocol is a way of computing the LMD: it needs "
                                  "landmark_test 'lmd'.")

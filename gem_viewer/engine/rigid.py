@@ -27,7 +27,7 @@ from scipy.spatial import cKDTree
 
 from .errors import Cancelled
 from .geodesics import LocalGeodesics
-from .matching import take_in_order
+from .matching import fill_nearest_free, take_in_order
 from .mesh import Mesh
 
 MIN_ANCHORS = 4  # a rigid motion from fewer, nearly coplanar points is not determined well enough
@@ -52,9 +52,7 @@ class RigidFrame:
         self.neighbours = balls_m.indices[:, 1:]  # the ball without the vertex itself, nearest first
         self.distances = balls_m.distances[:, 1:] * scale
         self.tree = cKDTree(self.target)
-        edges = mesh_n.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
-        lengths = np.linalg.norm(self.target[edges[:, 0]] - self.target[edges[:, 1]], axis=1)
-        self.unit = float(lengths.mean()) if len(lengths) and lengths.mean() > 0 else 1.0
+        self.unit = mesh_n.mean_edge_length
 
     def fit(self, vertices: np.ndarray, mapping: np.ndarray, anchors: np.ndarray, size: int, *,
             place: bool = False, cancel: Callable[[], bool] | None = None
@@ -151,21 +149,8 @@ class RigidFrame:
         keep = keep[np.unique(mapping[keep], return_index=True)[1]]
         updated[keep] = mapping[keep]
         col_of_row[mapping[keep]] = keep
-        self._fill_nearest(updated, col_of_row, mapping)
+        fill_nearest_free(updated, col_of_row, mapping, self.target)
         return updated, sure
-
-    def _fill_nearest(self, updated: np.ndarray, col_of_row: np.ndarray, previous: np.ndarray) -> None:
-        """Give each still unplaced source vertex the free target vertex nearest to its previous
-        target (rare: a few vertices, so one tree of the free targets per round)."""
-        left = np.flatnonzero(updated < 0)
-        while len(left):
-            free = np.flatnonzero(col_of_row < 0)
-            _, nearest = cKDTree(self.target[free]).query(self.target[previous[left]], k=1)
-            rows = free[np.asarray(nearest).reshape(-1)]
-            first = np.unique(rows, return_index=True)[1]
-            updated[left[first]] = rows[first]
-            col_of_row[rows[first]] = left[first]
-            left = np.flatnonzero(updated < 0)
 
 
 def _rigid_motions(points: np.ndarray, images: np.ndarray, weights: np.ndarray):

@@ -58,11 +58,12 @@ def test_exact_factors_make_every_grouping_give_the_same_scores():
     assert np.all(np.abs(left / np.abs(left).max() - np.round(left) / np.abs(left).max()) < 1e-6)
 
 
-def test_sparse_equals_reference_including_implicit_zeros():
+@pytest.mark.parametrize("step", [1.0, 0.25])  # integer counts sort by radix; quarters take the float sort, tied
+def test_sparse_equals_reference_including_implicit_zeros(step):
     rng = np.random.default_rng(7)
     for _ in range(300):
         n_rows, n_cols = rng.integers(1, 40, 2)
-        dense = rng.integers(0, 4, (n_rows, n_cols)).astype(float) * (rng.random((n_rows, n_cols)) < 0.25)
+        dense = rng.integers(0, 6, (n_rows, n_cols)) * step * (rng.random((n_rows, n_cols)) < 0.25)
         expected = greedy_dense_reference(dense)
         assert np.array_equal(greedy_sparse(sp.csr_matrix(dense)), expected)
 

@@ -6,7 +6,7 @@ import hashlib
 import numpy as np
 import pytest
 
-from gem_viewer.engine.gem import IterationState, keeps_every_edge, run_gem
+from gem_viewer.engine.gem import IterationState, keeps_every_edge, run_gem, two_hop_step
 from gem_viewer.engine.geodesics import local_geodesics
 from gem_viewer.engine.mesh import load_mesh, mesh_from_arrays
 from gem_viewer.engine.params import GemParameters
@@ -93,12 +93,33 @@ def test_rigid_landmarks_are_blind_to_the_targets_vertex_order(flipped_pair, fli
     assert abs(accuracy - flipped_accuracy["rigid-landmarks"]) < 0.02
 
 
+@pytest.mark.parametrize("ties", ["nearest", "index"])
+def test_the_two_hop_steps_nearest_ties_follow_a_shuffled_target(flipped_pair, ties):
+    """With ties by position the 2-hop step maps onto a shuffled target exactly as onto the
+    original (the same map, renumbered); with the reference's index ties it does not."""
+    source, target = flipped_pair
+    shuffled, new_index = shuffled_mesh(target, seed=5)
+    rng = np.random.default_rng(0)
+    mapping = np.arange(source.n_vertices)
+    moved = rng.choice(source.n_vertices, source.n_vertices // 3, replace=False)
+    mapping[moved] = mapping[np.roll(moved, 1)]  # a third of the vertices wrong: many ties
+    results = []
+    for mesh, start in ((target, mapping), (shuffled, new_index[mapping])):
+        positions = mesh.vertices / mesh.mean_edge_length if ties == "nearest" else None
+        results.append(two_hop_step(Shape(mesh).two_ring, Shape(source).two_ring, start, positions_n=positions))
+    same = np.mean(results[1] == new_index[results[0]])
+    assert same == 1.0 if ties == "nearest" else same < 0.99
+
+
 def test_the_default_parameters_are_the_rigid_landmarks_preset():
     params = GemParameters()
     assert params == GemParameters.preset("rigid-landmarks")
-    assert (params.landmark_test, params.spectral, params.two_hop_rounds) == ("rigid", False, 60)
-    paper = GemParameters.preset("isometric")
-    assert (paper.landmark_test, paper.spectral, paper.two_hop_rounds, paper.rigid_passes) == ("lmd", True, 0, 0)
+    assert (params.landmark_test, params.spectral, params.two_hop_rounds, params.two_hop_ties) == \
+        ("rigid", False, 60, "nearest")
+    for name in ("isometric", "non-isometric"):
+        paper = GemParameters.preset(name)
+        assert (paper.landmark_test, paper.spectral, paper.two_hop_rounds, paper.rigid_passes, paper.two_hop_ties) == \
+            ("lmd", True, 0, 0, "index")
 
 
 def test_the_released_code_protocol_needs_the_lmd():
