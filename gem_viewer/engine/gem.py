@@ -350,10 +350,12 @@ def two_hop_step(two_ring_n: sp.csr_matrix, two_ring_m: sp.csr_matrix, mapping: 
     image (closeness 1 / (1 + distance), in steps of 2^-15), and the columns left with no
     witness take the free target nearest to their image: nothing then depends on the target's
     vertex order but exact ties of closeness, which go by index."""
-    n_n, n_m = two_ring_n.shape[0], two_ring_m.shape[0]
-    mapped = np.flatnonzero(mapping >= 0)  # all of them, except in a partial start map
-    permutation = sp.csr_matrix((np.ones(len(mapped)), (mapping[mapped], mapped)), shape=(n_n, n_m))
-    scores = (two_ring_n @ permutation @ two_ring_m).tocoo()
+    n_n = two_ring_n.shape[0]
+    # W2_N P = the columns T(0), T(1), ... of W2_N: a selection, three times cheaper than the product.
+    carried = two_ring_n[:, np.maximum(mapping, 0)]
+    if (mapping < 0).any():  # a partial start map: unmapped vertices carry nothing
+        carried = carried @ sp.diags((mapping >= 0).astype(np.float64))
+    scores = (carried @ two_ring_m).tocoo()
     if positions_n is None:
         return _targets(greedy_sparse(scores, cancel=cancel))
 

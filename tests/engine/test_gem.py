@@ -2,10 +2,12 @@
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 from gem_viewer.engine.errors import Cancelled, ParameterError
 from gem_viewer.engine.evaluate import ground_truth_from_file
 from gem_viewer.engine.gem import IterationState, StageEvent, local_mapping_distortion, run_gem, two_hop_step
+from gem_viewer.engine.matching import greedy_sparse
 from gem_viewer.engine.mesh import load_mesh
 from gem_viewer.engine.params import GemParameters
 from gem_viewer.engine.samples import sample_pair
@@ -220,3 +222,17 @@ def test_cancel_during_preprocessing_leaves_no_worker_running():
             stages.append(getattr(event, "stage", None))
     assert stages[-1] == "eigenvectors"
     assert not [thread for thread in threading.enumerate() if thread.name.startswith("gem-")]
+
+
+def test_the_two_hop_step_scores_w2n_p_w2m_also_for_a_partial_map(sample_shapes):
+    """The step selects W2_N's columns instead of multiplying by P: same scores, also where a
+    partial start map leaves vertices unmapped (their columns of P are zero)."""
+    source, target = sample_shapes
+    rng = np.random.default_rng(4)
+    mapping = rng.permutation(target.n_vertices)[:source.n_vertices]
+    mapping[rng.choice(source.n_vertices, source.n_vertices // 4, replace=False)] = -1
+    mapped = np.flatnonzero(mapping >= 0)
+    permutation = sp.csr_matrix((np.ones(len(mapped)), (mapping[mapped], mapped)),
+                                shape=(target.n_vertices, source.n_vertices))
+    expected = greedy_sparse(target.two_ring @ permutation @ source.two_ring)
+    assert np.array_equal(two_hop_step(target.two_ring, source.two_ring, mapping), expected)
