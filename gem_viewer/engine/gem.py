@@ -35,15 +35,13 @@ from scipy.sparse.csgraph import dijkstra
 
 from .errors import Cancelled, ParameterError
 from .geodesics import LocalGeodesics, edge_graph
-from .matching import fill_nearest_free, greedy_lowrank, greedy_sparse
+from .matching import exact_factors, fill_nearest_free, greedy_lowrank, greedy_sparse
 from .memory import require as require_memory
 from .mesh import Mesh, require_area
 from .params import GemParameters
 from .rigid import RigidFrame
 from .shape import Shape
 from .workers import WORKERS, SideBySide
-
-TIE_STEPS = 2**15 - 1  # closeness levels of the 2-hop step's nearest-image ties
 
 
 @dataclass(frozen=True)
@@ -173,8 +171,11 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
                        {"initial map": initial_seconds})
 
     all_landmarks, no_test = np.ones(n_m, dtype=bool), np.full(n_m, np.nan)
-    tie_positions = (shape_n.mesh.vertices / shape_n.mesh.mean_edge_length).astype(np.float32) \
-        if params.two_hop_ties == "nearest" else None  # single precision: the ties' closeness has 15 bits
+    tie_positions = None
+    if params.two_hop_ties == "nearest":
+        tie_positions = shape_n.mesh.vertices / shape_n.mesh.mean_edge_length
+        if start_map is None:  # what the 2-hop step starts from (state 0 shows the whole greedy map)
+            mapping = without_zero_scores(mapping, descriptor_n, descriptor_m)
     for round_ in range(1, params.two_hop_rounds + 1):
         started = time.perf_counter()
         mapping = two_hop_step(two_ring_n, two_ring_m, mapping, cancel=check_cancel, positions_n=tie_positions)
@@ -346,34 +347,51 @@ def two_hop_step(two_ring_n: sp.csr_matrix, two_ring_m: sp.csr_matrix, mapping: 
     """One round of the 2-hop algorithm: greedy(W2_N P W2_M).
 
     Ties of witness counts go by vertex index (the reference), or, given the target's
-    `positions_n` (in mean edge lengths), to the target vertex nearest to the column's current
-    image (closeness 1 / (1 + distance), in steps of 2^-15), and the columns left with no
-    witness take the free target nearest to their image: nothing then depends on the target's
-    vertex order but exact ties of closeness, which go by index."""
+    `positions_n` (in mean edge lengths), to the target vertex nearest to where the column
+    points (the distance, in single precision), and the columns left with no
+    witness take the free target nearest to that point. A column points at its image, or
+    without one (-1: a partial map) at the mean image of its mapped 2-ring: nothing then
+    depends on the target's vertex order but exact ties of closeness, which go by index."""
     n_n = two_ring_n.shape[0]
+    mapped = mapping >= 0
     # W2_N P = the columns T(0), T(1), ... of W2_N: a selection, three times cheaper than the product.
     carried = two_ring_n[:, np.maximum(mapping, 0)]
-    if (mapping < 0).any():  # a partial start map: unmapped vertices carry nothing
-        carried = carried @ sp.diags((mapping >= 0).astype(np.float64))
+    if not mapped.all():  # a partial map: unmapped vertices carry nothing
+        carried = carried @ sp.diags(mapped.astype(np.float64))
     scores = (carried @ two_ring_m).tocoo()
     if positions_n is None:
         return _targets(greedy_sparse(scores, cancel=cancel))
 
-    def closeness(rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-        image = mapping[cols]
-        offset = positions_n[rows] - positions_n[np.maximum(image, 0)]
-        distance = np.sqrt(np.einsum("ij,ij->i", offset, offset))
-        return np.where(image >= 0, np.rint(TIE_STEPS / (1.0 + distance)), 0)
+    pointed = np.where(mapped[:, None], positions_n[np.maximum(mapping, 0)], 0.0)
+    if not mapped.all():
+        ring_images = two_ring_m @ mapped.astype(np.float64)
+        sums = two_ring_m @ pointed
+        pointed[~mapped] = sums[~mapped] / np.maximum(ring_images[~mapped], 1.0)[:, None]
+        points = mapped | (ring_images > 0)
+    else:
+        points = mapped
 
-    row_of_col = greedy_sparse(scores, cancel=cancel, tie_key=closeness, pair_zeros=False)
+    def distance(rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        offset = positions_n[rows] - pointed[cols]
+        return np.where(points[cols], np.einsum("ij,ij->i", offset, offset), np.inf)  # squared: same order
+
+    row_of_col = greedy_sparse(scores, cancel=cancel, tie_key=distance, pair_zeros=False)
     col_of_row = np.full(n_n, -1, dtype=np.int64)
     col_of_row[row_of_col[row_of_col >= 0]] = np.flatnonzero(row_of_col >= 0)
-    # Without an image (a partial start map) a column left over takes a free target in index order.
-    imageless = (row_of_col < 0) & (mapping < 0)
-    row_of_col[imageless] = n_n  # set aside while the others are filled
-    fill_nearest_free(row_of_col, col_of_row, mapping, positions_n)
-    row_of_col[imageless] = np.flatnonzero(col_of_row < 0)[:imageless.sum()]
+    # A column pointing nowhere (an unmapped vertex among unmapped ones) that is left over
+    # takes a free target in index order, as in the reference.
+    nowhere = (row_of_col < 0) & ~points
+    row_of_col[nowhere] = n_n  # set aside while the others are filled
+    fill_nearest_free(row_of_col, col_of_row, pointed, positions_n)
+    row_of_col[nowhere] = np.flatnonzero(col_of_row < 0)[:nowhere.sum()]
     return _targets(row_of_col)
+
+
+def without_zero_scores(mapping: np.ndarray, descriptor_n: np.ndarray, descriptor_m: np.ndarray) -> np.ndarray:
+    """The SHOT map with -1 where a source vertex's match scores 0: the greedy pairs those
+    last, in index order, which is no evidence (for the nearest-image ties)."""
+    left, right = exact_factors(descriptor_n, descriptor_m.T)  # the greedy's own integer scores
+    return np.where(np.einsum("ij,ji->i", left[mapping], right) > 0, mapping, -1)
 
 
 def local_mapping_distortion(balls_m: LocalGeodesics, balls_n: LocalGeodesics, areas_m: np.ndarray,

@@ -75,8 +75,8 @@ def greedy_sparse(scores: sp.spmatrix, cancel: Callable[[], bool] | None = None,
     see zeros, which the reference pairs in column-major order: the i-th free column
     with the i-th free row (with `pair_zeros` False they stay -1, for the caller to pair).
 
-    `tie_key(rows, cols)`, for integer scores, gives each entry a key in [0, 2^15) that orders
-    equal scores first (higher first), before the column-major order.
+    `tie_key(rows, cols)`, for integer scores, gives each entry a non-negative key that orders
+    equal scores (the smaller key first; in single precision), before the column-major order.
     """
     csc = sp.csc_matrix(scores)
     csc.sum_duplicates()  # also sorts the rows within each column: column-major order
@@ -92,9 +92,11 @@ def greedy_sparse(scores: sp.spmatrix, cancel: Callable[[], bool] | None = None,
         order = np.argsort(-(values.astype(np.int16) if small_integers else values), kind="stable")
     elif not small_integers:
         raise ValueError("a tie key orders integer scores below 2^15 only")
-    else:  # two stable radix passes: by key, then by score
-        by_key = np.argsort(-tie_key(csc.indices, cols).astype(np.int16), kind="stable")
-        order = by_key[np.argsort(-values[by_key].astype(np.int16), kind="stable")]
+    else:  # stable radix passes of 16 bits: the key's low and high halves, then the score
+        key = np.ascontiguousarray(tie_key(csc.indices, cols), dtype=np.float32).view(np.uint32)
+        order = np.argsort((key & 0xFFFF).astype(np.uint16), kind="stable")  # non-negative floats order as their bits
+        order = order[np.argsort((key[order] >> 16).astype(np.uint16), kind="stable")]
+        order = order[np.argsort(-values[order].astype(np.int16), kind="stable")]
     order = order[values[order] > 0]
     rows = csc.indices[order].astype(np.int64)
     cols = cols[order]
@@ -127,16 +129,16 @@ def greedy_sparse(scores: sp.spmatrix, cancel: Callable[[], bool] | None = None,
     return row_of_col
 
 
-def fill_nearest_free(row_of_col: np.ndarray, col_of_row: np.ndarray, previous: np.ndarray,
+def fill_nearest_free(row_of_col: np.ndarray, col_of_row: np.ndarray, wanted: np.ndarray,
                       positions: np.ndarray) -> None:
     """Give each unmatched column (-1 in `row_of_col`) the free row whose position is nearest
-    to that of its `previous` row, in place; a row wanted by several columns goes to the
+    to the column's `wanted` point, in place; a row wanted by several columns goes to the
     lowest column, and the others try again among the rows still free (rare: a few
     columns, so one k-d tree of the free rows per round)."""
     left = np.flatnonzero(row_of_col < 0)
     while len(left):
         free = np.flatnonzero(col_of_row < 0)
-        _, nearest = cKDTree(positions[free]).query(positions[previous[left]], k=1)
+        _, nearest = cKDTree(positions[free]).query(wanted[left], k=1)
         rows = free[np.asarray(nearest).reshape(-1)]
         first = np.unique(rows, return_index=True)[1]
         row_of_col[left[first]] = rows[first]

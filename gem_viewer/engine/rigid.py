@@ -149,7 +149,7 @@ class RigidFrame:
         keep = keep[np.unique(mapping[keep], return_index=True)[1]]
         updated[keep] = mapping[keep]
         col_of_row[mapping[keep]] = keep
-        fill_nearest_free(updated, col_of_row, mapping, self.target)
+        fill_nearest_free(updated, col_of_row, self.target[mapping], self.target)
         return updated, sure
 
 
