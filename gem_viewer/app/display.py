@@ -14,6 +14,11 @@ from .session import Session
 
 PICKED = np.array([230, 20, 20], dtype=np.uint8)   # the clicked source vertex and its match
 TRUE = np.array([0, 190, 255], dtype=np.uint8)     # where the ground truth says it should go
+# Level of detail: landmark points drawn per view and kind (kept, gained, lost). Late in a run
+# most vertices are landmarks, and in software OpenGL each point drawn costs about half a
+# microsecond per frame (40 ms for the two views of a 50k-vertex pair); a few thousand show as much.
+MAX_POINTS = 3000
+SPREAD = 2654435761  # Knuth's multiplicative hash: consecutive indices land far apart in its order
 
 
 @dataclass(frozen=True)
@@ -76,6 +81,41 @@ def landmark_change(session: Session) -> colors.LandmarkChange | None:
     return colors.LandmarkChange.between(previous.landmarks if previous else None, state.landmarks)
 
 
+@dataclass(frozen=True)
+class LandmarkPoints:
+    """The landmark points drawn on each side: source vertices and their images on the target."""
+
+    source_kept: np.ndarray
+    target_kept: np.ndarray
+    source_changed: np.ndarray  # the gained ones, then the lost ones
+    target_changed: np.ndarray  # a lost landmark's image is where the previous iteration had it
+    changed_colors: np.ndarray
+
+
+def thinned(vertices: np.ndarray, limit: int = MAX_POINTS) -> np.ndarray:
+    """At most `limit` of the vertex indices (all of them if there are no more), in their order: those
+    first in a fixed hash of the index, so that a landmark drawn in one iteration stays drawn in the
+    next while it remains among them, and the ones drawn are spread over the mesh."""
+    if len(vertices) <= limit:
+        return vertices
+    order = (vertices.astype(np.int64) * SPREAD) % 2**32
+    return np.sort(vertices[np.argpartition(order, limit - 1)[:limit]])
+
+
+def landmark_points(session: Session, limit: int = MAX_POINTS) -> LandmarkPoints | None:
+    """The shown iteration's landmarks as points, at most `limit` of each kind (None: no map)."""
+    state, previous, change = session.state(), session.state(-1), landmark_change(session)
+    if state is None:
+        return None
+    kept, gained, lost = (thinned(np.flatnonzero(mask), limit) for mask in (change.kept, change.gained, change.lost))
+    correspondence = state.correspondence
+    lost_images = previous.correspondence[lost] if previous is not None else lost
+    changed_colors = np.concatenate([np.broadcast_to(colors.GAINED, (len(gained), 3)),
+                                     np.broadcast_to(colors.LOST, (len(lost), 3))])
+    return LandmarkPoints(kept, correspondence[kept], np.concatenate([gained, lost]),
+                          np.concatenate([correspondence[gained], lost_images]), changed_colors)
+
+
 def _gradient(cap: float, what: str) -> str:
     stops = "".join(SWATCH(*rgb, "") for rgb in colors.HEAT_TABLE[[0, 64, 128, 192, 255]])
     return f"{what}: {stops} 0 … ≥ {cap:g}; {SWATCH(*colors.UNKNOWN, 'not known yet')}"
@@ -108,6 +148,9 @@ def legend(session: Session, key: str, with_points: bool) -> str:
         text += "<br>points: " + " ".join([SWATCH(*colors.KEPT_POINT, "landmark"),
                                            SWATCH(*colors.GAINED, "gained this iteration"),
                                            SWATCH(*colors.LOST, "lost this iteration")])
+        counts = landmark_change(session).counts if session.state() is not None else (0, 0, 0)
+        if max(counts) > MAX_POINTS:
+            text += f" · {sum(min(count, MAX_POINTS) for count in counts):,} of {sum(counts):,} drawn"
     return text
 
 

@@ -1,8 +1,11 @@
 """The two 3D views (source left, target right) in one render window, and what is drawn in them.
 
 Everything here runs on the GUI thread: VTK must never be touched from a worker.
-Colours are written into the meshes' arrays in place and the widget is asked to
-repaint; Qt merges repaint requests, so a burst of updates costs one render.
+Colours are written into the meshes' arrays in place, and only when they differ from
+what is drawn. A view whose content changed is marked stale; a single-shot timer then
+renders the stale views one per turn of the event loop (in software OpenGL one 50k-vertex
+view takes tens of milliseconds, both at once would stall the window twice as long), so a
+burst of updates costs one render of each view that changed, and none if nothing did.
 """
 
 from __future__ import annotations
@@ -11,6 +14,8 @@ import numpy as np
 import pyvista as pv
 from PyQt5 import QtCore, QtWidgets
 from pyvistaqt import QtInteractor
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 from vtkmodules.vtkRenderingCore import vtkCellPicker
 
 from ..engine.mesh import Mesh
@@ -38,6 +43,24 @@ def _surface(mesh: Mesh) -> pv.PolyData:
     return surface
 
 
+def closed_and_outward(mesh: Mesh) -> bool:
+    """True if every edge joins two faces that run along it in opposite directions and every
+    connected part encloses a positive volume: then no back face can be seen from outside."""
+    faces = mesh.faces.astype(np.int64)
+    following = faces[:, [1, 2, 0]]
+    edges = np.sort((faces * mesh.n_vertices + following).ravel())
+    reversed_edges = np.sort((following * mesh.n_vertices + faces).ravel())
+    if not np.array_equal(edges, reversed_edges) or (np.diff(edges) == 0).any():
+        return False
+    graph = coo_matrix((np.ones(faces.size), (faces.ravel(), following.ravel())),
+                       shape=(mesh.n_vertices, mesh.n_vertices))
+    _, part = connected_components(graph, directed=False)
+    corners = mesh.vertices[faces]
+    face_part = part[faces[:, 0]]
+    volumes = np.bincount(face_part, weights=np.einsum("ij,ij->i", corners[:, 0], np.cross(corners[:, 1], corners[:, 2])))
+    return bool((volumes[np.unique(face_part)] > 0).all())
+
+
 def _cloud(points: np.ndarray, colors: np.ndarray) -> pv.PolyData:
     """Points with a colour each (at least one: VTK arrays cannot be empty; an empty set is hidden instead)."""
     cloud = pv.PolyData(np.asarray(points, dtype=np.float64).reshape(-1, 3))
@@ -46,7 +69,7 @@ def _cloud(points: np.ndarray, colors: np.ndarray) -> pv.PolyData:
 
 
 class _Points:
-    """A set of coloured points, replaced wholesale on each update."""
+    """A set of coloured points, replaced wholesale when it changes."""
 
     def __init__(self, plotter: QtInteractor, size: float, spheres: bool):
         self.cloud = _cloud(np.zeros((1, 3)), np.zeros((1, 3)))
@@ -54,10 +77,16 @@ class _Points:
                                       point_size=size, show_scalar_bar=False, reset_camera=False, pickable=False)
         self.actor.SetVisibility(False)
 
-    def replace(self, points: np.ndarray, colors: np.ndarray) -> None:
+    def replace(self, points: np.ndarray, colors: np.ndarray) -> bool:
+        """Show these points; False if they are the ones shown already."""
+        visible, was_visible = len(points) > 0, bool(self.actor.GetVisibility())
+        if visible == was_visible and (not visible or (np.array_equal(self.cloud.points, points) and
+                                                       np.array_equal(self.cloud.point_data["rgb"], colors))):
+            return False
         if len(points):
             self.cloud.shallow_copy(_cloud(points, colors))
         self.actor.SetVisibility(len(points) > 0)
+        return True
 
 
 class _Side:
@@ -70,6 +99,9 @@ class _Side:
         self.surface_actor = plotter.add_mesh(self.surface, scalars="rgb", rgb=True, smooth_shading=False,
                                               show_scalar_bar=False, reset_camera=False)
         self.surface_actor.prop.interpolation = "gouraud"
+        # Back faces of a closed surface are hidden behind its front: not drawing them takes a
+        # third off a software render. An open or inconsistently wound mesh shows them.
+        self.surface_actor.prop.backface_culling = closed_and_outward(mesh)
         # Kept landmarks are most vertices late in a run: small dots, which leave the surface readable.
         # Flat points: shaded spheres cost ~70 ms more per frame for 12.5k points in software rendering.
         self.kept = _Points(plotter, KEPT_POINT_SIZE, spheres=False)
@@ -80,8 +112,13 @@ class _Side:
     def points(self) -> np.ndarray:
         return self.surface.points
 
-    def set_colors(self, colors: np.ndarray) -> None:
-        self.surface.point_data["rgb"][:] = colors
+    def set_colors(self, colors: np.ndarray) -> bool:
+        """Colour the surface; False if it has these colours already."""
+        drawn = self.surface.point_data["rgb"]
+        if np.array_equal(drawn, colors):
+            return False
+        drawn[:] = colors
+        return True
 
 
 class PairView(QtWidgets.QWidget):
@@ -110,6 +147,9 @@ class PairView(QtWidgets.QWidget):
         self._picker.SetTolerance(0.0005)
         self.source: _Side | None = None
         self.target: _Side | None = None
+        self.stale: list[_Side] = []  # views whose content changed since they were last rendered
+        self._render_timer = QtCore.QTimer(self, singleShot=True, interval=0)
+        self._render_timer.timeout.connect(self._render_next)
         self._linked = True
         layout = QtWidgets.QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
@@ -118,6 +158,7 @@ class PairView(QtWidgets.QWidget):
     # ------------------------------------------------------------------ scene
     def set_pair(self, source: Mesh, target: Mesh) -> None:
         self.plotter.clear_actors()
+        self.stale = []
         point_size = 4.5 if max(source.n_vertices, target.n_vertices) < 20000 else 3.5
         self.source = _Side(self.plotter, 0, source, point_size)
         self.target = _Side(self.plotter, 1, target, point_size)
@@ -146,7 +187,7 @@ class PairView(QtWidgets.QWidget):
         self.set_linked(self._linked)
         for renderer in self.plotter.renderers:
             renderer.ResetCameraClippingRange()
-        self.request_render()
+        self.request_render(self.source, self.target)
 
     def set_linked(self, linked: bool) -> None:
         self._linked = linked
@@ -155,11 +196,13 @@ class PairView(QtWidgets.QWidget):
             target_renderer.camera = source_renderer.camera
         else:
             target_renderer.camera = source_renderer.camera.copy()
-        self.request_render()
+        if self.source is not None:
+            self.request_render(self.target)
 
     def set_colors(self, source_colors: np.ndarray, target_colors: np.ndarray) -> None:
-        self.source.set_colors(source_colors)
-        self.target.set_colors(target_colors)
+        for side, side_colors in ((self.source, source_colors), (self.target, target_colors)):
+            if side.set_colors(side_colors):
+                self.request_render(side)
 
     def set_landmark_points(self, source_kept: np.ndarray, target_kept: np.ndarray,
                             source_changed: np.ndarray, target_changed: np.ndarray,
@@ -167,29 +210,56 @@ class PairView(QtWidgets.QWidget):
         """Landmarks as points: indices into the source / target vertices, the changed ones with a colour each."""
         for side, kept, changed in ((self.source, source_kept, source_changed),
                                     (self.target, target_kept, target_changed)):
-            side.kept.replace(side.points[kept], np.broadcast_to(kept_color, (len(kept), 3)))
-            side.changed.replace(side.points[changed], changed_colors)
+            kept_changed = side.kept.replace(side.points[kept], np.broadcast_to(kept_color, (len(kept), 3)))
+            if side.changed.replace(side.points[changed], changed_colors) or kept_changed:
+                self.request_render(side)
 
     def set_markers(self, source_vertices: list[int], source_colors: list,
                     target_vertices: list[int], target_colors: list) -> None:
         for side, vertices, colors in ((self.source, source_vertices, source_colors),
                                        (self.target, target_vertices, target_colors)):
-            side.markers.replace(side.points[np.asarray(vertices, dtype=np.int64)],
-                                 np.asarray(colors, dtype=np.uint8).reshape(-1, 3))
+            if side.markers.replace(side.points[np.asarray(vertices, dtype=np.int64)],
+                                    np.asarray(colors, dtype=np.uint8).reshape(-1, 3)):
+                self.request_render(side)
 
     def set_anti_aliasing(self, on: bool) -> None:
         if on:
             self.plotter.enable_anti_aliasing("fxaa")
         else:
             self.plotter.disable_anti_aliasing()
+        if self.source is not None:
+            self.request_render(self.source, self.target)
 
-    def request_render(self) -> None:
-        """Ask for a repaint; Qt merges the requests made before the event loop runs again."""
-        self.plotter.update()
+    def request_render(self, *sides: _Side) -> None:
+        """Mark these views stale; they are rendered once the event loop runs again."""
+        self.stale += [side for side in sides if side not in self.stale]
+        if self.stale and not self._render_timer.isActive():
+            self._render_timer.start()
+
+    def _render_next(self) -> None:
+        """Render the first stale view, and leave the others to the next turns of the event loop."""
+        if self.stale:
+            self._render(self.stale[:1])
+        if self.stale:
+            self._render_timer.start()
 
     def render_now(self) -> None:
-        """Render synchronously (before grabbing the window, whose repaint would show the pending frame)."""
-        self.plotter._render_now()
+        """Render the stale views synchronously, in one frame (before grabbing the window, which
+        would show the last frame)."""
+        self._render_timer.stop()
+        if self.stale:
+            self._render(self.stale)
+
+    def _render(self, sides: list[_Side]) -> None:
+        # A renderer left out keeps its pixels of the last frame (VTK draws into a framebuffer of its own).
+        for side in (self.source, self.target):
+            side.renderer.SetDraw(side in sides)
+        try:
+            self.plotter._render_now()
+        finally:
+            for side in (self.source, self.target):
+                side.renderer.SetDraw(True)
+        self.stale = [side for side in self.stale if side not in sides]
 
     # ------------------------------------------------------------------ picking
     def _event_position(self) -> tuple[int, int]:
@@ -242,4 +312,5 @@ class PairView(QtWidgets.QWidget):
         return int(round(x)), int(round(y))
 
     def close(self) -> None:
+        self._render_timer.stop()
         self.plotter.close()

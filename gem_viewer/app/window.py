@@ -25,7 +25,7 @@ from ..engine.gem import IterationState, StageEvent, check_run
 from ..engine.params import GemParameters
 from ..engine.samples import SAMPLE_PAIRS
 from .controls import ParameterPanel
-from .display import DISPLAYS, PICKED, describe_pick, landmark_change, legend, iteration_text, surface_colors
+from .display import DISPLAYS, PICKED, describe_pick, landmark_points, legend, iteration_text, surface_colors
 from .engine_host import OperatorsReused, ProcessEngine, ThreadEngine
 from .files import FileActions
 from .jobs import LoadedMeshes, PairSpec, Spectrum, load_pair
@@ -586,25 +586,18 @@ class MainWindow(QtWidgets.QMainWindow):
         else:
             self.views.set_markers(pick.source_markers, [PICKED], pick.target_markers, pick.target_colors)
             self.pick_label.setText(pick.text)
-        self.views.request_render()
         self.legend.setText(legend(session, self.display_key, self.show_points.isChecked()))
         self.iteration_label.setText(iteration_text(session))
         self._update_accuracy_plot()
 
     def _draw_landmark_points(self) -> None:
-        state, previous, change = self.session.state(), self.session.state(-1), landmark_change(self.session)
-        if state is None or not self.show_points.isChecked():
+        points = landmark_points(self.session) if self.show_points.isChecked() else None
+        if points is None:
             empty = np.empty(0, dtype=np.int64)
             self.views.set_landmark_points(empty, empty, empty, empty, np.empty((0, 3)), colors.KEPT_POINT)
             return
-        kept, gained, lost = (np.flatnonzero(mask) for mask in (change.kept, change.gained, change.lost))
-        correspondence = state.correspondence
-        lost_images = previous.correspondence[lost] if previous is not None else lost[:0]
-        changed_colors = np.concatenate([np.broadcast_to(colors.GAINED, (len(gained), 3)),
-                                         np.broadcast_to(colors.LOST, (len(lost), 3))])
-        self.views.set_landmark_points(kept, correspondence[kept], np.concatenate([gained, lost]),
-                                       np.concatenate([correspondence[gained], lost_images]),
-                                       changed_colors, colors.KEPT_POINT)
+        self.views.set_landmark_points(points.source_kept, points.target_kept, points.source_changed,
+                                       points.target_changed, points.changed_colors, colors.KEPT_POINT)
 
     def _update_accuracy_plot(self) -> None:
         session = self.session
