@@ -92,22 +92,23 @@ class LandmarkPoints:
     changed_colors: np.ndarray
 
 
-def thinned(vertices: np.ndarray, limit: int = MAX_POINTS) -> np.ndarray:
-    """At most `limit` of the vertex indices (all of them if there are no more), in their order: those
-    first in a fixed hash of the index, so that a landmark drawn in one iteration stays drawn in the
-    next while it remains among them, and the ones drawn are spread over the mesh."""
+def thinned(vertices: np.ndarray, limit: int) -> np.ndarray:
+    """At most `limit` of the vertex indices (all if there are no more), in increasing order: the first
+    ones in a fixed hash of the index, so that a landmark drawn in one iteration stays drawn in the
+    next while it remains among those, and the ones drawn spread over the mesh."""
     if len(vertices) <= limit:
         return vertices
     order = (vertices.astype(np.int64) * SPREAD) % 2**32
     return np.sort(vertices[np.argpartition(order, limit - 1)[:limit]])
 
 
-def landmark_points(session: Session, limit: int = MAX_POINTS) -> LandmarkPoints | None:
-    """The shown iteration's landmarks as points, at most `limit` of each kind (None: no map)."""
+def landmark_points(session: Session) -> LandmarkPoints | None:
+    """The shown iteration's landmarks as points, at most MAX_POINTS of each kind (None: no map)."""
     state, previous, change = session.state(), session.state(-1), landmark_change(session)
     if state is None:
         return None
-    kept, gained, lost = (thinned(np.flatnonzero(mask), limit) for mask in (change.kept, change.gained, change.lost))
+    kept, gained, lost = (thinned(np.flatnonzero(mask), MAX_POINTS)
+                          for mask in (change.kept, change.gained, change.lost))
     correspondence = state.correspondence
     lost_images = previous.correspondence[lost] if previous is not None else lost
     changed_colors = np.concatenate([np.broadcast_to(colors.GAINED, (len(gained), 3)),

@@ -7,8 +7,9 @@ import sys
 import numpy as np
 import pytest
 
-from gem_viewer.app import colors
-from gem_viewer.app.display import DISPLAYS, describe_pick, iteration_text, legend, surface_colors
+from gem_viewer.app import colors, display
+from gem_viewer.app.display import (DISPLAYS, describe_pick, iteration_text, landmark_points, legend,
+                                    surface_colors, thinned)
 from gem_viewer.app.engine_host import ProcessEngine, ThreadEngine
 from gem_viewer.app.jobs import PairSpec, load_pair
 from gem_viewer.app.session import Change, Job, JobState, Outcome, Session
@@ -281,3 +282,46 @@ def test_a_start_map_is_where_the_run_begins(loaded, run_states):
     refined = [event for event in events if isinstance(event, IterationState)]
     assert np.array_equal(refined[0].correspondence, start)
     assert not any(getattr(event, "stage", "") == "descriptors" for event in events)
+
+
+def test_landmark_points_are_thinned_to_the_same_landmarks_on_both_sides(session, run_states, monkeypatch):
+    _, states = run_states
+    session.begin_run(QUICK)
+    for state in states:
+        session.add_state(state)
+    previous, state = states[-2], states[-1]
+    change = colors.LandmarkChange.between(previous.landmarks, state.landmarks)
+    kept, gained, lost = (np.flatnonzero(mask) for mask in (change.kept, change.gained, change.lost))
+    monkeypatch.setattr(display, "MAX_POINTS", max(len(kept), len(gained), len(lost)))
+    every = landmark_points(session)
+    assert np.array_equal(every.source_kept, kept) and np.array_equal(every.target_kept, state.correspondence[kept])
+    assert np.array_equal(every.source_changed, np.concatenate([gained, lost]))
+    assert "drawn" not in legend(session, "colour", True)
+
+    limit = len(kept) // 10
+    assert limit > 20 and len(lost) > 0
+    monkeypatch.setattr(display, "MAX_POINTS", limit)
+    points = landmark_points(session)
+    assert len(points.source_kept) == limit and np.isin(points.source_kept, kept).all()
+    assert np.array_equal(points.target_kept, state.correspondence[points.source_kept])
+    n_gained = min(len(gained), limit)
+    shown_gained, shown_lost = points.source_changed[:n_gained], points.source_changed[n_gained:]
+    assert np.isin(shown_gained, gained).all() and np.isin(shown_lost, lost).all()
+    assert len(shown_lost) == min(len(lost), limit)
+    assert np.array_equal(points.target_changed, np.concatenate([state.correspondence[shown_gained],
+                                                                 previous.correspondence[shown_lost]]))
+    assert (points.changed_colors[:n_gained] == colors.GAINED).all()
+    assert (points.changed_colors[n_gained:] == colors.LOST).all()
+    drawn = sum(min(count, limit) for count in change.counts)
+    assert f"{drawn:,} of {sum(change.counts):,} drawn" in legend(session, "colour", True)
+    # Spread over the shape, not a run of neighbouring vertex indices.
+    vertices = session.pair.source.vertices
+    assert (np.ptp(vertices[points.source_kept], axis=0) > 0.8 * np.ptp(vertices[kept], axis=0)).all()
+
+
+def test_a_thinned_landmark_stays_drawn_among_fewer_landmarks(run_states):
+    _, states = run_states
+    every, fewer = np.flatnonzero(states[-1].landmarks), np.flatnonzero(states[-1].landmarks & states[-2].landmarks)
+    limit = len(fewer) // 5
+    assert np.isin(np.intersect1d(thinned(every, limit), fewer), thinned(fewer, limit)).all()
+    assert np.array_equal(thinned(fewer, len(fewer)), fewer)

@@ -7,9 +7,11 @@ from gem_viewer.app import colors
 from gem_viewer.app.controls import format_thresholds, schedule
 from gem_viewer.app.engine_host import ProcessEngine
 from gem_viewer.app.plots import filter_summary, nice_ticks
-from gem_viewer.app.views import display_points
+from gem_viewer.app.views import closed_and_outward, display_points
 from gem_viewer.engine.evaluate import Evaluator, identity_ground_truth
+from gem_viewer.engine.mesh import load_mesh, mesh_from_arrays
 from gem_viewer.engine.params import ISOMETRIC_THRESHOLDS
+from gem_viewer.engine.samples import sample_pair
 
 
 def test_the_isometric_schedule_is_an_exact_linear_schedule():
@@ -74,3 +76,18 @@ def test_the_errors_service_gives_the_evaluators_errors(sample_shapes):
     whole = Evaluator(target).errors(correspondence, truth, cap=colors.ERROR_CAP)
     assert np.array_equal(np.nan_to_num(served, posinf=9), np.nan_to_num(whole, posinf=9))
     assert not served.flags.writeable
+
+
+def test_only_closed_outward_wound_meshes_have_their_back_faces_culled():
+    mesh = load_mesh(sample_pair("creature").source)
+    vertices, faces = mesh.vertices, mesh.faces
+    assert closed_and_outward(mesh)
+    assert not closed_and_outward(mesh_from_arrays(vertices, faces[1:]))  # a hole
+    assert not closed_and_outward(mesh_from_arrays(vertices, faces[:, ::-1]))  # wound inward
+    one_flipped = faces.copy()
+    one_flipped[0] = one_flipped[0, ::-1]
+    assert not closed_and_outward(mesh_from_arrays(vertices, one_flipped))
+    moved = vertices + np.ptp(vertices, axis=0)  # a second copy beside the first
+    two = np.vstack([vertices, moved])
+    assert closed_and_outward(mesh_from_arrays(two, np.vstack([faces, faces + len(vertices)])))
+    assert not closed_and_outward(mesh_from_arrays(two, np.vstack([faces, faces[:, ::-1] + len(vertices)])))

@@ -285,6 +285,51 @@ def test_export_writes_a_map_the_engine_reads_back(finished_run, tmp_path, suffi
     assert np.array_equal(read_correspondence(path), window.history[-1].correspondence)
 
 
+def _view_pixels(window) -> np.ndarray:
+    image = window.views.grab().toImage().convertToFormat(QtGui.QImage.Format_RGB888)
+    pixels = np.frombuffer(image.constBits().asstring(image.sizeInBytes()), dtype=np.uint8)
+    return pixels.reshape(image.height(), image.bytesPerLine())[:, :3 * image.width()].reshape(
+        image.height(), image.width(), 3)
+
+
+def test_only_the_views_that_changed_are_rendered(finished_run, qtbot):
+    window = finished_run
+    views = window.views
+    window.show_points.setChecked(False)
+    window.show_iteration(1)
+    _flush(window)
+    views.render_now()
+    _flush(window)
+    assert views.stale == []  # drawn again as it is: nothing to render
+    window.show_iteration(2)
+    _flush(window)
+    assert views.stale == [views.source]  # the target keeps its own colours
+    qtbot.waitUntil(lambda: not views.stale, timeout=2000)
+    window.show_points.setChecked(True)
+    _flush(window)
+    assert views.stale == [views.source, views.target]  # each has its landmark points
+    qtbot.waitUntil(lambda: not views.stale, timeout=2000)
+
+
+def test_a_view_rendered_alone_keeps_the_other_views_frame(finished_run, qtbot):
+    window = finished_run
+    views = window.views
+    views.request_render(views.source, views.target)
+    views.render_now()
+    before = _view_pixels(window)
+    half = before.shape[1] // 2
+    source_colors = np.asarray(views.source.surface.point_data["rgb"]).copy()
+    red = np.broadcast_to(np.array([255, 0, 0], dtype=np.uint8), (window.pair.target.n_vertices, 3))
+    views.set_colors(source_colors, red)
+    assert views.stale == [views.target]
+    qtbot.waitUntil(lambda: not views.stale, timeout=2000)
+    after = _view_pixels(window)
+    assert np.array_equal(after[:, :half], before[:, :half])
+    is_red = (after[..., 0] > 200) & (after[..., 1] < 60) & (after[..., 2] < 60)
+    assert not is_red[:, :half].any() and is_red[:, half:].mean() > 0.02
+    _flush(window)  # the run's colours again
+
+
 def test_a_screenshot_shows_both_meshes_in_colour(finished_run, tmp_path):
     window = finished_run
     path = tmp_path / "shot.png"
