@@ -37,7 +37,7 @@ from .worker import GeneratorWorker, MeasureThread
 from . import colors
 
 REDRAW_INTERVAL_MS = 40
-PLOT_ROW_HEIGHT = 260  # the curves and the filter; the 3D views take the rest of the height
+PLOT_ROW_HEIGHT = 260  # at most, the curves and the filter; the 3D views take the rest of the height
 
 
 class MainWindow(QtWidgets.QMainWindow):
@@ -114,11 +114,13 @@ class MainWindow(QtWidgets.QMainWindow):
         self.filter_plot = FilterPlot()
         self.filter_plot.compute_button.clicked.connect(self.compute_eigenvalues)
         plot_row = QtWidgets.QWidget()
-        plot_row.setMaximumHeight(PLOT_ROW_HEIGHT)
         plots = QtWidgets.QHBoxLayout(plot_row)
         plots.setContentsMargins(0, 0, 0, 0)
         plots.addWidget(self.accuracy_plot, 3)
         plots.addWidget(self.filter_plot, 2)
+        # Fixed at its height with one-line titles: a title that wraps to a second line takes height
+        # from the charts, not from the 3D views (each resize of the OpenGL widget costs a full render).
+        plot_row.setFixedHeight(min(plot_row.sizeHint().height(), PLOT_ROW_HEIGHT))
         central = QtWidgets.QWidget()
         layout = QtWidgets.QVBoxLayout(central)
         layout.setContentsMargins(4, 4, 4, 4)
