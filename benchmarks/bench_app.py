@@ -90,6 +90,16 @@ def wait(app, condition, timeout: float) -> None:
         time.sleep(0.002)
 
 
+def timed_update(window, iteration: int) -> float:
+    """Seconds to show, draw and render one iteration."""
+    begin = time.perf_counter()
+    window.show_iteration(iteration)
+    window.redraw_timer.stop()
+    window._redraw()
+    window.views.render_now()
+    return time.perf_counter() - begin
+
+
 def cancel_latency(app, window, params) -> float:
     """Seconds from Cancel, pressed during iteration 2 of a run, to the window being idle again."""
     window.start_run(params)
@@ -118,14 +128,7 @@ def measure(app, source: Path, target: Path, params, runs: int, verbose: bool, e
         wait(app, lambda: not window.busy, 3600)
         seconds = time.perf_counter() - started
         meter.stop()
-        updates = []
-        for iteration in range(len(window.history)):
-            begin = time.perf_counter()
-            window.show_iteration(iteration)
-            window.redraw_timer.stop()
-            window._redraw()
-            window.views.render_now()
-            updates.append(time.perf_counter() - begin)
+        updates = [timed_update(window, iteration) for iteration in range(len(window.history))]
         accuracy = window.session.exact[-1]
         result = {"seconds": seconds, "stall_ms": 1000 * meter.longest, "stall_during": meter.during,
                   "update_ms": 1000 * statistics.median(updates), "update_max_ms": 1000 * max(updates),

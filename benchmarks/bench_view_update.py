@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_app import StallMeter, subdivided_pair, wait  # noqa: E402
+from bench_app import StallMeter, subdivided_pair, timed_update, wait  # noqa: E402
 
 N_STATES = 8
 STATE_GAP_MS = 300
@@ -60,12 +60,7 @@ def timed_updates(app, window, repeats: int) -> tuple[list[float], list[float]]:
     updates, renders = [], []
     for _ in range(repeats):
         for iteration in range(len(window.history)):
-            begin = time.perf_counter()
-            window.show_iteration(iteration)
-            window.redraw_timer.stop()
-            window._redraw()
-            window.views.render_now()
-            updates.append(time.perf_counter() - begin)
+            updates.append(timed_update(window, iteration))
             app.processEvents()
             begin = time.perf_counter()
             window.views.request_render(window.views.source, window.views.target)

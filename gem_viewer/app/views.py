@@ -57,7 +57,8 @@ def closed_and_outward(mesh: Mesh) -> bool:
     _, part = connected_components(graph, directed=False)
     corners = mesh.vertices[faces]
     face_part = part[faces[:, 0]]
-    volumes = np.bincount(face_part, weights=np.einsum("ij,ij->i", corners[:, 0], np.cross(corners[:, 1], corners[:, 2])))
+    signed_volumes = np.einsum("ij,ij->i", corners[:, 0], np.cross(corners[:, 1], corners[:, 2]))
+    volumes = np.bincount(face_part, weights=signed_volumes)
     return bool((volumes[np.unique(face_part)] > 0).all())
 
 
