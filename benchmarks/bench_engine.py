@@ -8,10 +8,11 @@ the SHOT map, as gem-bench runs it) on the SCAPE pair in a fresh process, the pe
 2D-GEM is compared with. Also times the greedy matcher against the plain sort-everything
 reference at n = 10k on SHOT scores.
 
-    python benchmarks/bench_engine.py [--root ../shared/datasets] [--runs 3] [--only scape,topkids,cat,zoomout,greedy]
+    python benchmarks/bench_engine.py [--root ../shared/datasets] [--runs 3] [--only scape,scape-default,topkids,cat,zoomout,greedy]
                                      [--no-warm] [--out benchmarks/results/engine.md]
 
-Prints each line as it is measured and writes them all to benchmarks/results/engine.md.
+Prints each line as it is measured (with issue 11's target beside it) and puts them all at the
+top of benchmarks/results/engine.md, above the earlier runs.
 """
 
 from __future__ import annotations
@@ -37,10 +38,14 @@ def report(line: str) -> None:
 
 CASES = {
     "scape": ("SCAPE/mesh004.off", "SCAPE/mesh027.off", ["--preset", "isometric", "--gt", "identity"]),
+    "scape-default": ("SCAPE/mesh004.off", "SCAPE/mesh027.off", ["--gt", "identity"]),  # rigid-landmarks
     "topkids": ("TOPKIDS/kid07.off", "TOPKIDS/kid00.off", ["--preset", "non-isometric", "--gt-refs", "TOPKIDS/kid07_ref.txt"]),
     "cat": ("TOSCA/cat0.off", "TOSCA/cat3.off", ["--preset", "isometric", "--gt", "identity"]),
 }
 ZOOMOUT_CASE = "scape"
+# Issue 11's targets for a cold run, seconds (the default preset's SCAPE pair has the same target).
+TARGET_SECONDS = {"scape": 25, "scape-default": 25, "topkids": 8, "cat": 60}
+ZOOMOUT_TARGET_RATIO = 15
 
 
 def run_match(root: Path, case: str, cache: Path) -> dict:
@@ -71,6 +76,7 @@ def bench_case(root: Path, case: str, runs: int, warm: bool) -> None:
             MEDIAN_COLD_WALL[case] = median["wall"]
         report(f"{case:8s} {Path(source).stem}->{Path(target).stem} {mode:5s} wall {median['wall']:6.1f}s  preprocess {median['preprocess']:6.1f}s  "
               f"iterations {median['iterations']:5.1f}s  peak {median['peak_mb']:6.0f} MB  "
+              f"target {'<= ' + str(TARGET_SECONDS[case]) + 's cold' if mode == 'cold' else '-'}  "
               f"accuracy@0 {results[0]['accuracy'] * 100:5.1f}%  (median of {len(results)}; "
               "walls " + ", ".join(f"{r['wall']:.1f}" for r in results) + ")")
 
@@ -98,8 +104,8 @@ def bench_zoomout(root: Path, runs: int) -> None:
                for _ in range(runs)]
     seconds = statistics.median(r["seconds"] for r in results)
     source, target, _ = CASES[ZOOMOUT_CASE]
-    gem = MEDIAN_COLD_WALL.get(ZOOMOUT_CASE)
-    ratio = f", {seconds / gem:.1f}x 2D-GEM's cold wall" if gem else ""
+    ratio = "".join(f", {seconds / wall:.1f}x the cold wall of {case} (target >= {ZOOMOUT_TARGET_RATIO}x)"
+                    for case, wall in MEDIAN_COLD_WALL.items() if CASES[case][:2] == (source, target))
     report(f"zoomout  {Path(source).stem}->{Path(target).stem}: {seconds:6.1f}s (SHOT map included), accuracy@0 "
            f"{results[0]['accuracy'] * 100:5.1f}%  (median of {len(results)}; "
            + ", ".join(f"{r['seconds']:.1f}" for r in results) + f"){ratio}")
@@ -133,7 +139,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--root", type=Path, default=REPO.parent / "shared" / "datasets")
     parser.add_argument("--runs", type=int, default=3)
-    parser.add_argument("--only", default="scape,topkids,cat,zoomout,greedy")
+    parser.add_argument("--only", default="scape,scape-default,topkids,cat,zoomout,greedy")
     parser.add_argument("--no-warm", action="store_true", help="cold runs only (a busy machine)")
     parser.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "engine.md")
     parser.add_argument("--zoomout-once", action="store_true", help=argparse.SUPPRESS)
@@ -151,7 +157,9 @@ def main() -> None:
             bench_case(args.root, name, args.runs, not args.no_warm)
     report(f"load average after: {os.getloadavg()[0]:.2f}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text("# Engine speed (benchmarks/bench_engine.py)\n\n```\n" + "\n".join(LINES) + "\n```\n")
+    title = "# Engine speed (benchmarks/bench_engine.py)\n"
+    earlier = args.out.read_text().removeprefix(title) if args.out.exists() else ""  # kept below, newest first
+    args.out.write_text(title + "\n```\n" + "\n".join(LINES) + "\n```\n" + earlier)
 
 
 if __name__ == "__main__":
