@@ -104,7 +104,8 @@ def plan_pair(plan: Plan, index: int) -> PairJobs:
         target_mesh, new_index = shuffled_mesh(target_mesh, plan.shuffle_seed)
         truth = shuffled_truth(truth, new_index, plan.shuffle_seed)
     record = {"source": pair.source, "target": pair.target,
-              "source_file": str(pair.source_path), "target_file": str(pair.target_path),
+              # relative to where gem-bench ran: results are committed, a machine's paths are not
+              "source_file": os.path.relpath(pair.source_path), "target_file": os.path.relpath(pair.target_path),
               "n_source": source_mesh.n_vertices, "n_target": target_mesh.n_vertices,
               "ground_truth": truth.description, "n_evaluated": truth.n_known,
               "mesh_notes": [f"{mesh.name}: {note}" for mesh in (source_mesh, target_mesh) for note in mesh.notes]}

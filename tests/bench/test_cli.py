@@ -1,6 +1,7 @@
 """gem-bench as a user runs it, on fake dataset roots: the files it writes, and its one-line errors."""
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -21,6 +22,8 @@ def test_every_method_end_to_end(small_root, tmp_path, capsys):
     assert section["methods"] == list(METHODS)
     (pair,) = section["pairs"]
     assert (pair["source"], pair["target"], pair["ground_truth"]) == ("tr_reg_000", "tr_reg_001", "identity")
+    assert not os.path.isabs(pair["source_file"]) and os.path.samefile(pair["source_file"],
+                                                                         small_root / "FAUST" / "tr_reg_000.off")
     assert pair["baseline_memory_mb"] > 0
     for method in METHODS:
         entry = pair["methods"][method]
