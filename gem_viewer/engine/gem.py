@@ -351,7 +351,7 @@ def two_hop_step(two_ring_n: sp.csr_matrix, two_ring_m: sp.csr_matrix, mapping: 
     points (the distance, in single precision), and the columns left with no
     witness take the free target nearest to that point. A column points at its image, or
     without one (-1: a partial map) at the mean image of its mapped 2-ring: nothing then
-    depends on the target's vertex order but exact ties of closeness, which go by index."""
+    depends on the target's vertex order but exact ties of distance, which go by index."""
     n_n = two_ring_n.shape[0]
     mapped = mapping >= 0
     # W2_N P = the columns T(0), T(1), ... of W2_N: a selection, three times cheaper than the product.
