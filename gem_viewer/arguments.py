@@ -42,6 +42,9 @@ def add_parameter_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--two-hop-ties", choices=TWO_HOP_TIES,
                        help="how the 2-hop step orders equal witness counts: 'index' (the paper's reference) or "
                             "'nearest' (the target nearest to the current image: blind to vertex order)")
+    group.add_argument("--face-propagation", type=float, metavar="FRACTION",
+                       help="when this fraction of faces land on faces (shapes of one triangulation), each "
+                            "iteration ends by re-deriving the map face by face; 0: never (the paper's presets)")
     group.add_argument("--rigid-neighbours", type=int, help="neighbours per local rigid fit")
     group.add_argument("--rigid-passes", type=int, help="rigid re-placement passes after each landmark test (0: none)")
     group.add_argument("--rigid-ball", type=int, help="geodesic neighbours in which the rigid fits find anchors")
@@ -58,7 +61,8 @@ def parameters_from_arguments(args: argparse.Namespace, default_preset: str = "r
         params = GemParameters.preset(args.preset or default_preset)
     overrides = {name: getattr(args, name) for name in ("k", "e", "iterations", "source_ball", "target_ball", "protocol",
                                                         "two_hop_rounds", "landmark_test", "rigid_neighbours",
-                                                        "rigid_passes", "rigid_ball", "two_hop_ties")
+                                                        "rigid_passes", "rigid_ball", "two_hop_ties",
+                                                        "face_propagation")
                  if getattr(args, name) is not None}
     if args.thresholds is not None:
         overrides["thresholds"] = parse_thresholds(args.thresholds)

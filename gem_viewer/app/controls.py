@@ -140,6 +140,14 @@ class ParameterPanel(QtWidgets.QWidget):
                                      "reference (lowest source, then lowest target index). nearest: the target "
                                      "vertex nearest to the current image first, which makes the map blind to "
                                      "the target's vertex order (rigid-landmarks).")
+        self.face_propagation = _float_spin(0.0, 1.0, 2, 0.05)
+        self.face_propagation.setSpecialValueText("off")
+        self.face_propagation.setToolTip(
+            "Face propagation: when at least this fraction of the source's faces land on target faces (the shapes "
+            "share their triangulation, as FAUST's registrations and TOSCA's classes do), each iteration ends by "
+            "re-deriving the map from its largest such region, face by face, which puts back patches that slid by "
+            "a vertex. Where triangulations differ (SCAPE: 66-68% of faces even under the true map) nothing is "
+            "done. Valid: 0 (off, the paper's presets) to 1; rigid-landmarks: 0.9.")
         self.spectral = QtWidgets.QCheckBox("spectral update")
         self.spectral.setToolTip("The paper's spectral update (eqs. 9, 10) re-matches the non-landmarks. Off: "
                                  "the rigid re-placement alone does (no eigenvectors needed; on SCAPE tuning "
@@ -205,6 +213,7 @@ class ParameterPanel(QtWidgets.QWidget):
         for spin in (self.rigid_neighbours, self.rigid_passes, self.rigid_ball):
             rigid_row.addWidget(spin, 1)
         form.addRow("Rigid fits", rigid_row)
+        form.addRow("Face propagation", self.face_propagation)
         form.addRow("", self.spectral)
         form.addRow("Protocol", self.protocol)
         form.addRow(self.problem)
@@ -213,7 +222,7 @@ class ParameterPanel(QtWidgets.QWidget):
         for widget in (self.k, self.e, self.iterations):
             widget.valueChanged.connect(self._edited)
         for spin in (self.start, self.end, self.steps, self.source_ball, self.target_ball, self.two_hop_rounds,
-                     self.rigid_neighbours, self.rigid_passes, self.rigid_ball):
+                     self.rigid_neighbours, self.rigid_passes, self.rigid_ball, self.face_propagation):
             spin.valueChanged.connect(self._edited)
         self.protocol.currentIndexChanged.connect(self._edited)
         self.landmark_test.currentIndexChanged.connect(self._edited)
@@ -241,7 +250,8 @@ class ParameterPanel(QtWidgets.QWidget):
                        two_hop_rounds=self.two_hop_rounds.value(), landmark_test=self.landmark_test.currentText(),
                        rigid_neighbours=self.rigid_neighbours.value(), rigid_passes=self.rigid_passes.value(),
                        rigid_ball=self.rigid_ball.value(), spectral=self.spectral.isChecked(),
-                       two_hop_ties=self.two_hop_ties.currentText())
+                       two_hop_ties=self.two_hop_ties.currentText(),
+                       face_propagation=float(self.face_propagation.value()))
 
     def problem_text(self) -> str:
         """Empty when the parameters are valid (for the loaded pair too, see `pair_check`),
@@ -265,7 +275,7 @@ class ParameterPanel(QtWidgets.QWidget):
         try:
             self._base = params
             for name in ("k", "e", "iterations", "source_ball", "target_ball", "two_hop_rounds", "rigid_neighbours",
-                         "rigid_passes", "rigid_ball"):
+                         "rigid_passes", "rigid_ball", "face_propagation"):
                 getattr(self, name).setValue(getattr(params, name))
             self.protocol.setCurrentText(params.protocol)
             self.landmark_test.setCurrentText(params.landmark_test)

@@ -20,7 +20,8 @@ This project's additions (GemParameters, docs/rigid-landmarks.md), all off in th
 `two_hop_rounds` rounds of step 1 alone before iteration 1; the "rigid" landmark test
 (rigid.py) in place of step 2; after step 3, `rigid_passes` passes that re-place the
 non-landmarks by rigid fits of their landmark neighbours; step 1's ties by position
-(`two_hop_ties = "nearest"`) instead of by index.
+(`two_hop_ties = "nearest"`) instead of by index; at the end of each iteration, on shapes
+of one triangulation, the map re-derived face by face (`face_propagation`, propagation.py).
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ from .matching import exact_factors, fill_nearest_free, greedy_lowrank, greedy_s
 from .memory import require as require_memory
 from .mesh import Mesh, require_area
 from .params import GemParameters
+from .propagation import HalfEdges, propagate_faces
 from .rigid import RigidFrame
 from .shape import Shape
 from .workers import WORKERS, SideBySide
@@ -181,7 +183,8 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
         mapping = two_hop_step(two_ring_n, two_ring_m, mapping, cancel=check_cancel, positions_n=tie_positions)
         yield output.state(round_, mapping, all_landmarks, no_test, None, {"2-hop": time.perf_counter() - started})
 
-    seen: list[tuple[IterationState, np.ndarray]] = []  # LMD off: the states of iterations 1.. and their maps
+    half_edges_n = HalfEdges(shape_n.mesh.faces, shape_n.n_vertices) if params.face_propagation else None
+    seen: list[tuple[IterationState, np.ndarray]] = []  # states of the last threshold and their maps
     for iteration in range(1, params.iterations + 1):
         timings = {}
         started = time.perf_counter()
@@ -215,12 +218,18 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
                 kept = keeps_every_edge(shape_m.adjacency, shape_n.adjacency, mapping) & ~landmarks
                 mapping = rigid_replacement(frame, mapping, landmarks, kept, params, threshold, check_cancel)
                 timings["rigid re-placement"] = time.perf_counter() - started
+        if half_edges_n is not None:
+            started = time.perf_counter()
+            mapping = propagate_faces(shape_m.mesh.faces, half_edges_n, mapping, shape_n.mesh.vertices,
+                                      params.face_propagation)
+            timings["face propagation"] = time.perf_counter() - started
         state = output.state(params.two_hop_rounds + iteration, mapping, landmarks, lmd, threshold, timings)
         yield state
-        if not lmd_on:
-            # With the LMD off an iteration is the 2-hop step alone, a function of the map: once
-            # a map comes back (a fixed point, or a cycle: TOPKIDS settles into one of period 2),
-            # the later states repeat the cycle's, and are reported without being recomputed.
+        if params.thresholds is None or iteration >= len(params.thresholds):
+            # Once the threshold stops changing, an iteration is a function of the map it starts
+            # from: once a map comes back (a fixed point, or a cycle: TOPKIDS settles into one of
+            # period 2, FAUST's maps after the face propagation into a fixed point), the later
+            # states repeat the cycle's, and are reported without being recomputed.
             seen.append((state, mapping))
             first = next((i for i, (_, earlier) in enumerate(seen[:-1]) if np.array_equal(earlier, mapping)), None)
             if first is not None:

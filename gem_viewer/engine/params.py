@@ -19,7 +19,8 @@ LANDMARK_TESTS = ("lmd", "rigid")
 TWO_HOP_TIES = ("index", "nearest")
 RIGID_THRESHOLDS = (0.3,)  # fit residual in mean edge lengths; on SCAPE tuning pairs 93-97% of the pairs under it are right
 # What the paper's method is, against this project's defaults (the rigid-landmarks preset).
-_PAPER = {"two_hop_rounds": 0, "landmark_test": "lmd", "rigid_passes": 0, "spectral": True, "two_hop_ties": "index"}
+_PAPER = {"two_hop_rounds": 0, "landmark_test": "lmd", "rigid_passes": 0, "spectral": True, "two_hop_ties": "index",
+          "face_propagation": 0.0}
 # Bounds on what can be meant (the paper: k = 500, 10-60 iterations, balls of 30/120 vertices,
 # e = 10, a SHOT radius of 0.05 sqrt(area)); beyond them a run only wastes hours or memory.
 MAX_K = 100_000  # k x n eigenvector entries: 40 GB at 50k vertices
@@ -71,6 +72,10 @@ class GemParameters:
         pair up in index order) or "nearest" (the target vertex nearest to the source
         vertex's current image first, and the leftovers take the free target nearest to it:
         blind to the target's vertex order).
+    face_propagation: when at least this fraction of the source faces land on target faces
+        of the same orientation (the shapes share their triangulation), each iteration ends
+        by re-deriving the map from its largest such region, face by face (propagation.py);
+        0: never, as in the paper.
     """
 
     k: int = 500
@@ -90,6 +95,7 @@ class GemParameters:
     rigid_ball: int = 120
     spectral: bool = False
     two_hop_ties: str = "nearest"
+    face_propagation: float = 0.9
 
     def __post_init__(self):
         for name, value in _plain_numbers(self):
@@ -139,6 +145,10 @@ class GemParameters:
                                  "landmark_test 'lmd'.")
         _positive("e", self.e, MAX_E)
         _positive("shot_radius", self.shot_radius, MAX_SHOT_RADIUS)
+        if isinstance(self.face_propagation, bool) or not isinstance(self.face_propagation, (int, float)) \
+                or not 0 <= self.face_propagation <= 1:
+            raise ParameterError(f"The 'face_propagation' parameter must be a fraction from 0 (off) to 1. "
+                                 f"Got {_short(self.face_propagation)}.")
         if self.thresholds is not None:
             if not isinstance(self.thresholds, tuple):
                 raise ParameterError(f"The 'thresholds' parameter must be a list of numbers (or None for LMD off). "

@@ -12,6 +12,7 @@ import pytest
 from PyQt5 import QtCore, QtGui
 
 from gem_viewer.app import colors
+from gem_viewer.app.controls import ParameterPanel
 from gem_viewer.app.engine_host import OperatorsReused
 from gem_viewer.app.jobs import PairSpec
 from gem_viewer.app.window import MainWindow
@@ -582,3 +583,16 @@ def test_an_export_that_would_destroy_or_fail_is_refused(finished_run, tmp_path,
             window.message_box.close()
             window.message_box = None
         assert window.set_ground_truth("identity")
+
+
+@pytest.mark.parametrize("params", [GemParameters(), GemParameters.preset("isometric"),
+                                    GemParameters.preset("non-isometric"),
+                                    GemParameters(face_propagation=0.5, two_hop_ties="index", rigid_passes=3)],
+                         ids=["rigid-landmarks", "isometric", "non-isometric", "edited"])
+def test_the_parameter_panel_shows_every_parameter_and_gives_it_back(qapp, params):
+    panel = ParameterPanel()
+    panel.set_parameters(params)
+    assert panel.parameters() == params
+    assert panel.problem_text() == ""
+    if params.face_propagation == 0:
+        assert panel.face_propagation.text() == "off"

@@ -46,7 +46,9 @@ def test_isometric_preset_on_the_sample_pair(isometric_run, sample_shapes):
     assert 0 < final.n_landmarks <= n and np.all(np.isfinite(final.lmd))
     assert np.all(final.lmd[final.landmarks] < final.threshold)
     assert states[0].n_landmarks == 0 and np.all(np.isnan(states[0].lmd))
-    assert set(final.timings) == {"2-hop", "LMD", "spectral"} or set(final.timings) == {"2-hop", "LMD"}
+    computed = [s for s in states[1:] if s.timings]  # after a fixed point, states repeat without timings
+    assert all(set(s.timings) in ({"2-hop", "LMD", "spectral"}, {"2-hop", "LMD"}) for s in computed)
+    assert all(np.array_equal(s.correspondence, computed[-1].correspondence) for s in states[computed[-1].iteration:])
     with pytest.raises(ValueError):
         final.correspondence[0] = 1  # states are read-only snapshots
 
