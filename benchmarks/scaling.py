@@ -8,6 +8,7 @@ vertices. Each measurement runs in a fresh process, so its peak resident memory
 (ru_maxrss) is its own; eigenpairs are computed (empty cache), not read from disk.
 
 - gem: 2D-GEM, isometric preset, honest protocol: seconds per stage, peak memory, accuracy.
+- gem-rigid: 2D-GEM, rigid-landmarks preset (the default): seconds, peak memory, accuracy.
 - greedy: the SHOT initial map's greedy (`greedy_lowrank` on the descriptors) alone.
 - dense: `greedy_dense_reference` on the same SHOT scores held whole, where 4.5 n^2 doubles
   fit in 40% of the memory available; its output is asserted identical to `greedy_lowrank`'s.
@@ -22,6 +23,7 @@ Writes benchmarks/results/scaling.{json,md,png}.
 from __future__ import annotations
 
 import argparse
+import functools
 import hashlib
 import json
 import os
@@ -73,13 +75,13 @@ def peak_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def measure_gem(source, target) -> dict:
+def measure_gem(source, target, preset: str = "isometric") -> dict:
     from gem_viewer.engine.gem import IterationState, run_gem
     from gem_viewer.engine.params import GemParameters
     from gem_viewer.engine.shape import Shape
 
     stages, previous, final = {}, None, None
-    for event in run_gem(Shape(source), Shape(target), GemParameters.preset("isometric"), identity_ground_truth=True):
+    for event in run_gem(Shape(source), Shape(target), GemParameters.preset(preset), identity_ground_truth=True):
         if previous is not None:
             stages[previous.stage] = stages.get(previous.stage, 0.0) + event.elapsed - previous.elapsed
         previous = None if isinstance(event, IterationState) else event
@@ -138,7 +140,8 @@ def measure_grampa(source, target) -> dict:
             "accuracy_at_0": float(np.mean(output.correspondence == np.arange(source.n_vertices)))}
 
 
-MEASURES = {"gem": measure_gem, "greedy": measure_greedy, "dense": measure_dense, "grampa": measure_grampa}
+MEASURES = {"gem": measure_gem, "gem-rigid": functools.partial(measure_gem, preset="rigid-landmarks"),
+            "greedy": measure_greedy, "dense": measure_dense, "grampa": measure_grampa}
 
 
 def run_in_process(root: Path, kind: str, base: str, levels: int, cache: Path) -> dict:
@@ -165,7 +168,8 @@ def plot(rows: list[dict], exponents: dict, stream) -> None:
     figure = Figure(figsize=(11, 4.5), dpi=120)
     FigureCanvasAgg(figure)
     time_axes, memory_axes = figure.subplots(1, 2)
-    labels = {"gem": "2D-GEM (isometric)", "greedy": "greedy_lowrank (SHOT map)", "dense": "greedy_dense_reference",
+    labels = {"gem": "2D-GEM (isometric)", "gem-rigid": "2D-GEM (rigid-landmarks)",
+              "greedy": "greedy_lowrank (SHOT map)", "dense": "greedy_dense_reference",
               "grampa": "GRAMPA + 2-hop"}
     for kind, label in labels.items():
         points = [(row["n_vertices"], row[kind]) for row in rows if "seconds" in row.get(kind, {})]
@@ -199,8 +203,9 @@ def markdown(data: dict) -> str:
              f"start, {data['load_average_end']} at the end; {data['wall_seconds']:.0f} s in all. "
              "Each cell: seconds / peak resident memory (MB) of a fresh process. \"x4\", \"x16\": after one or "
              "two midpoint subdivisions (4 or 16 times the triangles), the same on source and target.", "",
-             "| pair | vertices | 2D-GEM | accuracy at 0 | greedy_lowrank | greedy_dense_reference (identical) | GRAMPA + 2-hop |",
-             "|---|---|---|---|---|---|---|"]
+             "| pair | vertices | 2D-GEM | accuracy at 0 | 2D-GEM rigid-landmarks | accuracy at 0 | greedy_lowrank | "
+             "greedy_dense_reference (identical) | GRAMPA + 2-hop |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for row in data["rows"]:
         def cell(kind):
             entry = row.get(kind)
@@ -209,10 +214,11 @@ def markdown(data: dict) -> str:
             if "error" in entry:
                 return f"failed: {entry['error']}"
             return f"{entry['seconds']:.1f} s / {entry['peak_memory_mb']:.0f}"
-        gem = row.get("gem", {})
-        accuracy = f"{100 * gem['accuracy_at_0']:.1f}%" if "accuracy_at_0" in gem else "—"
-        lines.append(f"| {row['case']} | {row['n_vertices']} | {cell('gem')} | {accuracy} | {cell('greedy')} | "
-                     f"{cell('dense')} | {cell('grampa')} |")
+        def accuracy(kind):
+            entry = row.get(kind, {})
+            return f"{100 * entry['accuracy_at_0']:.1f}%" if "accuracy_at_0" in entry else "—"
+        lines.append(f"| {row['case']} | {row['n_vertices']} | {cell('gem')} | {accuracy('gem')} | {cell('gem-rigid')} | "
+                     f"{accuracy('gem-rigid')} | {cell('greedy')} | {cell('dense')} | {cell('grampa')} |")
     lines += ["", "Fitted exponents (least squares on log seconds against log vertices): " +
               ", ".join(f"{kind} {value:.2f}" for kind, value in data["exponents"].items() if value is not None) + ".",
               "", "2D-GEM seconds per stage:", "",
@@ -250,7 +256,7 @@ def main(argv: list[str] | None = None) -> int:
             if n > args.max_vertices:
                 continue
             row = {"case": f"{base} x{4 ** levels}", "n_vertices": n}
-            kinds = ["gem", "greedy"]
+            kinds = ["gem", "gem-rigid", "greedy"]
             if DENSE_DOUBLES_PER_SQUARED_VERTEX * 8 * n * n < DENSE_MEMORY_SHARE * available:
                 kinds.append("dense")
             if n <= args.grampa_max:

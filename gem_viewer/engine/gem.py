@@ -258,9 +258,10 @@ def rigid_replacement(frame: RigidFrame, mapping: np.ndarray, landmarks: np.ndar
     vertex whose every edge lands on an edge is right on a shape of the same triangulation
     (FAUST, TOSCA), even where the skin stretches too much for a rigid fit, and a slid patch
     loses that property from its border inwards as the right region grows into it."""
-    anchors = landmarks
+    anchors, fits = landmarks, None
     for _ in range(params.rigid_passes):
-        mapping, sure = frame.replace(mapping, anchors, kept, params.rigid_neighbours, threshold, cancel=cancel)
+        mapping, sure, fits = frame.replace(mapping, anchors, kept, params.rigid_neighbours, threshold,
+                                            cancel=cancel, reuse=fits)
         if not (sure & ~anchors).any():
             break
         anchors = anchors | sure

@@ -111,7 +111,8 @@ class RigidFrame:
         return result
 
     def replace(self, mapping: np.ndarray, anchors: np.ndarray, kept: np.ndarray, size: int, threshold: float,
-                cancel: Callable[[], bool] | None = None) -> tuple[np.ndarray, np.ndarray]:
+                cancel: Callable[[], bool] | None = None, reuse: "Placements | None" = None
+                ) -> tuple[np.ndarray, np.ndarray, "Placements"]:
         """Re-place the vertices that are neither anchors nor `kept`: each goes to the target vertex nearest
         to where its anchor neighbours' rigid motion carries it, in order of that distance
         plus the fit's residual (the surest first), among the targets anchors do not use.
@@ -119,10 +120,13 @@ class RigidFrame:
         keep their target when it is still free; the rest share the free targets left, nearest first.
 
         Also returns which vertices were placed surely: a fit within `threshold` that lands
-        within half an edge of the chosen vertex (anchors for a next pass)."""
+        within half an edge of the chosen vertex (anchors for a next pass), and the fits, for
+        `reuse` by a next pass whose anchors include these with their images."""
         fixed = anchors | kept
         movable = np.flatnonzero(~fixed)
-        fitted, residual, predicted = self.fit(movable, mapping, anchors, size, place=True, cancel=cancel)
+        fits = Placements.of(self, movable, mapping, anchors, size, reuse, cancel)
+        fitted, residual, predicted = fits.fitted[movable], fits.residual[movable], fits.predicted[movable]
+        residual, predicted = residual[fitted], predicted[fitted]
         taken = np.zeros(len(self.target), dtype=bool)
         taken[mapping[fixed]] = True
         sources = movable[fitted]
@@ -150,7 +154,38 @@ class RigidFrame:
         updated[keep] = mapping[keep]
         col_of_row[mapping[keep]] = keep
         fill_nearest_free(updated, col_of_row, self.target[mapping], self.target)
-        return updated, sure
+        return updated, sure, fits
+
+
+class Placements:
+    """The re-placement fits of a pass, per source vertex: whether it could be fitted, the
+    residual, where it is carried. A fit reads only the anchors in the vertex's ball and their
+    images, so a next pass, whose anchors are these plus the vertices placed surely (their
+    images fixed from then on), refits only the vertices with a new anchor in their ball."""
+
+    def __init__(self, anchors: np.ndarray, n_vertices: int):
+        self.anchors = anchors.copy()
+        self.fitted = np.zeros(n_vertices, dtype=bool)
+        self.residual = np.full(n_vertices, np.inf)
+        self.predicted = np.zeros((n_vertices, 3))
+
+    @classmethod
+    def of(cls, frame: RigidFrame, movable: np.ndarray, mapping: np.ndarray, anchors: np.ndarray, size: int,
+           reuse: "Placements | None", cancel: Callable[[], bool] | None) -> "Placements":
+        fits = cls(anchors, len(mapping))
+        stale = movable
+        if reuse is not None and not (reuse.anchors & ~anchors).any():
+            new_anchor = anchors & ~reuse.anchors
+            neighbours = frame.neighbours[movable]
+            changed = ((neighbours >= 0) & new_anchor[np.maximum(neighbours, 0)]).any(axis=1)
+            kept = movable[~changed]
+            fits.fitted[kept], fits.residual[kept], fits.predicted[kept] = \
+                reuse.fitted[kept], reuse.residual[kept], reuse.predicted[kept]
+            stale = movable[changed]
+        fitted, residual, predicted = frame.fit(stale, mapping, anchors, size, place=True, cancel=cancel)
+        done = stale[fitted]
+        fits.fitted[done], fits.residual[done], fits.predicted[done] = True, residual, predicted
+        return fits
 
 
 def _rigid_motions(points: np.ndarray, images: np.ndarray, weights: np.ndarray):

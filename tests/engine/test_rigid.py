@@ -181,7 +181,7 @@ def test_rigid_replacement_puts_vertices_back_from_their_anchors(sample_shapes):
     scrambled[lost] = scrambled[np.roll(lost, 7)]  # a patch whose vertices swapped places
     anchors = np.ones(mesh.n_vertices, dtype=bool)
     anchors[lost] = False
-    updated, sure = frame.replace(scrambled, anchors, np.zeros_like(anchors), 8, 0.3)
+    updated, sure, _ = frame.replace(scrambled, anchors, np.zeros_like(anchors), 8, 0.3)
     assert np.array_equal(updated, identity)
     assert sure[lost].all() and not sure[anchors].any()
     assert len(np.unique(updated)) == len(updated)
@@ -209,7 +209,7 @@ def test_vertices_whose_edges_all_land_on_edges_stay_put(sample_shapes):
     frame = RigidFrame(source.mesh, target.mesh, local_geodesics(source.mesh, 120))
     anchors = np.zeros(source.n_vertices, dtype=bool)
     anchors[::2] = True
-    updated, _ = frame.replace(swapped, anchors & kept, kept & ~anchors, 8, 0.3)
+    updated, _, _ = frame.replace(swapped, anchors & kept, kept & ~anchors, 8, 0.3)
     assert np.array_equal(updated[kept], swapped[kept])  # never moved, right or not
 
 
