@@ -187,6 +187,31 @@ def test_rigid_replacement_puts_vertices_back_from_their_anchors(sample_shapes):
     assert len(np.unique(updated)) == len(updated)
 
 
+
+def test_passes_that_reuse_the_previous_fits_place_as_a_full_refit(flipped_pair):
+    """A pass refits only the vertices with a new anchor in their ball (Placements); the
+    passes must place every vertex exactly as passes that refit everything."""
+    source, target = flipped_pair
+    frame = RigidFrame(source, target, local_geodesics(source, 120))
+    rng = np.random.default_rng(1)
+    start = np.arange(source.n_vertices)
+    for centre in rng.choice(source.n_vertices, 12, replace=False):  # a dozen scrambled patches
+        patch = local_geodesics(source, 60).indices[centre]
+        start[patch] = start[np.roll(patch, 5)]
+    landmarks = frame.residuals(start, 8) < 0.3
+    results = []
+    for reuse in (False, True):
+        mapping, anchors, fits = start, landmarks, None
+        for _ in range(30):
+            mapping, sure, fits = frame.replace(mapping, anchors, np.zeros_like(anchors), 8, 0.3,
+                                                reuse=fits if reuse else None)
+            if not (sure & ~anchors).any():
+                break
+            anchors = anchors | sure
+        results.append(mapping)
+    assert np.array_equal(*results)
+    assert np.mean(results[0] == np.arange(source.n_vertices)) > np.mean(start == np.arange(source.n_vertices))
+
 @pytest.mark.dataset
 def test_rigid_landmarks_on_a_scape_tuning_pair():
     source = Shape(load_mesh(dataset("SCAPE", "mesh026.off")))
