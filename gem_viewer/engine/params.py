@@ -80,7 +80,7 @@ class GemParameters:
 
     k: int = 500
     e: float = 10.0
-    iterations: int = 30
+    iterations: int = 45
     thresholds: tuple[float, ...] | None = RIGID_THRESHOLDS
     source_ball: int = 30
     target_ball: int = 120

@@ -34,7 +34,9 @@ MIN_ANCHORS = 4  # a rigid motion from fewer, nearly coplanar points is not dete
 DISTANCE_POWER = 2  # re-placement fits weigh each anchor by 1 / (geodesic distance)^2
 AFFINE_RIDGE = 0.01  # pull of the affine correction towards none (per unit weight; edge-length units)
 SNAP_CANDIDATES = 16  # nearest target vertices considered for a re-placed source vertex
-SURE_LANDING = 0.5  # edge lengths: a prediction this close to a vertex names it unambiguously
+# Edge lengths: a prediction this close to a vertex names it surely (on SCAPE dev pairs 0.3 kept 82% right
+# of the sure vertices where 0.5 kept 73%, and ended 1.1 points higher; 0.2 reached too little).
+SURE_LANDING = 0.3
 CHUNK = 4096  # source vertices fitted together (bounds the (chunk, ball, 3) arrays)
 
 
@@ -120,7 +122,7 @@ class RigidFrame:
         keep their target when it is still free; the rest share the free targets left, nearest first.
 
         Also returns which vertices were placed surely: a fit within `threshold` that lands
-        within half an edge of the chosen vertex (anchors for a next pass), and the fits, for
+        within SURE_LANDING of the chosen vertex (anchors for a next pass), and the fits, for
         `reuse` by a next pass whose anchors include these with their images."""
         fixed = anchors | kept
         movable = np.flatnonzero(~fixed)
