@@ -36,6 +36,9 @@ from .jobs import ERROR_CAP, compute_spectrum, run_pair
 
 POLL_SECONDS = 0.05  # how often the relay passes a cancel on while it waits for the child
 ENGINE_NICENESS = 5
+# The geodesic errors' process yields to the engine: computed for every state a run shows, at the
+# engine's priority they took a core from it (a SCAPE run in the window 1.7x gem-match's time).
+MEASURES_NICENESS = 19
 
 
 @dataclass(frozen=True)
@@ -104,7 +107,8 @@ class ThreadEngine:
 class ProcessEngine:
     """The engine in a child process (started at once, so that it is ready by the first run)."""
 
-    def __init__(self):
+    def __init__(self, niceness: int = ENGINE_NICENESS):
+        self._niceness = niceness
         self._context = multiprocessing.get_context("spawn")  # fork would copy Qt's threads and GL state
         self._cancel = self._context.Event()
         self._process = None
@@ -113,8 +117,8 @@ class ProcessEngine:
 
     def _start(self) -> None:
         parent_end, child_end = self._context.Pipe()
-        self._process = self._context.Process(target=_serve, args=(child_end, self._cancel), daemon=True,
-                                              name="gem-viewer engine")
+        self._process = self._context.Process(target=_serve, args=(child_end, self._cancel, self._niceness),
+                                              daemon=True, name="gem-viewer engine")
         self._process.start()
         child_end.close()
         self._connection = parent_end
@@ -188,9 +192,9 @@ class ProcessEngine:
         self._connection.close()
 
 
-def _serve(connection, cancel) -> None:
+def _serve(connection, cancel, niceness: int) -> None:
     """The child's loop: one request at a time, events sent back as they come."""
-    _lower_priority()
+    _lower_priority(niceness)
     engine = ThreadEngine()
     parent = os.getppid()
 
@@ -219,7 +223,7 @@ def _serve(connection, cancel) -> None:
             connection.send(("error", _portable(error)))
 
 
-def _lower_priority() -> None:
+def _lower_priority(niceness: int) -> None:
     """Let the window have the CPU first on a busy machine. On Linux a nice value is per thread,
     and BLAS started its threads when numpy was imported: each one is reniced."""
     if not hasattr(os, "setpriority"):
@@ -228,7 +232,7 @@ def _lower_priority() -> None:
     threads = [int(task.name) for task in tasks.iterdir()] if tasks.is_dir() else [0]
     for thread in threads:
         try:
-            os.setpriority(os.PRIO_PROCESS, thread, ENGINE_NICENESS)
+            os.setpriority(os.PRIO_PROCESS, thread, niceness)
         except OSError:
             pass  # a thread that just ended
 

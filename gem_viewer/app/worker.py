@@ -20,7 +20,7 @@ from typing import Any, Callable, Generator
 from PyQt5 import QtCore
 
 from ..engine.errors import Cancelled
-from .engine_host import ProcessEngine
+from .engine_host import MEASURES_NICENESS, ProcessEngine
 
 Job = Callable[[Callable[[], bool]], Generator[Any, None, Any]]
 
@@ -87,7 +87,7 @@ class MeasureThread(QtCore.QThread):
         self._condition = threading.Condition()
         self._requests: dict[Any, tuple] = {}  # slot -> (kind, key, arguments)
         self._stopping = False
-        self._service = ProcessEngine()
+        self._service = ProcessEngine(MEASURES_NICENESS)
 
     def request(self, slot: Any, kind: str, key: Any, *arguments) -> None:
         """Compute `kind` (a method of the engine host) of `arguments`; replaces a pending request of `slot`."""
