@@ -41,6 +41,10 @@ def one_blas_thread() -> Iterator[None]:
     with _pin_lock:
         if _pin_users == 0:
             _pin = threadpool_limits(limits=1, user_api="blas")
+        else:
+            # Set again: another library's own limit, left in another thread meanwhile, may have
+            # restored the threads it found (a flaky CI failure: BLAS back at 2 inside the block).
+            threadpool_limits(limits=1, user_api="blas")
         _pin_users += 1
     try:
         yield

@@ -49,11 +49,11 @@ def test_blas_limit_is_held_until_the_last_thread_leaves():
     def hold():
         with workers.one_blas_thread():
             inside.set()
-            release.wait(10)
+            release.wait(60)
 
     other = threading.Thread(target=hold)
     other.start()
-    inside.wait(10)
+    assert inside.wait(60)
     with workers.one_blas_thread():
         assert set(_blas_threads()) <= {1}
     assert set(_blas_threads()) <= {1}  # this thread left, the other is still inside
