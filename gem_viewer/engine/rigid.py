@@ -180,9 +180,9 @@ class Placements:
             new_anchor = anchors & ~reuse.anchors
             neighbours = frame.neighbours[movable]
             changed = ((neighbours >= 0) & new_anchor[np.maximum(neighbours, 0)]).any(axis=1)
-            kept = movable[~changed]
-            fits.fitted[kept], fits.residual[kept], fits.predicted[kept] = \
-                reuse.fitted[kept], reuse.residual[kept], reuse.predicted[kept]
+            unchanged = movable[~changed]
+            fits.fitted[unchanged], fits.residual[unchanged], fits.predicted[unchanged] = \
+                reuse.fitted[unchanged], reuse.residual[unchanged], reuse.predicted[unchanged]
             stale = movable[changed]
         fitted, residual, predicted = frame.fit(stale, mapping, anchors, size, place=True, cancel=cancel)
         done = stale[fitted]
