@@ -198,10 +198,11 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
             started = time.perf_counter()
             if rigid:
                 lmd = frame.residuals(mapping, params.rigid_neighbours, cancel=check_cancel)
+                landmarks = (lmd < threshold) & ~frame.folded(mapping)
             else:
                 lmd = local_mapping_distortion(balls_m, balls_n, areas_m, mapping, target_scale=target_scale,
                                                released_code=params.protocol == "released-code")
-            landmarks = lmd < threshold
+                landmarks = lmd < threshold
             timings["rigid test" if rigid else "LMD"] = time.perf_counter() - started
             if check_cancel():
                 raise Cancelled("cancelled")

@@ -55,6 +55,8 @@ class RigidFrame:
         self.distances = balls_m.distances[:, 1:] * scale
         self.tree = cKDTree(self.target)
         self.unit = mesh_n.mean_edge_length
+        self.faces = mesh_m.faces
+        self.normals = mesh_n.vertex_normals
 
     def fit(self, vertices: np.ndarray, mapping: np.ndarray, anchors: np.ndarray, size: int, *,
             place: bool = False, cancel: Callable[[], bool] | None = None
@@ -122,7 +124,8 @@ class RigidFrame:
         keep their target when it is still free; the rest share the free targets left, nearest first.
 
         Also returns which vertices were placed surely: a fit within `threshold` that lands
-        within SURE_LANDING of the chosen vertex (anchors for a next pass), and the fits, for
+        within SURE_LANDING of the chosen vertex and folds none of its faces (anchors for a
+        next pass), and the fits, for
         `reuse` by a next pass whose anchors include these with their images."""
         fixed = anchors | kept
         movable = np.flatnonzero(~fixed)
@@ -156,7 +159,27 @@ class RigidFrame:
         updated[keep] = mapping[keep]
         col_of_row[mapping[keep]] = keep
         fill_nearest_free(updated, col_of_row, self.target[mapping], self.target)
-        return updated, sure, fits
+        return updated, sure & ~self.folded(updated, anchors), fits
+
+    def folded(self, mapping: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
+        """Per source vertex: the map folds one of its faces, i.e. carries it onto a triangle
+        that faces into the target (against the target's normals at its corners). A right map
+        folds almost none (0.2-0.3% of the faces on SCAPE dev pairs), a scrambled patch a third
+        of them. "Into" is the way most faces of the `reference` vertices (default: every
+        mapped vertex) do not face, so that a source wound the other way round than the target
+        reads the same. Faces with an unmapped corner fold nothing."""
+        mapped = (mapping >= 0)[self.faces].all(axis=1)
+        faces = self.faces[mapped]
+        images = mapping[faces]
+        corners = self.target[images]
+        image_normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+        facing = np.einsum("ij,ij->i", image_normals, self.normals[images].sum(axis=1))
+        counted = facing if reference is None else facing[reference[faces].all(axis=1)]
+        if 2 * np.count_nonzero(counted < 0) > len(counted):
+            facing = -facing
+        folded = np.zeros(len(mapping), dtype=bool)
+        folded[faces[facing <= 0].ravel()] = True
+        return folded
 
 
 class Placements:

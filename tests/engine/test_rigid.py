@@ -187,6 +187,23 @@ def test_rigid_replacement_puts_vertices_back_from_their_anchors(sample_shapes):
     assert len(np.unique(updated)) == len(updated)
 
 
+def test_a_fold_is_seen_whichever_way_the_source_is_wound(sample_shapes):
+    source, target = sample_shapes
+    identity = np.arange(source.n_vertices)
+    a = 10
+    b = int(source.adjacency.indices[source.adjacency.indptr[a]])
+    swapped = identity.copy()
+    swapped[[a, b]] = swapped[[b, a]]  # the faces on edge a-b now land wound the other way
+    for faces in (source.mesh.faces, source.mesh.faces[:, ::-1]):
+        frame = RigidFrame(mesh_from_arrays(source.mesh.vertices, faces), target.mesh,
+                           local_geodesics(source.mesh, 30))
+        assert not frame.folded(identity).any()
+        folded = frame.folded(swapped)
+        assert folded[[a, b]].all() and folded.sum() < 10
+        partial = swapped.copy()
+        partial[a] = -1  # faces with an unmapped corner fold nothing
+        assert not frame.folded(partial)[a]
+
 
 def test_passes_that_reuse_the_previous_fits_place_as_a_full_refit(flipped_pair):
     """A pass refits only the vertices with a new anchor in their ball (Placements); the
