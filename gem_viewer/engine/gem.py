@@ -198,7 +198,8 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
             started = time.perf_counter()
             if rigid:
                 lmd = frame.residuals(mapping, params.rigid_neighbours, cancel=check_cancel)
-                landmarks = (lmd < threshold) & ~frame.folded(mapping)
+                winding = frame.winding(mapping)
+                landmarks = (lmd < threshold) & ~frame.folded(mapping, winding)
             else:
                 lmd = local_mapping_distortion(balls_m, balls_n, areas_m, mapping, target_scale=target_scale,
                                                released_code=params.protocol == "released-code")
@@ -217,7 +218,7 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
             if params.rigid_passes and rigid:
                 started = time.perf_counter()
                 kept = keeps_every_edge(shape_m.adjacency, shape_n.adjacency, mapping) & ~landmarks
-                mapping = rigid_replacement(frame, mapping, landmarks, kept, params, threshold, check_cancel)
+                mapping = rigid_replacement(frame, mapping, landmarks, kept, params, threshold, winding, check_cancel)
                 timings["rigid re-placement"] = time.perf_counter() - started
         if half_edges_n is not None:
             started = time.perf_counter()
@@ -250,7 +251,7 @@ def keeps_every_edge(adjacency_m: sp.csr_matrix, adjacency_n: sp.csr_matrix, map
 
 
 def rigid_replacement(frame: RigidFrame, mapping: np.ndarray, landmarks: np.ndarray, kept: np.ndarray,
-                      params: GemParameters, threshold: float,
+                      params: GemParameters, threshold: float, winding: int,
                       cancel: Callable[[], bool] | None = None) -> np.ndarray:
     """Up to `params.rigid_passes` passes of RigidFrame.replace: the first anchored on the
     landmarks, each next one also on the vertices the previous passes placed surely, so that
@@ -262,7 +263,7 @@ def rigid_replacement(frame: RigidFrame, mapping: np.ndarray, landmarks: np.ndar
     anchors, fits = landmarks, None
     for _ in range(params.rigid_passes):
         mapping, sure, fits = frame.replace(mapping, anchors, kept, params.rigid_neighbours, threshold,
-                                            cancel=cancel, reuse=fits)
+                                            cancel=cancel, reuse=fits, winding=winding)
         if not (sure & ~anchors).any():
             break
         anchors = anchors | sure

@@ -23,6 +23,7 @@ from __future__ import annotations
 from typing import Callable
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from .errors import Cancelled
@@ -57,6 +58,8 @@ class RigidFrame:
         self.unit = mesh_n.mean_edge_length
         self.faces = mesh_m.faces
         self.normals = mesh_n.vertex_normals
+        self.incidence = sp.csr_matrix((np.ones(self.faces.size), (self.faces.ravel(), np.repeat(
+            np.arange(len(self.faces)), 3))), shape=(len(self.source), len(self.faces)))  # vertex x face
 
     def fit(self, vertices: np.ndarray, mapping: np.ndarray, anchors: np.ndarray, size: int, *,
             place: bool = False, cancel: Callable[[], bool] | None = None
@@ -115,7 +118,7 @@ class RigidFrame:
         return result
 
     def replace(self, mapping: np.ndarray, anchors: np.ndarray, kept: np.ndarray, size: int, threshold: float,
-                cancel: Callable[[], bool] | None = None, reuse: "Placements | None" = None
+                cancel: Callable[[], bool] | None = None, reuse: "Placements | None" = None, winding: int = 1
                 ) -> tuple[np.ndarray, np.ndarray, "Placements"]:
         """Re-place the vertices that are neither anchors nor `kept`: each goes to the target vertex nearest
         to where its anchor neighbours' rigid motion carries it, in order of that distance
@@ -124,9 +127,9 @@ class RigidFrame:
         keep their target when it is still free; the rest share the free targets left, nearest first.
 
         Also returns which vertices were placed surely: a fit within `threshold` that lands
-        within SURE_LANDING of the chosen vertex and folds none of its faces (anchors for a
-        next pass), and the fits, for
-        `reuse` by a next pass whose anchors include these with their images."""
+        within SURE_LANDING of the chosen vertex and folds none of its faces (read with
+        `winding`, see there), which anchor a next pass; and the fits, for `reuse` by a next
+        pass whose anchors include these with their images."""
         fixed = anchors | kept
         movable = np.flatnonzero(~fixed)
         fits = Placements.of(self, movable, mapping, anchors, size, reuse, cancel)
@@ -159,27 +162,38 @@ class RigidFrame:
         updated[keep] = mapping[keep]
         col_of_row[mapping[keep]] = keep
         fill_nearest_free(updated, col_of_row, self.target[mapping], self.target)
-        return updated, sure & ~self.folded(updated, anchors), fits
+        candidates = np.flatnonzero(sure)
+        sure[candidates[self.folded(updated, winding, candidates)]] = False
+        return updated, sure, fits
 
-    def folded(self, mapping: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
-        """Per source vertex: the map folds one of its faces, i.e. carries it onto a triangle
-        that faces into the target (against the target's normals at its corners). A right map
-        folds almost none (0.2-0.3% of the faces on SCAPE dev pairs), a scrambled patch a third
-        of them. "Into" is the way most faces of the `reference` vertices (default: every
-        mapped vertex) do not face, so that a source wound the other way round than the target
-        reads the same. Faces with an unmapped corner fold nothing."""
-        mapped = (mapping >= 0)[self.faces].all(axis=1)
-        faces = self.faces[mapped]
-        images = mapping[faces]
-        corners = self.target[images]
-        image_normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
-        facing = np.einsum("ij,ij->i", image_normals, self.normals[images].sum(axis=1))
-        counted = facing if reference is None else facing[reference[faces].all(axis=1)]
-        if 2 * np.count_nonzero(counted < 0) > len(counted):
-            facing = -facing
-        folded = np.zeros(len(mapping), dtype=bool)
-        folded[faces[facing <= 0].ravel()] = True
-        return folded
+    def winding(self, mapping: np.ndarray) -> int:
+        """1 when most faces land facing the way the target's surface does (their normal with the
+        target's normals at their corners), -1 when most face into it: a source wound the other
+        way round than the target, which `folded` then reads the other way round."""
+        facing = self._facing(np.arange(len(self.faces)), mapping)
+        return -1 if 2 * np.count_nonzero(facing < 0) > np.count_nonzero(np.isfinite(facing)) else 1
+
+    def folded(self, mapping: np.ndarray, winding: int, vertices: np.ndarray | None = None) -> np.ndarray:
+        """Per source vertex (of `vertices`, default all): the map folds one of its faces, i.e.
+        carries it onto a triangle that faces into the target. A right map folds almost none
+        (0.2-0.3% of the faces on SCAPE dev pairs), a scrambled patch a third of them. Faces
+        with an unmapped corner fold nothing."""
+        incidence = self.incidence if vertices is None else self.incidence[vertices]
+        faces = np.unique(incidence.indices)
+        face_folded = np.zeros(len(self.faces))
+        face_folded[faces] = winding * self._facing(faces, mapping) <= 0
+        return incidence @ face_folded > 0
+
+    def _facing(self, faces: np.ndarray, mapping: np.ndarray) -> np.ndarray:
+        """Per face: its image's normal dotted with the target's normals at the image's corners
+        (nan where a corner is unmapped)."""
+        images = mapping[self.faces[faces]]
+        mapped = (images >= 0).all(axis=1)
+        corners = self.target[images[mapped]]
+        facing = np.full(len(faces), np.nan)
+        facing[mapped] = np.einsum("ij,ij->i", np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]),
+                                   self.normals[images[mapped]].sum(axis=1))
+        return facing
 
 
 class Placements:

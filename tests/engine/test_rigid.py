@@ -194,15 +194,18 @@ def test_a_fold_is_seen_whichever_way_the_source_is_wound(sample_shapes):
     b = int(source.adjacency.indices[source.adjacency.indptr[a]])
     swapped = identity.copy()
     swapped[[a, b]] = swapped[[b, a]]  # the faces on edge a-b now land wound the other way
-    for faces in (source.mesh.faces, source.mesh.faces[:, ::-1]):
+    for faces, winding in ((source.mesh.faces, 1), (source.mesh.faces[:, ::-1], -1)):
         frame = RigidFrame(mesh_from_arrays(source.mesh.vertices, faces), target.mesh,
                            local_geodesics(source.mesh, 30))
-        assert not frame.folded(identity).any()
-        folded = frame.folded(swapped)
+        assert frame.winding(swapped) == winding
+        assert not frame.folded(identity, winding).any()
+        folded = frame.folded(swapped, winding)
         assert folded[[a, b]].all() and folded.sum() < 10
+        some = np.array([b, a, 200, 300])
+        assert np.array_equal(frame.folded(swapped, winding, some), folded[some])
         partial = swapped.copy()
         partial[a] = -1  # faces with an unmapped corner fold nothing
-        assert not frame.folded(partial)[a]
+        assert not frame.folded(partial, winding)[a]
 
 
 def test_passes_that_reuse_the_previous_fits_place_as_a_full_refit(flipped_pair):
