@@ -383,9 +383,19 @@ def two_hop_step(two_ring_n: sp.csr_matrix, two_ring_m: sp.csr_matrix, mapping: 
     else:
         points = mapped
 
+    coordinates_n, coordinates_pointed = np.ascontiguousarray(positions_n.T), np.ascontiguousarray(pointed.T)
+
     def distance(rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-        offset = positions_n[rows] - pointed[cols]
-        return np.where(points[cols], np.einsum("ij,ij->i", offset, offset), np.inf)  # squared: same order
+        # Squared (the same order), one coordinate at a time: half the time of gathering rows of
+        # 3; summed as (x^2 + z^2) + y^2, the order numpy's einsum summed them in before, so that
+        # no tie changes.
+        squares = []
+        for axis in range(3):
+            offset = coordinates_n[axis][rows] - coordinates_pointed[axis][cols]
+            squares.append(offset * offset)
+        squared = (squares[0] + squares[2]) + squares[1]
+        squared[~points[cols]] = np.inf
+        return squared
 
     row_of_col = greedy_sparse(scores, cancel=cancel, tie_key=distance, pair_zeros=False)
     col_of_row = np.full(n_n, -1, dtype=np.int64)
