@@ -237,8 +237,9 @@ def test_rigid_landmarks_on_a_scape_tuning_pair():
     source = Shape(load_mesh(dataset("SCAPE", "mesh026.off")))
     target = Shape(load_mesh(dataset("SCAPE", "mesh030.off")))
     mapping = final_map(source, target, GemParameters())
-    # Measured 88.8%; the paper's isometric preset, honest, 66.4% (benchmarks/results/landmarks.md).
-    assert np.mean(mapping == np.arange(source.n_vertices)) > 0.80
+    # Measured 94.0%, 91.1% without the rule on folded faces; the paper's isometric preset,
+    # honest, 66.4% (benchmarks/results/landmarks.md).
+    assert np.mean(mapping == np.arange(source.n_vertices)) > 0.92
 
 
 def test_vertices_whose_edges_all_land_on_edges_stay_put(sample_shapes):
