@@ -35,7 +35,10 @@ from ..engine.shape import Shape
 from .jobs import ERROR_CAP, compute_spectrum, run_pair
 
 POLL_SECONDS = 0.05  # how often the relay passes a cancel on while it waits for the child
-ENGINE_NICENESS = 5
+# The engine at gem-match's priority: at nice 5 any other busy process took the CPU from it (a SCAPE
+# run in the window took 516 s beside a 2-worker gem-bench, gem-match 84 s); the window stays
+# responsive without it, as it renders one view per turn of its event loop.
+ENGINE_NICENESS = 0
 # The geodesic errors' process yields to the engine: computed for every state a run shows, at the
 # engine's priority they took a core from it (a SCAPE run in the window 1.7x gem-match's time).
 MEASURES_NICENESS = 19
@@ -224,7 +227,7 @@ def _serve(connection, cancel, niceness: int) -> None:
 
 
 def _lower_priority(niceness: int) -> None:
-    """Let the window have the CPU first on a busy machine. On Linux a nice value is per thread,
+    """Give the child's process the nice value `niceness`. On Linux a nice value is per thread,
     and BLAS started its threads when numpy was imported: each one is reniced."""
     if not hasattr(os, "setpriority"):
         return

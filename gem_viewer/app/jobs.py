@@ -78,12 +78,13 @@ def run_pair(source: Shape, target: Shape, params: GemParameters, identity_groun
              start_map: np.ndarray | None, cancel: Callable[[], bool]
              ) -> Iterator[StageEvent | IterationState | Spectrum]:
     """`run_gem` (from `start_map` if given, else from SHOT), plus the eigenvalues as soon as the
-    engine has them (for the filter plot).
+    engine has them (for the filter plot); a run without the spectral step computes none (the
+    plot's button does, on request: for the default preset they took 14 s of a SCAPE run).
 
     The Shape is asked here, in the worker thread, between two of the engine's
     yields: its lock is free then, and the GUI thread never waits on it.
     """
-    sent = False
+    sent = not params.spectral_step
     for event in run_gem(source, target, params, identity_ground_truth=identity_ground_truth, start_map=start_map,
                          cancel=cancel):
         past_eigenvectors = isinstance(event, IterationState) or event.stage in ("geodesics", "initial map")

@@ -113,7 +113,7 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
 
     lmd_on = params.thresholds is not None
     rigid = lmd_on and params.landmark_test == "rigid"
-    spectral = lmd_on and params.spectral  # with the test off every pair is a landmark: the step never runs
+    spectral = params.spectral_step
     if swapped:
         yield stage("note", f"the source has more vertices than the target: the target is matched into it and the "
                             f"{source.n_vertices - target.n_vertices} source vertices left over are filled by the "
@@ -292,7 +292,7 @@ def check_run(params: GemParameters, n_source: int, n_target: int, *, identity_g
     (what `run_gem` checks first; the app calls it before offering Run)."""
     params.validate()
     smaller = min(n_source, n_target)
-    if params.thresholds is not None and params.spectral and params.k >= smaller:
+    if params.spectral_step and params.k >= smaller:
         raise ParameterError(f"k = {params.k} eigenvectors need meshes of more than {params.k} vertices; "
                              f"{smaller_label} has {smaller}")
     if params.protocol == "released-code":
@@ -311,7 +311,7 @@ def estimated_bytes(n_m: int, n_n: int, params: GemParameters) -> float:
 
     larger = max(n_m, n_n)
     # Both eigensolvers' bases at once: the shapes are preprocessed side by side.
-    eigen = 8 * (2 * params.k + 500) * (n_m + n_n) if params.thresholds is not None and params.spectral else 0
+    eigen = 8 * (2 * params.k + 500) * (n_m + n_n) if params.spectral_step else 0
     shot = 8 * 32 * (params.shot_bins + 1) * (n_m + n_n)
     if params.thresholds is None:
         balls = 0

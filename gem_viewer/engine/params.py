@@ -164,6 +164,12 @@ class GemParameters:
             raise ParameterError(f"The 'protocol' parameter must be one of {', '.join(PROTOCOLS)}. Got {_short(self.protocol)}.")
         return self
 
+    @property
+    def spectral_step(self) -> bool:
+        """The spectral update runs, and so needs the eigenpairs: a landmark test and `spectral`
+        (with the test off every pair is a landmark, and the step would change nothing)."""
+        return self.thresholds is not None and self.spectral
+
     def threshold(self, iteration: int) -> float | None:
         """Landmark threshold of iteration 1..iterations (the last value repeats); None = test off."""
         if isinstance(iteration, bool) or not isinstance(iteration, (int, np.integer)) or iteration < 1:

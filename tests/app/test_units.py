@@ -6,12 +6,14 @@ import pytest
 from gem_viewer.app import colors
 from gem_viewer.app.controls import format_thresholds, schedule
 from gem_viewer.app.engine_host import ProcessEngine
+from gem_viewer.app.jobs import Spectrum, run_pair
 from gem_viewer.app.plots import filter_summary, nice_ticks
 from gem_viewer.app.views import closed_and_outward, display_points
 from gem_viewer.engine.evaluate import Evaluator, identity_ground_truth
 from gem_viewer.engine.mesh import load_mesh, mesh_from_arrays
-from gem_viewer.engine.params import ISOMETRIC_THRESHOLDS
+from gem_viewer.engine.params import ISOMETRIC_THRESHOLDS, GemParameters
 from gem_viewer.engine.samples import sample_pair
+from gem_viewer.engine.shape import Shape
 
 
 def test_the_isometric_schedule_is_an_exact_linear_schedule():
@@ -91,3 +93,13 @@ def test_only_closed_outward_wound_meshes_have_their_back_faces_culled():
     two = np.vstack([vertices, moved])
     assert closed_and_outward(mesh_from_arrays(two, np.vstack([faces, faces + len(vertices)])))
     assert not closed_and_outward(mesh_from_arrays(two, np.vstack([faces, faces[:, ::-1] + len(vertices)])))
+
+
+@pytest.mark.parametrize("params, spectra", [(GemParameters(iterations=1, two_hop_rounds=1), 0),
+                                             (GemParameters.preset("isometric", k=20, iterations=1), 1)])
+def test_a_run_sends_the_eigenvalues_only_when_its_spectral_step_has_them(params, spectra):
+    pair = sample_pair("creature")
+    source, target = (Shape(load_mesh(path), None) for path in (pair.source, pair.target))  # no disk cache
+    events = list(run_pair(source, target, params, False, None, lambda: False))
+    assert sum(isinstance(event, Spectrum) for event in events) == spectra
+    assert source.has_eigenpairs(params.k) == bool(spectra)  # the default preset never computes them
