@@ -4,7 +4,8 @@ Flow: jobs (loading, running, eigenvalues) run one at a time in a GeneratorWorke
 whose QThread drives a generator: for a run, the relay of the engine's events from
 its process (engine_host.py). Each IterationState goes to the session, which
 announces the change; a single-shot QTimer draws the newest state at most every
-REDRAW_INTERVAL_MS, so a fast engine cannot flood the event loop. Geodesic errors and
+REDRAW_INTERVAL_MS (LIVE_REDRAW_INTERVAL_MS during a run), so a fast engine cannot flood the
+event loop nor take the CPU from the engine. Geodesic errors and
 distortions come from their own thread (MeasureThread). A run that fails or is
 cancelled leaves the last complete iteration on screen (and exportable). What each
 display draws is computed in display.py; the dialogs, exports and dropped files are in
@@ -37,6 +38,11 @@ from .worker import GeneratorWorker, MeasureThread
 from . import colors
 
 REDRAW_INTERVAL_MS = 40
+# During a run the views (and the errors' heat map and curve) follow the newest state at most once a
+# second: rendering both views in software GL and the geodesic errors of every state took most of a
+# core beside the engine (a default SCAPE run took 1.45x gem-match's time in the window).
+LIVE_REDRAW_INTERVAL_MS = 1000
+LIVE_MEASURES_SECONDS = 5.0  # and its geodesic errors every 5 s (0.4 s of a core each on SCAPE)
 PLOT_ROW_HEIGHT = 260  # at most, the curves and the filter; the 3D views take the rest of the height
 
 
@@ -56,6 +62,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self._job: GeneratorWorker | None = None
         self._after_job = None
         self._run_started = 0.0
+        self._measured_at = 0.0  # when the live measures were last asked for
         self._first_iteration_at: float | None = None
 
         self.setWindowTitle("gem-viewer")
@@ -383,7 +390,8 @@ class MainWindow(QtWidgets.QMainWindow):
             self.iteration_slider.setValue(self.session.shown)
             self.iteration_slider.blockSignals(blocked)
         if change is not Change.JOB:
-            self.request_measures()
+            if not self.session.busy:  # during a run, the redraw asks for them
+                self.request_measures()
             self._schedule_redraw()
 
     # ================================================================== loading
@@ -572,6 +580,7 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def _schedule_redraw(self, *_) -> None:
         if not self.redraw_timer.isActive():
+            self.redraw_timer.setInterval(LIVE_REDRAW_INTERVAL_MS if self.session.busy else REDRAW_INTERVAL_MS)
             self.redraw_timer.start()
 
     def _redraw(self) -> None:
@@ -579,6 +588,9 @@ class MainWindow(QtWidgets.QMainWindow):
         session = self.session
         if session.pair is None:
             return
+        if session.busy and time.perf_counter() - self._measured_at >= LIVE_MEASURES_SECONDS:
+            self._measured_at = time.perf_counter()
+            self.request_measures()
         self.views.set_colors(*surface_colors(session, self.display_key))
         self._draw_landmark_points()
         pick = describe_pick(session)
