@@ -36,8 +36,8 @@ from .jobs import ERROR_CAP, compute_spectrum, run_pair
 
 POLL_SECONDS = 0.05  # how often the relay passes a cancel on while it waits for the child
 # The engine at gem-match's priority: at nice 5 any other busy process took the CPU from it (a SCAPE
-# run in the window took 516 s beside a 2-worker gem-bench, gem-match 84 s); the window stays
-# responsive without it, as it renders one view per turn of its event loop.
+# run in the window took 516 s beside a 2-worker gem-bench, gem-match 84 s). The window keeps its
+# share: it renders one view per turn of its event loop, during a run at most once a second.
 ENGINE_NICENESS = 0
 # The geodesic errors' process yields to the engine: computed for every state a run shows, at the
 # engine's priority they took a core from it (a SCAPE run in the window 1.7x gem-match's time).

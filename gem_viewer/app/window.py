@@ -389,9 +389,9 @@ class MainWindow(QtWidgets.QMainWindow):
             self.iteration_slider.setRange(0, max(0, len(self.session.history) - 1))
             self.iteration_slider.setValue(self.session.shown)
             self.iteration_slider.blockSignals(blocked)
+        if not self.session.busy:  # during a run the redraw asks for them; when a job ends, for its last map
+            self.request_measures()
         if change is not Change.JOB:
-            if not self.session.busy:  # during a run, the redraw asks for them
-                self.request_measures()
             self._schedule_redraw()
 
     # ================================================================== loading
