@@ -359,7 +359,8 @@ class FilterPlot(QtWidgets.QWidget):
         self.heatmap.set_values(None)
         self.title.setText("2D filter")
         self.caption.setText("w(l_i, m_j) = 1 / ((l_i^e - m_j^e)^2 + 1) needs the eigenvalues of both meshes"
-                             + (f" for k = {k}" if k else "") + ": run, or compute them.")
+                             + (f" for k = {k}" if k else "") + ": compute them (a run with the spectral "
+                             "update does too).")
         self.compute_button.setVisible(k is not None)
 
     def show_filter(self, source_values: np.ndarray, target_values: np.ndarray, e: float) -> None:
