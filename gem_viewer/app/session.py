@@ -171,6 +171,9 @@ class Session:
     def _set_comparison(self, comparison: Comparison | None) -> None:
         self.comparison = comparison
         self.errors.pop("comparison", None)
+        # Answers still on their way (the old comparison's errors among them) are refused; the
+        # window asks again for what is missing.
+        self.generation += 1
         self._changed(Change.COMPARISON)
 
     def _read_map(self, path: str | Path) -> np.ndarray:
