@@ -198,8 +198,8 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
             started = time.perf_counter()
             if rigid:
                 lmd = frame.residuals(mapping, params.rigid_neighbours, cancel=check_cancel)
-                winding = frame.winding(mapping)
-                landmarks = (lmd < threshold) & ~frame.folded(mapping, winding)
+                winding, folded = frame.folds(mapping)
+                landmarks = (lmd < threshold) & ~folded
             else:
                 lmd = local_mapping_distortion(balls_m, balls_n, areas_m, mapping, target_scale=target_scale,
                                                released_code=params.protocol == "released-code")

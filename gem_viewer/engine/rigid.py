@@ -128,7 +128,7 @@ class RigidFrame:
 
         Also returns which vertices were placed surely: a fit within `threshold` that lands
         within SURE_LANDING of the chosen vertex and folds none of its faces (read with
-        `winding`, see there), which anchor a next pass; and the fits, for `reuse` by a next
+        `winding`, see `folds`), which anchor a next pass; and the fits, for `reuse` by a next
         pass whose anchors include these with their images."""
         fixed = anchors | kept
         movable = np.flatnonzero(~fixed)
@@ -166,12 +166,14 @@ class RigidFrame:
         sure[candidates[self.folded(updated, winding, candidates)]] = False
         return updated, sure, fits
 
-    def winding(self, mapping: np.ndarray) -> int:
-        """1 when most faces land facing the way the target's surface does (their normal with the
-        target's normals at their corners), -1 when most face into it: a source wound the other
-        way round than the target, which `folded` then reads the other way round."""
+    def folds(self, mapping: np.ndarray) -> tuple[int, np.ndarray]:
+        """The map's winding and the source vertices it folds (`folded`), every face read once.
+        The winding is 1 when most faces land facing the way the target's surface does (their
+        normal with the target's normals at their corners), -1 when most face into it: a source
+        wound the other way round than the target, which `folded` then reads the other way round."""
         facing = self._facing(np.arange(len(self.faces)), mapping)
-        return -1 if 2 * np.count_nonzero(facing < 0) > np.count_nonzero(np.isfinite(facing)) else 1
+        winding = -1 if 2 * np.count_nonzero(facing < 0) > np.count_nonzero(np.isfinite(facing)) else 1
+        return winding, self.incidence @ (winding * facing <= 0) > 0
 
     def folded(self, mapping: np.ndarray, winding: int, vertices: np.ndarray | None = None) -> np.ndarray:
         """Per source vertex (of `vertices`, default all): the map folds one of its faces, i.e.

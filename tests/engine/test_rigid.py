@@ -197,9 +197,10 @@ def test_a_fold_is_seen_whichever_way_the_source_is_wound(sample_shapes):
     for faces, winding in ((source.mesh.faces, 1), (source.mesh.faces[:, ::-1], -1)):
         frame = RigidFrame(mesh_from_arrays(source.mesh.vertices, faces), target.mesh,
                            local_geodesics(source.mesh, 30))
-        assert frame.winding(swapped) == winding
+        assert frame.folds(swapped)[0] == winding
         assert not frame.folded(identity, winding).any()
         folded = frame.folded(swapped, winding)
+        assert np.array_equal(frame.folds(swapped)[1], folded)
         assert folded[[a, b]].all() and folded.sum() < 10
         some = np.array([b, a, 200, 300])
         assert np.array_equal(frame.folded(swapped, winding, some), folded[some])
