@@ -26,6 +26,7 @@ of one triangulation, the map re-derived face by face (`face_propagation`, propa
 
 from __future__ import annotations
 
+import hashlib
 import time
 from dataclasses import dataclass, field, replace
 from typing import Callable, Iterator
@@ -178,13 +179,21 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
         tie_positions = shape_n.mesh.vertices / shape_n.mesh.mean_edge_length
         if start_map is None:  # what the 2-hop step starts from (state 0 shows the whole greedy map)
             mapping = without_zero_scores(mapping, descriptor_n, descriptor_m)
+    warm_up = _Recurrence(clock)
     for round_ in range(1, params.two_hop_rounds + 1):
         started = time.perf_counter()
         mapping = two_hop_step(two_ring_n, two_ring_m, mapping, cancel=check_cancel, positions_n=tie_positions)
-        yield output.state(round_, mapping, all_landmarks, no_test, None, {"2-hop": time.perf_counter() - started})
+        state = output.state(round_, mapping, all_landmarks, no_test, None, {"2-hop": time.perf_counter() - started})
+        yield state
+        # A round is a function of the map it starts from (SCAPE's settle into a cycle of
+        # period 2 after ~50 of the 60 rounds).
+        if warm_up.returns(state, mapping):
+            for state, mapping in warm_up.continued(round_, params.two_hop_rounds):
+                yield state
+            break
 
     half_edges_n = HalfEdges(shape_n.mesh.faces, shape_n.n_vertices) if params.face_propagation else None
-    seen: list[tuple[IterationState, np.ndarray]] = []  # states of the last threshold and their maps
+    last_threshold = _Recurrence(clock)  # the iterations once the threshold stops changing
     for iteration in range(1, params.iterations + 1):
         timings = {}
         started = time.perf_counter()
@@ -227,20 +236,43 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
             timings["face propagation"] = time.perf_counter() - started
         state = output.state(params.two_hop_rounds + iteration, mapping, landmarks, lmd, threshold, timings)
         yield state
-        if params.thresholds is None or iteration >= len(params.thresholds):
-            # Once the threshold stops changing, an iteration is a function of the map it starts
-            # from: once a map comes back (a fixed point, or a cycle: TOPKIDS settles into one of
-            # period 2, FAUST's maps after the face propagation into a fixed point), the later
-            # states repeat the cycle's, and are reported without being recomputed.
-            seen.append((state, mapping))
-            first = next((i for i, (_, earlier) in enumerate(seen[:-1]) if np.array_equal(earlier, mapping)), None)
-            if first is not None:
-                period = len(seen) - 1 - first
-                for later in range(iteration + 1, params.iterations + 1):
-                    yield replace(seen[first + (later - iteration) % period][0],
-                                  iteration=params.two_hop_rounds + later, timings={},
-                                  elapsed=time.perf_counter() - clock)
-                return
+        # Once the threshold stops changing, an iteration is a function of the map it starts
+        # from (TOPKIDS settles into a cycle of period 2, FAUST's maps after the face
+        # propagation into a fixed point).
+        if (params.thresholds is None or iteration >= len(params.thresholds)) and \
+                last_threshold.returns(state, mapping):
+            for state, _ in last_threshold.continued(params.two_hop_rounds + iteration,
+                                                     params.two_hop_rounds + params.iterations):
+                yield state
+            return
+
+
+class _Recurrence:
+    """The states of a stretch of steps each of which is a function of the map it starts from:
+    once a map comes back (a fixed point, or a cycle), every later step repeats the cycle, so
+    its states are reported without being recomputed."""
+
+    def __init__(self, clock: float):
+        self._clock = clock
+        self._steps: list[tuple[IterationState, np.ndarray]] = []
+        self._step_of_digest: dict[bytes, int] = {}
+        self._first: int | None = None
+
+    def returns(self, state: IterationState, mapping: np.ndarray) -> bool:
+        """Remembers a step; True when its map is the map of an earlier step of the stretch."""
+        digest = hashlib.blake2b(np.ascontiguousarray(mapping).tobytes(), digest_size=16).digest()
+        earlier = self._step_of_digest.setdefault(digest, len(self._steps))
+        self._steps.append((state, mapping))
+        if earlier < len(self._steps) - 1 and np.array_equal(self._steps[earlier][1], mapping):
+            self._first = earlier
+        return self._first is not None
+
+    def continued(self, done: int, last: int) -> Iterator[tuple[IterationState, np.ndarray]]:
+        """The states (numbered `done` + 1 .. `last`) and maps of the steps after the one that returned."""
+        period = len(self._steps) - 1 - self._first
+        for later in range(done + 1, last + 1):
+            state, mapping = self._steps[self._first + (later - done) % period]
+            yield replace(state, iteration=later, timings={}, elapsed=time.perf_counter() - self._clock), mapping
 
 
 def keeps_every_edge(adjacency_m: sp.csr_matrix, adjacency_n: sp.csr_matrix, mapping: np.ndarray) -> np.ndarray:

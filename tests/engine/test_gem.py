@@ -53,6 +53,21 @@ def test_isometric_preset_on_the_sample_pair(isometric_run, sample_shapes):
         final.correspondence[0] = 1  # states are read-only snapshots
 
 
+def test_two_hop_rounds_once_a_map_comes_back_are_the_rounds_it_would_compute(sample_shapes):
+    source, target = sample_shapes  # as many vertices each: the internal direction is the caller's
+    params = GemParameters(iterations=1)
+    states, _ = _states(source, target, params)
+    warm_up = states[1:params.two_hop_rounds + 1]
+    assert [s.iteration for s in warm_up] == list(range(1, params.two_hop_rounds + 1))
+    repeated = [s.iteration for s in warm_up if not s.timings]
+    assert repeated and repeated == list(range(repeated[0], params.two_hop_rounds + 1))  # the creature's settle
+    positions = target.mesh.vertices / target.mesh.mean_edge_length
+    for round_ in repeated:
+        computed = two_hop_step(target.two_ring, source.two_ring, states[round_ - 1].correspondence,
+                                positions_n=positions)
+        assert np.array_equal(computed, states[round_].correspondence)
+
+
 def test_same_inputs_give_the_same_map(isometric_run):
     pair = sample_pair("creature")
     fresh = Shape(load_mesh(pair.source)), Shape(load_mesh(pair.target))

@@ -7,7 +7,8 @@ states, as printed by
 
     python -m tests.engine.test_same_maps
 
-run on main at 4a6c6cd (before issue 11's speed work), cold (empty eigenpair cache).
+run on main at 4a6c6cd (before issue 11's speed work), cold (empty eigenpair cache); the
+rigid-landmarks preset's on main at a8a8236 (the maps of the benchmark tables).
 A change that moves any vertex in any state of these runs fails here.
 """
 
@@ -29,12 +30,14 @@ from gem_viewer.engine.shape import Shape
 SAMPLES = [
     ("creature isometric", "sample:creature", None, "isometric"),
     ("creature-glued non-isometric", "sample:creature-glued", None, "non-isometric"),
+    ("creature rigid-landmarks", "sample:creature", None, "rigid-landmarks"),
 ]
 DATASET_PAIRS = [
     ("wolf0->wolf2 isometric", "TOSCA/wolf0.off", "TOSCA/wolf2.off", "isometric"),
     ("tr_reg_000->tr_reg_012 isometric", "FAUST/tr_reg_000.off", "FAUST/tr_reg_012.off", "isometric"),
     ("kid03->kid00 non-isometric", "TOPKIDS/kid03.off", "TOPKIDS/kid00.off", "non-isometric"),
     ("kid07->kid00 non-isometric", "TOPKIDS/kid07.off", "TOPKIDS/kid00.off", "non-isometric"),
+    ("mesh004->mesh027 rigid-landmarks", "SCAPE/mesh004.off", "SCAPE/mesh027.off", "rigid-landmarks"),
 ]
 REFERENCE = {  # name: (digest of every state's map, number of states), from main at 4a6c6cd
     'creature isometric': ('ff98fff5b4e64e06', 11),
@@ -43,6 +46,8 @@ REFERENCE = {  # name: (digest of every state's map, number of states), from mai
     'tr_reg_000->tr_reg_012 isometric': ('30c406945eac32ef', 11),
     'kid03->kid00 non-isometric': ('22ba64b80caa300a', 61),
     'kid07->kid00 non-isometric': ('3e7275cf359456c9', 61),
+    'creature rigid-landmarks': ('545402c3f417cabd', 106),  # from main at a8a8236
+    'mesh004->mesh027 rigid-landmarks': ('08e69ab39285a86c', 106),  # from main at a8a8236
 }
 
 
