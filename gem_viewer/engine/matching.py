@@ -34,9 +34,11 @@ BLOCK_BYTES = 16 * 2**20  # one block of float64 scores: bounds memory, and a ca
 # exact values and sort orders), reached when every score ties: the memory guard counts it.
 WORKSPACE_BYTES = 12 * BLOCK_BYTES
 CANDIDATES_PER_ROW = 32
-REFRESH_ROWS = 256
+REFRESH_ROWS = 256  # rows recomputed together when one runs out of candidates
 SAMPLE_PER_CANDIDATE = 32  # sampled columns per candidate when estimating a row's threshold
-ROUND_YIELD = 2000  # pairs scanned per pair taken beyond which rounds give way to one scan  # rows recomputed together when one runs out of candidates
+ROUND_YIELD = 2000  # pairs scanned per pair taken beyond which rounds give way to one scan
+BAND_PER_PAIR = 4  # greedy_sparse's first band: about this many entries per pair there is to take
+BAND_SAMPLE_STRIDE = 64  # every this many-th pending entry is read to place a band's lowest score
 
 
 def _check_cancel(cancel: Callable[[], bool] | None) -> None:
@@ -69,11 +71,15 @@ def greedy_sparse(scores: sp.spmatrix, cancel: Callable[[], bool] | None = None,
                   pair_zeros: bool = True) -> np.ndarray:
     """Greedy matching of a non-negative sparse score matrix, identical to the dense reference.
 
-    Pairs with positive scores are taken in rounds of "locally dominant" pairs (the best
-    remaining pair of both its row and its column): under a strict order these are
-    exactly the pairs the sequential scan takes. The rows and columns left over only
-    see zeros, which the reference pairs in column-major order: the i-th free column
-    with the i-th free row (with `pair_zeros` False they stay -1, for the caller to pair).
+    The positive scores are scanned band by band, the highest first: every entry of a band
+    ranks before every entry of the next, so sorting each band orders the whole scan, and a
+    next band keeps only the entries whose row and column are both still free (on a 2-hop
+    step, ~10% of the entries form the first band and ~1% of the rest are left after it).
+    Within a band, pairs are taken in rounds of "locally dominant" pairs (the best remaining
+    pair of both its row and its column): under a strict order these are exactly the pairs
+    the sequential scan takes. The rows and columns left over only see zeros, which the
+    reference pairs in column-major order: the i-th free column with the i-th free row
+    (with `pair_zeros` False they stay -1, for the caller to pair).
 
     `tie_key(rows, cols)`, for integer scores, gives each entry a non-negative key that orders
     equal scores (the smaller key first; in single precision), before the column-major order.
@@ -84,25 +90,62 @@ def greedy_sparse(scores: sp.spmatrix, cancel: Callable[[], bool] | None = None,
     if csc.nnz and csc.data.min() < 0:
         raise ValueError("greedy_sparse needs non-negative scores (implicit zeros must rank last)")
     values = csc.data
-    cols = np.repeat(np.arange(n_cols, dtype=np.int64), np.diff(csc.indptr))
-    # A stable sort by score keeps column-major order among equal scores; small integer
-    # scores (2-hop witness counts) sort by radix in linear time.
+    # Small integer scores (2-hop witness counts) sort by radix in linear time.
     small_integers = values.size and values.max() < 2**15 and np.array_equal(values, np.round(values))
-    if tie_key is None:
-        order = np.argsort(-(values.astype(np.int16) if small_integers else values), kind="stable")
-    elif not small_integers:
+    if tie_key is not None and not small_integers:
         raise ValueError("a tie key orders integer scores below 2^15 only")
-    else:  # stable radix passes of 16 bits: the key's low and high halves, then the score
-        key = np.ascontiguousarray(tie_key(csc.indices, cols), dtype=np.float32).view(np.uint32)
-        order = np.argsort((key & 0xFFFF).astype(np.uint16), kind="stable")  # non-negative floats order as their bits
-        order = order[np.argsort((key[order] >> 16).astype(np.uint16), kind="stable")]
-        order = order[np.argsort(-values[order].astype(np.int16), kind="stable")]
-    order = order[values[order] > 0]
-    rows = csc.indices[order].astype(np.int64)
-    cols = cols[order]
+    all_rows = csc.indices
+    all_cols = np.repeat(np.arange(n_cols, dtype=np.int64), np.diff(csc.indptr))
 
     row_of_col = np.full(n_cols, -1, dtype=np.int64)
     col_of_row = np.full(n_rows, -1, dtype=np.int64)
+    pending = np.flatnonzero(values > 0)  # in column-major order, as every band taken from it
+    while len(pending):
+        band, pending = _highest_band(values, pending, BAND_PER_PAIR * min(n_rows, n_cols))
+        rows, cols = all_rows[band], all_cols[band]
+        order = _scan_order(values[band], rows, cols, tie_key, small_integers)
+        _take_greedily(rows[order].astype(np.int64), cols[order], row_of_col, col_of_row, cancel)
+        pending = pending[(col_of_row[all_rows[pending]] < 0) & (row_of_col[all_cols[pending]] < 0)]
+
+    if pair_zeros:
+        free_cols = np.flatnonzero(row_of_col < 0)
+        free_rows = np.flatnonzero(col_of_row < 0)
+        count = min(len(free_cols), len(free_rows))
+        row_of_col[free_cols[:count]] = free_rows[:count]
+    return row_of_col
+
+
+def _highest_band(values: np.ndarray, pending: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """The pending entries whose score is at least the `size`-th highest (read off a strided
+    sample: whole levels of equal scores, about `size` entries), and the others."""
+    if len(pending) <= size:
+        return pending, pending[:0]
+    sample = values[pending[::BAND_SAMPLE_STRIDE]]
+    above = min(len(sample), max(1, size // BAND_SAMPLE_STRIDE))
+    cut = np.partition(sample, len(sample) - above)[len(sample) - above]
+    in_band = values[pending] >= cut
+    return pending[in_band], pending[~in_band]
+
+
+def _scan_order(values: np.ndarray, rows: np.ndarray, cols: np.ndarray,
+                tie_key: Callable[[np.ndarray, np.ndarray], np.ndarray] | None, small_integers: bool) -> np.ndarray:
+    """The reference's order of entries given in column-major order: score descending, then
+    the tie key ascending, then column-major (stable sorts)."""
+    if tie_key is None:
+        return np.argsort(-(values.astype(np.int16) if small_integers else values), kind="stable")
+    # Stable radix passes of 16 bits: the key's low and high halves, then the score
+    # (non-negative floats order as their bits).
+    key = np.ascontiguousarray(tie_key(rows, cols), dtype=np.float32).view(np.uint32)
+    order = np.argsort((key & 0xFFFF).astype(np.uint16), kind="stable")
+    order = order[np.argsort((key[order] >> 16).astype(np.uint16), kind="stable")]
+    return order[np.argsort(-values[order].astype(np.int16), kind="stable")]
+
+
+def _take_greedily(rows: np.ndarray, cols: np.ndarray, row_of_col: np.ndarray, col_of_row: np.ndarray,
+                   cancel: Callable[[], bool] | None) -> None:
+    """The reference's scan over pairs in order whose rows and columns are all free, in place:
+    rounds of locally dominant pairs while they take many, then one sequential scan."""
+    n_rows, n_cols = len(col_of_row), len(row_of_col)
     rank = np.arange(len(rows))
     while len(rows):
         _check_cancel(cancel)
@@ -115,18 +158,11 @@ def greedy_sparse(scores: sp.spmatrix, cancel: Callable[[], bool] | None = None,
         # (long chains of dominance), one sequential scan of what is left is cheaper.
         if dominant.sum() * ROUND_YIELD < len(rows):
             take_in_order(rows, cols, row_of_col, col_of_row)
-            break
+            return
         row_of_col[cols[dominant]] = rows[dominant]
         col_of_row[rows[dominant]] = cols[dominant]
         alive = (col_of_row[rows] < 0) & (row_of_col[cols] < 0)
         rows, cols, rank = rows[alive], cols[alive], rank[alive]
-
-    if pair_zeros:
-        free_cols = np.flatnonzero(row_of_col < 0)
-        free_rows = np.flatnonzero(col_of_row < 0)
-        count = min(len(free_cols), len(free_rows))
-        row_of_col[free_cols[:count]] = free_rows[:count]
-    return row_of_col
 
 
 def fill_nearest_free(row_of_col: np.ndarray, col_of_row: np.ndarray, wanted: np.ndarray,

@@ -5,7 +5,7 @@ import pytest
 import scipy.sparse as sp
 
 from gem_viewer.engine.matching import (exact_factors, greedy_dense, greedy_dense_reference, greedy_lowrank,
-                                        greedy_sparse)
+                                        greedy_sparse, take_in_order)
 
 
 def _is_partial_permutation(row_of_col, n_rows, n_cols):
@@ -66,6 +66,22 @@ def test_sparse_equals_reference_including_implicit_zeros(step):
         dense = rng.integers(0, 6, (n_rows, n_cols)) * step * (rng.random((n_rows, n_cols)) < 0.25)
         expected = greedy_dense_reference(dense)
         assert np.array_equal(greedy_sparse(sp.csr_matrix(dense)), expected)
+
+
+def test_sparse_with_a_tie_key_equals_the_scan_in_its_order():
+    """Scores descending, then the key (single precision) ascending, then column-major: the
+    scan of a reference sort, on matrices large enough to be taken in several bands."""
+    rng = np.random.default_rng(11)
+    for _ in range(60):
+        n_rows, n_cols = rng.integers(20, 120, 2)
+        dense = rng.integers(0, 9, (n_rows, n_cols)) * (rng.random((n_rows, n_cols)) < 0.4)
+        key_table = np.round(rng.random((n_rows, n_cols)) * 8) / 8  # ties of the key too
+        rows, cols = np.nonzero(dense.T)[::-1]  # positive entries in column-major order
+        order = np.lexsort((np.arange(len(rows)), key_table[rows, cols].astype(np.float32), -dense[rows, cols]))
+        expected = np.full(n_cols, -1, dtype=np.int64)
+        take_in_order(rows[order], cols[order], expected, np.full(n_rows, -1, dtype=np.int64))
+        got = greedy_sparse(sp.csr_matrix(dense), tie_key=lambda r, c: key_table[r, c], pair_zeros=False)
+        assert np.array_equal(got, expected)
 
 
 def test_sparse_refuses_negative_scores():
