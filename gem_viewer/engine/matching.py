@@ -104,7 +104,7 @@ def greedy_sparse(scores: sp.spmatrix, cancel: Callable[[], bool] | None = None,
         band, pending = _highest_band(values, pending, BAND_PER_PAIR * min(n_rows, n_cols))
         rows, cols = all_rows[band], all_cols[band]
         order = _scan_order(values[band], rows, cols, tie_key, small_integers)
-        _take_greedily(rows[order].astype(np.int64), cols[order], row_of_col, col_of_row, cancel)
+        take_greedily(rows[order].astype(np.int64), cols[order], row_of_col, col_of_row, cancel)
         pending = pending[(col_of_row[all_rows[pending]] < 0) & (row_of_col[all_cols[pending]] < 0)]
 
     if pair_zeros:
@@ -141,10 +141,11 @@ def _scan_order(values: np.ndarray, rows: np.ndarray, cols: np.ndarray,
     return order[np.argsort(-values[order].astype(np.int16), kind="stable")]
 
 
-def _take_greedily(rows: np.ndarray, cols: np.ndarray, row_of_col: np.ndarray, col_of_row: np.ndarray,
+def take_greedily(rows: np.ndarray, cols: np.ndarray, row_of_col: np.ndarray, col_of_row: np.ndarray,
                    cancel: Callable[[], bool] | None) -> None:
-    """The reference's scan over pairs in order whose rows and columns are all free, in place:
-    rounds of locally dominant pairs while they take many, then one sequential scan."""
+    """The reference's scan over pairs in order (`take_in_order`) when their rows and columns
+    are all free at the start, in place: rounds of locally dominant pairs while they take
+    many, then one sequential scan. `cancel` is polled between rounds."""
     n_rows, n_cols = len(col_of_row), len(row_of_col)
     rank = np.arange(len(rows))
     while len(rows):
@@ -184,7 +185,7 @@ def fill_nearest_free(row_of_col: np.ndarray, col_of_row: np.ndarray, wanted: np
 
 def take_in_order(rows: np.ndarray, cols: np.ndarray, row_of_col: np.ndarray, col_of_row: np.ndarray) -> None:
     """The reference's scan over pairs already in order: take a pair when its row and its
-    column are both free (-1), in place. greedy_sparse ends with it when rounds stop paying off."""
+    column are both free (-1), in place. take_greedily ends with it when rounds stop paying off."""
     row_used = (col_of_row >= 0).tolist()
     col_used = (row_of_col >= 0).tolist()
     for row, col in zip(rows.tolist(), cols.tolist()):

@@ -28,7 +28,7 @@ from scipy.spatial import cKDTree
 
 from .errors import Cancelled
 from .geodesics import LocalGeodesics
-from .matching import fill_nearest_free, take_in_order
+from .matching import fill_nearest_free, take_greedily
 from .mesh import Mesh
 
 MIN_ANCHORS = 4  # a rigid motion from fewer, nearly coplanar points is not determined well enough
@@ -138,11 +138,9 @@ class RigidFrame:
         taken = np.zeros(len(self.target), dtype=bool)
         taken[mapping[fixed]] = True
         sources = movable[fitted]
-        count = min(SNAP_CANDIDATES, len(self.target))
-        distance, candidates = self.tree.query(predicted, k=count)
-        distance, candidates = distance.reshape(len(sources), count), candidates.reshape(len(sources), count)
-        cost = distance / self.unit + residual[:, None]
-        rows, cols = candidates.ravel(), np.repeat(sources, count)
+        cost = fits.snap_distance[sources] / self.unit + residual[:, None]
+        candidates = fits.snap_candidates[sources]
+        rows, cols = candidates.ravel(), np.repeat(sources, candidates.shape[1])
         open_rows = ~taken[rows]
         rows, cols, cost = rows[open_rows], cols[open_rows], cost.ravel()[open_rows]
         order = np.lexsort((rows, cost))  # exact ties (measure zero) by target index
@@ -150,7 +148,7 @@ class RigidFrame:
         updated[fixed] = mapping[fixed]
         col_of_row = np.full(len(self.target), -1, dtype=np.int64)
         col_of_row[mapping[fixed]] = np.flatnonzero(fixed)
-        take_in_order(rows[order], cols[order], updated, col_of_row)
+        take_greedily(rows[order], cols[order], updated, col_of_row, cancel)
         placed = updated[sources] >= 0
         landing = np.linalg.norm(self.target[updated[sources[placed]]] - predicted[placed], axis=1) / self.unit
         sure = np.zeros(len(mapping), dtype=bool)
@@ -200,32 +198,39 @@ class RigidFrame:
 
 class Placements:
     """The re-placement fits of a pass, per source vertex: whether it could be fitted, the
-    residual, where it is carried. A fit reads only the anchors in the vertex's ball and their
-    images, so a next pass, whose anchors are these plus the vertices placed surely (their
-    images fixed from then on), refits only the vertices with a new anchor in their ball."""
+    residual, where it is carried, and the target vertices nearest to that (SNAP_CANDIDATES,
+    nearest first, with their distances). A fit reads only the anchors in the vertex's ball
+    and their images, so a next pass, whose anchors are these plus the vertices placed surely
+    (their images fixed from then on), refits only the vertices with a new anchor in their ball."""
 
-    def __init__(self, anchors: np.ndarray, n_vertices: int):
+    def __init__(self, anchors: np.ndarray, n_vertices: int, n_targets: int):
         self.anchors = anchors.copy()
         self.fitted = np.zeros(n_vertices, dtype=bool)
         self.residual = np.full(n_vertices, np.inf)
         self.predicted = np.zeros((n_vertices, 3))
+        count = min(SNAP_CANDIDATES, n_targets)
+        self.snap_candidates = np.zeros((n_vertices, count), dtype=np.int64)
+        self.snap_distance = np.zeros((n_vertices, count))
 
     @classmethod
     def of(cls, frame: RigidFrame, movable: np.ndarray, mapping: np.ndarray, anchors: np.ndarray, size: int,
            reuse: "Placements | None", cancel: Callable[[], bool] | None) -> "Placements":
-        fits = cls(anchors, len(mapping))
+        fits = cls(anchors, len(mapping), len(frame.target))
         stale = movable
         if reuse is not None and not (reuse.anchors & ~anchors).any():
             new_anchor = anchors & ~reuse.anchors
             neighbours = frame.neighbours[movable]
             changed = ((neighbours >= 0) & new_anchor[np.maximum(neighbours, 0)]).any(axis=1)
             unchanged = movable[~changed]
-            fits.fitted[unchanged], fits.residual[unchanged], fits.predicted[unchanged] = \
-                reuse.fitted[unchanged], reuse.residual[unchanged], reuse.predicted[unchanged]
+            for name in ("fitted", "residual", "predicted", "snap_candidates", "snap_distance"):
+                getattr(fits, name)[unchanged] = getattr(reuse, name)[unchanged]
             stale = movable[changed]
         fitted, residual, predicted = frame.fit(stale, mapping, anchors, size, place=True, cancel=cancel)
         done = stale[fitted]
         fits.fitted[done], fits.residual[done], fits.predicted[done] = True, residual, predicted
+        count = fits.snap_candidates.shape[1]
+        distance, candidates = frame.tree.query(predicted, k=count)
+        fits.snap_distance[done], fits.snap_candidates[done] = distance.reshape(-1, count), candidates.reshape(-1, count)
         return fits
 
 
