@@ -143,7 +143,9 @@ class RigidFrame:
         rows, cols = candidates.ravel(), np.repeat(sources, candidates.shape[1])
         open_rows = ~taken[rows]
         rows, cols, cost = rows[open_rows], cols[open_rows], cost.ravel()[open_rows]
-        order = np.lexsort((rows, cost))  # exact ties (measure zero) by target index
+        order = np.argsort(cost)
+        if (np.diff(cost[order]) == 0).any():  # exact ties (measure zero) by target index
+            order = np.lexsort((rows, cost))
         updated = np.full(len(mapping), -1, dtype=np.int64)
         updated[fixed] = mapping[fixed]
         col_of_row = np.full(len(self.target), -1, dtype=np.int64)
