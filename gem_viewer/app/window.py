@@ -522,12 +522,12 @@ class MainWindow(QtWidgets.QMainWindow):
         return not self._wanted_measures()
 
     def request_measures(self) -> None:
-        """Ask for what the display and the accuracy plot need; during a run, only the shown map's."""
+        """Ask for what the display and the accuracy plot need. During a run too: the shown map's,
+        and once the initial map's (the reference curve), so that only the last map's are left
+        when the run ends (the initial map's took 3 s of a core after a SCAPE run)."""
         session = self.session
         pair = session.pair
         for kind, key, mapping in self._wanted_measures():
-            if session.busy and key not in (session.shown, "comparison"):
-                continue
             slot = (kind, "comparison" if key == "comparison" else "shown" if key == session.shown else "other")
             if kind == "errors":
                 self.measures.request(slot, kind, (session.generation, key), pair.target, mapping, pair.truth)

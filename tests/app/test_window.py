@@ -15,6 +15,7 @@ from gem_viewer.app import colors
 from gem_viewer.app.controls import ParameterPanel
 from gem_viewer.app.engine_host import OperatorsReused
 from gem_viewer.app.jobs import PairSpec
+from gem_viewer.app.session import Job
 from gem_viewer.app.window import MainWindow
 from gem_viewer.engine.correspondence import read_correspondence, write_correspondence
 from gem_viewer.engine.params import GemParameters
@@ -477,6 +478,20 @@ def test_a_k_the_meshes_cannot_take_is_explained_before_run(window):
 def _source_colors(window):
     _flush(window)
     return np.asarray(window.views.source.surface.point_data["rgb"])
+
+
+def test_the_initial_maps_errors_are_asked_for_while_a_run_goes_on(qtbot, finished_run):
+    """The reference curve's map does not change during a run: its errors are computed then,
+    not left for after the last map."""
+    window = finished_run
+    qtbot.waitUntil(lambda: 0 in window.session.errors, timeout=30000)
+    window.session.errors.pop(0)
+    window.session.begin_job(Job.RUN)  # as while a run goes on
+    try:
+        window.request_measures()
+        qtbot.waitUntil(lambda: 0 in window.session.errors, timeout=30000)
+    finally:
+        window.session.end_job()
 
 
 def test_an_opened_map_is_shown_like_a_run_and_a_wrong_one_keeps_it(qtbot, finished_run, tmp_path):
