@@ -42,6 +42,10 @@ REDRAW_INTERVAL_MS = 40
 # second: rendering both views in software GL and the geodesic errors of every state took most of a
 # core beside the engine (a default SCAPE run took 1.45x gem-match's time in the window).
 LIVE_REDRAW_INTERVAL_MS = 1000
+# While preprocessing, the stage label counts the seconds once a second in place of Qt's animated
+# busy bar, which repainted the window ~30 times a second: ~8 s of a core per SCAPE run under
+# software GL, taken from the engine's two-core stages.
+STAGE_CLOCK_MS = 1000
 LIVE_MEASURES_SECONDS = 5.0  # and its geodesic errors every 5 s (0.4 s of a core each on SCAPE)
 PLOT_ROW_HEIGHT = 260  # at most, the curves and the filter; the 3D views take the rest of the height
 
@@ -64,6 +68,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self._run_started = 0.0
         self._measured_at = 0.0  # when the live measures were last asked for
         self._first_iteration_at: float | None = None
+        self._stage_text, self._stage_shown, self._job_started = "", "", 0.0
 
         self.setWindowTitle("gem-viewer")
         self.setAcceptDrops(True)
@@ -72,6 +77,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self._build_menus()
         self.redraw_timer = QtCore.QTimer(self, singleShot=True, interval=REDRAW_INTERVAL_MS)
         self.redraw_timer.timeout.connect(self._redraw)
+        self.stage_clock = QtCore.QTimer(self, interval=STAGE_CLOCK_MS)
+        self.stage_clock.timeout.connect(self._tick_stage)
         self.measures = MeasureThread(self)
         self.measures.evaluated.connect(self._on_measure)
         self.session.observe(self._session_changed)
@@ -336,8 +343,22 @@ class MainWindow(QtWidgets.QMainWindow):
         if event.stage == "note":  # about the input: kept in the status bar, not overwritten by the next stage
             self.session.add_note(event.detail)
             return
-        self.progress.setRange(0, 0)  # busy: preprocessing has no measurable fraction
-        self.stage_label.setText(f"{event.stage}: {event.detail} ({event.elapsed:.1f} s)")
+        self.progress.setRange(0, 1)  # preprocessing has no measurable fraction
+        self.progress.setValue(0)
+        self.progress.setFormat(event.stage)
+        self._stage_text, self._job_started = f"{event.stage}: {event.detail}", time.perf_counter() - event.elapsed
+        self._stage_shown = self.stage_label.text()
+        self._tick_stage()
+        self.stage_clock.start()
+
+    def _tick_stage(self) -> None:
+        """The stage and the job's seconds so far; the clock stops once something else has
+        taken the label (the first iteration, a cancel, the end of the job)."""
+        if self.stage_label.text() != self._stage_shown:
+            self.stage_clock.stop()
+            return
+        self._stage_shown = f"{self._stage_text} ({time.perf_counter() - self._job_started:.0f} s)"
+        self.stage_label.setText(self._stage_shown)
 
     def _show_status(self) -> None:
         """The ground truth, then what is unusual about the meshes and the last run."""

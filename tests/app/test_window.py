@@ -16,8 +16,9 @@ from gem_viewer.app.controls import ParameterPanel
 from gem_viewer.app.engine_host import OperatorsReused
 from gem_viewer.app.jobs import PairSpec
 from gem_viewer.app.session import Job
-from gem_viewer.app.window import MainWindow
+from gem_viewer.app.window import STAGE_CLOCK_MS, MainWindow
 from gem_viewer.engine.correspondence import read_correspondence, write_correspondence
+from gem_viewer.engine.gem import StageEvent
 from gem_viewer.engine.params import GemParameters
 from gem_viewer.engine.samples import sample_pair
 from tests.catalogue import FILE_CASES, HANDLED, OUTPUT_CASES, REFUSED, case_ids, run_inputs
@@ -478,6 +479,17 @@ def test_a_k_the_meshes_cannot_take_is_explained_before_run(window):
 def _source_colors(window):
     _flush(window)
     return np.asarray(window.views.source.surface.point_data["rgb"])
+
+
+def test_preprocessing_shows_its_stage_and_counts_seconds_without_a_busy_animation(qtbot, window):
+    window._show_stage(StageEvent("eigenvectors", "500 eigenvectors of the source", 0.0))
+    assert window.progress.maximum() == 1 and window.progress.format() == "eigenvectors"  # no animated busy bar
+    assert window.stage_label.text() == "eigenvectors: 500 eigenvectors of the source (0 s)"
+    qtbot.waitUntil(lambda: window.stage_label.text().endswith("(1 s)"), timeout=3 * STAGE_CLOCK_MS)
+    window.stage_label.setText("cancelling…")  # something else takes the label: the clock stops
+    qtbot.wait(int(1.5 * STAGE_CLOCK_MS))
+    assert window.stage_label.text() == "cancelling…" and not window.stage_clock.isActive()
+    window.stage_label.setText("ready")
 
 
 def test_the_initial_maps_errors_are_asked_for_while_a_run_goes_on(qtbot, finished_run):
