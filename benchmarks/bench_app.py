@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from results_file import write_newest_first
+
 REPO = Path(__file__).resolve().parents[1]
 DATASETS = Path(os.environ.get("GEM_VIEWER_DATASETS", REPO.parent / "shared" / "datasets"))
 TICK_MS = 10
@@ -111,6 +113,8 @@ def cancel_latency(app, window, params) -> float:
 
 
 def measure(app, source: Path, target: Path, params, runs: int, verbose: bool, engine: str) -> dict:
+    from PyQt5 import QtCore
+
     from gem_viewer.app.jobs import PairSpec
     from gem_viewer.app.window import MainWindow
 
@@ -137,6 +141,10 @@ def measure(app, source: Path, target: Path, params, runs: int, verbose: bool, e
         if verbose:
             print(f"  run {run + 1}: {result}", file=sys.stderr)
     window.close()
+    # Deleted by Qt now: left to Python's garbage collector, its VTK views were freed in the
+    # middle of the next pair's loading (a segmentation fault).
+    window.deleteLater()
+    QtCore.QCoreApplication.sendPostedEvents(None, QtCore.QEvent.DeferredDelete)
     worst = max(results, key=lambda r: r["stall_ms"])
     summary = {key: statistics.median(r[key] for r in results) for key in results[0] if key != "stall_during"}
     return {**summary, "worst_stall_ms": worst["stall_ms"], "worst_stall_during": worst["stall_during"]}
@@ -190,9 +198,8 @@ def main(argv: list[str] | None = None) -> int:
                      f"{r['stall_ms']:.0f} / {r['worst_stall_ms']:.0f} | {r['worst_stall_during']} | "
                      f"{r['cancel_s']:.2f} | {100 * r['accuracy']:.1f}% |")
     print("\n" + "\n".join(lines))
-    out = REPO / "benchmarks" / "results" / "app.md"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text("# Viewer responsiveness (benchmarks/bench_app.py)\n\n" + "\n".join(lines) + "\n")
+    write_newest_first(REPO / "benchmarks" / "results" / "app.md", "# Viewer responsiveness (benchmarks/bench_app.py)\n",
+                       "\n" + "\n".join(lines) + "\n")
     return 0
 
 

@@ -27,6 +27,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from results_file import write_newest_first
+
 REPO = Path(__file__).resolve().parents[1]
 LINES: list[str] = []
 MEDIAN_COLD_WALL: dict[str, float] = {}
@@ -156,10 +158,7 @@ def main() -> None:
         else:
             bench_case(args.root, name, args.runs, not args.no_warm)
     report(f"load average after: {os.getloadavg()[0]:.2f}")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    title = "# Engine speed (benchmarks/bench_engine.py)\n"
-    earlier = args.out.read_text().removeprefix(title) if args.out.exists() else ""  # kept below, newest first
-    args.out.write_text(title + "\n```\n" + "\n".join(LINES) + "\n```\n" + earlier)
+    write_newest_first(args.out, "# Engine speed (benchmarks/bench_engine.py)\n", "\n```\n" + "\n".join(LINES) + "\n```\n")
 
 
 if __name__ == "__main__":

@@ -701,5 +701,6 @@ class MainWindow(QtWidgets.QMainWindow):
         self.measures.stop()
         self.engine.close()
         self.redraw_timer.stop()
+        self.stage_clock.stop()
         self.views.close()
         super().closeEvent(event)
