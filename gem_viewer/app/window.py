@@ -327,6 +327,7 @@ class MainWindow(QtWidgets.QMainWindow):
     def _on_job_finished(self) -> None:
         self._job.wait(5000)  # its thread is quitting: let it end before the worker is dropped
         self._job = None
+        self.stage_clock.stop()  # a job that ends in a stage (the filter plot's eigenvalues) keeps its label
         completed_run = self.session.job is Job.RUN and self.session.completed_run
         self.session.end_job()
         self.progress.setRange(0, 1)
@@ -353,7 +354,7 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def _tick_stage(self) -> None:
         """The stage and the job's seconds so far; the clock stops once something else has
-        taken the label (the first iteration, a cancel, the end of the job)."""
+        taken the label (the first iteration, a cancel, a failure) or the job ends."""
         if self.stage_label.text() != self._stage_shown:
             self.stage_clock.stop()
             return

@@ -492,6 +492,17 @@ def test_preprocessing_shows_its_stage_and_counts_seconds_without_a_busy_animati
     window.stage_label.setText("ready")
 
 
+def test_a_job_that_ends_in_a_stage_stops_the_stage_clock(qtbot, window):
+    window.parameters.set_parameters(replace(QUICK, k=12))
+    qtbot.waitUntil(lambda: not window.busy)
+    window.compute_eigenvalues()  # its only stages: "eigenvectors"
+    qtbot.waitUntil(lambda: window.stage_clock.isActive(), timeout=60000)
+    qtbot.waitUntil(lambda: not window.busy, timeout=60000)
+    label = window.stage_label.text()
+    qtbot.wait(int(1.5 * STAGE_CLOCK_MS))
+    assert not window.stage_clock.isActive() and window.stage_label.text() == label
+
+
 def test_the_initial_maps_errors_are_asked_for_while_a_run_goes_on(qtbot, finished_run):
     """The reference curve's map does not change during a run: its errors are computed then,
     not left for after the last map."""
