@@ -58,6 +58,7 @@ class RigidFrame:
         self.unit = mesh_n.mean_edge_length
         self.faces = mesh_m.faces
         self.normals = mesh_n.vertex_normals
+        self._last_residuals = None  # (size, map, residuals, nearest mapped neighbours) of the last call
         self.incidence = sp.csr_matrix((np.ones(self.faces.size), (self.faces.ravel(), np.repeat(
             np.arange(len(self.faces)), 3))), shape=(len(self.source), len(self.faces)))  # vertex x face
 
@@ -110,12 +111,34 @@ class RigidFrame:
 
     def residuals(self, mapping: np.ndarray, size: int, cancel: Callable[[], bool] | None = None) -> np.ndarray:
         """The landmark test: each source vertex's fit residual under the map (inf where too
-        few neighbours are mapped to fit)."""
+        few neighbours are mapped to fit).
+
+        A residual reads the images of the vertex's `size` nearest mapped neighbours only; as
+        long as the same vertices are mapped, those neighbours stay the same, and the next call
+        refits only the vertices one of whose neighbours has a new image (the 2-hop step moves
+        ~6% of SCAPE's vertices per iteration: about half the vertices are refitted)."""
+        mapped = mapping >= 0
         vertices = np.arange(len(mapping))
-        fitted, residual, _ = self.fit(vertices, mapping, mapping >= 0, size, cancel=cancel)
-        result = np.full(len(mapping), np.inf)
-        result[fitted] = residual
+        last = self._last_residuals
+        if last is not None and last[0] == size and np.array_equal(last[1] >= 0, mapped):
+            _, last_mapping, last_result, chosen = last
+            vertices = vertices[(mapping != last_mapping)[chosen].any(axis=1)]
+            result = last_result.copy()
+            result[vertices] = np.inf
+        else:
+            chosen = self._nearest_mapped(mapped, size)
+            result = np.full(len(mapping), np.inf)
+        fitted, residual, _ = self.fit(vertices, mapping, mapped, size, cancel=cancel)
+        result[vertices[fitted]] = residual
+        self._last_residuals = (size, mapping.copy(), result.copy(), chosen)
         return result
+
+    def _nearest_mapped(self, mapped: np.ndarray, size: int) -> np.ndarray:
+        """Per source vertex, its `size` nearest mapped neighbours (itself where there are fewer)."""
+        usable = (self.neighbours >= 0) & mapped[np.maximum(self.neighbours, 0)]
+        nearest = np.argsort(~usable, axis=1, kind="stable")[:, :size]
+        chosen = np.take_along_axis(self.neighbours, nearest, axis=1)
+        return np.where(np.take_along_axis(usable, nearest, axis=1), chosen, np.arange(len(mapped))[:, None])
 
     def replace(self, mapping: np.ndarray, anchors: np.ndarray, kept: np.ndarray, size: int, threshold: float,
                 cancel: Callable[[], bool] | None = None, reuse: "Placements | None" = None, winding: int = 1

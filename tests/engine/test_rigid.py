@@ -172,6 +172,22 @@ def test_the_rigid_test_passes_a_rigid_motion_and_refuses_a_slid_patch(sample_sh
     assert np.median(residual[inside]) > 0.3
 
 
+def test_residuals_after_a_moved_map_are_those_of_a_fresh_fit(sample_shapes):
+    """The landmark test refits only the vertices whose nearest mapped neighbours have a new image."""
+    source, target = (shape.mesh for shape in sample_shapes)
+    balls = local_geodesics(source, 30)
+    frame = RigidFrame(source, target, balls)
+    rng = np.random.default_rng(5)
+    first = np.arange(source.n_vertices)
+    moved = first.copy()
+    swap = rng.choice(source.n_vertices, 200, replace=False)
+    moved[swap] = moved[np.roll(swap, 1)]
+    partial = moved.copy()
+    partial[rng.choice(source.n_vertices, 300, replace=False)] = -1  # other vertices mapped: all refitted
+    for mapping in (first, moved, partial, moved):
+        assert np.array_equal(frame.residuals(mapping, 8), RigidFrame(source, target, balls).residuals(mapping, 8))
+
+
 def test_rigid_replacement_puts_vertices_back_from_their_anchors(sample_shapes):
     mesh = sample_shapes[0].mesh
     frame = RigidFrame(mesh, mesh, local_geodesics(mesh, 120))
