@@ -76,10 +76,7 @@ class RigidFrame:
             if cancel is not None and cancel():
                 raise Cancelled("cancelled")
             rows = vertices[start:start + CHUNK]
-            neighbours = self.neighbours[rows]
-            usable = (neighbours >= 0) & anchors[np.maximum(neighbours, 0)]
-            nearest = np.argsort(~usable, axis=1, kind="stable")[:, :size]  # the `size` nearest usable ones
-            weights = np.take_along_axis(usable, nearest, axis=1)
+            nearest, weights = self._nearest_anchors(rows, anchors, size)
             enough = weights.sum(axis=1) >= MIN_ANCHORS
             rows, nearest, weights = rows[enough], nearest[enough], weights[enough].astype(np.float64)
             chosen = np.maximum(np.take_along_axis(self.neighbours[rows], nearest, axis=1), 0)
@@ -133,12 +130,19 @@ class RigidFrame:
         self._last_residuals = (size, mapping.copy(), result.copy(), chosen)
         return result
 
+    def _nearest_anchors(self, rows: np.ndarray, anchors: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
+        """Per vertex of `rows`, the positions in its ball of its `size` nearest anchor neighbours,
+        and whether each is one (False where it has fewer)."""
+        neighbours = self.neighbours[rows]
+        usable = (neighbours >= 0) & anchors[np.maximum(neighbours, 0)]
+        nearest = np.argsort(~usable, axis=1, kind="stable")[:, :size]
+        return nearest, np.take_along_axis(usable, nearest, axis=1)
+
     def _nearest_mapped(self, mapped: np.ndarray, size: int) -> np.ndarray:
         """Per source vertex, its `size` nearest mapped neighbours (itself where there are fewer)."""
-        usable = (self.neighbours >= 0) & mapped[np.maximum(self.neighbours, 0)]
-        nearest = np.argsort(~usable, axis=1, kind="stable")[:, :size]
-        chosen = np.take_along_axis(self.neighbours, nearest, axis=1)
-        return np.where(np.take_along_axis(usable, nearest, axis=1), chosen, np.arange(len(mapped))[:, None])
+        vertices = np.arange(len(mapped))
+        nearest, usable = self._nearest_anchors(vertices, mapped, size)
+        return np.where(usable, np.take_along_axis(self.neighbours, nearest, axis=1), vertices[:, None])
 
     def replace(self, mapping: np.ndarray, anchors: np.ndarray, kept: np.ndarray, size: int, threshold: float,
                 cancel: Callable[[], bool] | None = None, reuse: "Placements | None" = None, winding: int = 1
