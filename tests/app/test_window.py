@@ -90,6 +90,8 @@ def finished_run(qtbot, window):
         assert _run(qtbot, window) == "finished"
     window.show_iteration(len(window.history) - 1)
     window.set_display("colour")
+    # A geodesic error arriving later would redraw the views under a test that set their colours.
+    qtbot.waitUntil(window.measures_ready, timeout=30000)
     _flush(window)
     return window
 
@@ -325,7 +327,7 @@ def test_a_view_rendered_alone_keeps_the_other_views_frame(finished_run, qtbot):
     red = np.broadcast_to(np.array([255, 0, 0], dtype=np.uint8), (window.pair.target.n_vertices, 3))
     views.set_colors(source_colors, red)
     assert views.stale == [views.target]
-    qtbot.waitUntil(lambda: not views.stale, timeout=2000)
+    views.render_now()  # not the event loop: a late geodesic error would redraw the run's colours
     after = _view_pixels(window)
     assert np.array_equal(after[:, :half], before[:, :half])
     is_red = (after[..., 0] > 200) & (after[..., 1] < 60) & (after[..., 2] < 60)
