@@ -230,7 +230,8 @@ class Placements:
     residual, where it is carried, and the target vertices nearest to that (SNAP_CANDIDATES,
     nearest first, with their distances). A fit reads only the anchors in the vertex's ball
     and their images, so a next pass, whose anchors are these plus the vertices placed surely
-    (their images fixed from then on), refits only the vertices with a new anchor in their ball."""
+    (their images fixed from then on), refits only the vertices with a new anchor among the
+    nearest anchors of their ball."""
 
     def __init__(self, anchors: np.ndarray, n_vertices: int, n_targets: int):
         self.anchors = anchors.copy()
@@ -247,9 +248,13 @@ class Placements:
         fits = cls(anchors, len(mapping), len(frame.target))
         stale = movable
         if reuse is not None and not (reuse.anchors & ~anchors).any():
-            new_anchor = anchors & ~reuse.anchors
             neighbours = frame.neighbours[movable]
-            changed = ((neighbours >= 0) & new_anchor[np.maximum(neighbours, 0)]).any(axis=1)
+            in_ball = neighbours >= 0
+            old = in_ball & reuse.anchors[np.maximum(neighbours, 0)]
+            new = in_ball & anchors[np.maximum(neighbours, 0)] & ~old
+            # A fit reads the `size` nearest anchors of the ball: a new anchor changes it only when
+            # fewer than `size` old ones are nearer (a third of the refits on SCAPE were not needed).
+            changed = (new & (np.cumsum(old, axis=1) - old < size)).any(axis=1)
             unchanged = movable[~changed]
             for name in ("fitted", "residual", "predicted", "snap_candidates", "snap_distance"):
                 getattr(fits, name)[unchanged] = getattr(reuse, name)[unchanged]

@@ -10,7 +10,7 @@ from gem_viewer.engine.gem import IterationState, keeps_every_edge, run_gem, two
 from gem_viewer.engine.geodesics import local_geodesics
 from gem_viewer.engine.mesh import load_mesh, mesh_from_arrays
 from gem_viewer.engine.params import GemParameters
-from gem_viewer.engine.rigid import RigidFrame
+from gem_viewer.engine.rigid import Placements, RigidFrame
 from gem_viewer.engine.samples import sample_pair
 from gem_viewer.engine.shape import Shape
 from gem_viewer.engine.shuffle import shuffled_mesh
@@ -226,7 +226,7 @@ def test_a_fold_is_seen_whichever_way_the_source_is_wound(sample_shapes):
 
 
 def test_passes_that_reuse_the_previous_fits_place_as_a_full_refit(flipped_pair):
-    """A pass refits only the vertices with a new anchor in their ball (Placements); the
+    """A pass refits only the vertices with a new anchor among their nearest (Placements); the
     passes must place every vertex exactly as passes that refit everything."""
     source, target = flipped_pair
     frame = RigidFrame(source, target, local_geodesics(source, 120))
@@ -248,6 +248,26 @@ def test_passes_that_reuse_the_previous_fits_place_as_a_full_refit(flipped_pair)
         results.append(mapping)
     assert np.array_equal(*results)
     assert np.mean(results[0] == np.arange(source.n_vertices)) > np.mean(start == np.arange(source.n_vertices))
+
+def test_fits_reused_after_new_anchors_are_the_fits_computed_afresh(flipped_pair):
+    """Bit for bit, for every vertex: new anchors scattered over the shape fall among some vertices'
+    nearest anchors, and only beyond them for others (whose fits are reused)."""
+    source, target = flipped_pair
+    frame = RigidFrame(source, target, local_geodesics(source, 60))
+    rng = np.random.default_rng(2)
+    mapping = np.arange(source.n_vertices)
+    scrambled = rng.random(source.n_vertices) < 0.1
+    mapping[scrambled] = rng.integers(0, source.n_vertices, scrambled.sum())  # fits with residuals
+    anchors = rng.random(source.n_vertices) < 0.3
+    movable = np.flatnonzero(~anchors)
+    before = Placements.of(frame, movable, mapping, anchors, 8, None, None)
+    more = anchors | (rng.random(source.n_vertices) < 0.05)
+    movable = np.flatnonzero(~more)
+    reused = Placements.of(frame, movable, mapping, more, 8, before, None)
+    fresh = Placements.of(frame, movable, mapping, more, 8, None, None)
+    for name in ("fitted", "residual", "predicted", "snap_candidates", "snap_distance"):
+        assert np.array_equal(getattr(reused, name)[movable], getattr(fresh, name)[movable]), name
+
 
 @pytest.mark.dataset
 def test_rigid_landmarks_on_a_scape_tuning_pair():
