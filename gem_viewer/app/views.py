@@ -129,7 +129,12 @@ class PairView(QtWidgets.QWidget):
 
     def __init__(self, parent: QtWidgets.QWidget | None = None):
         super().__init__(parent)
-        self.plotter = QtInteractor(self, shape=(1, 2), border=False, auto_update=False, multi_samples=0)
+        # One headlight per view, not pyvista's kit of five lights: the colours read the same from
+        # every side, and software GL shades each pixel once per light (a fifth off a 50k render).
+        self.plotter = QtInteractor(self, shape=(1, 2), border=False, auto_update=False, multi_samples=0,
+                                    lighting="none")
+        for renderer in self.plotter.renderers:
+            renderer.add_light(pv.Light(light_type="headlight"))
         self.plotter.set_background(BACKGROUND)
         self.plotter.theme.allow_empty_mesh = True
         # The window takes dropped files itself (pyvistaqt would add them as new actors).
