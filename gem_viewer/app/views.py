@@ -122,6 +122,38 @@ class _Side:
         return True
 
 
+class _Interactor(QtInteractor):
+    """A QtInteractor whose paints show VTK's last frame unless the widget was resized or its GL
+    context made anew.
+
+    pyvistaqt (>= 0.14.1) renders the whole scene again at every paint Qt asks for, except the one
+    that follows a render, because pyvista may change a scene without rendering it. Qt asks for
+    more: one or two per state of a run at 50k vertices (a render of both views each, 40-60 ms in
+    software GL, the window's longest stalls). Here every change is rendered (PairView.request_render,
+    the interactor's own renders on mouse moves), so VTK's frame is up to date."""
+
+    def __init__(self, *args, **kwargs):
+        self._frame_current = False
+        super().__init__(*args, **kwargs)
+        self.ren_win.AddObserver("EndEvent", self._frame_rendered)
+
+    def _frame_rendered(self, *_) -> None:
+        self._frame_current = True
+
+    def initializeGL(self) -> None:
+        self._frame_current = False
+        super().initializeGL()
+
+    def resizeGL(self, width: int, height: int) -> None:
+        self._frame_current = False
+        super().resizeGL(width, height)
+
+    def paintGL(self) -> None:
+        if self._frame_current:
+            self._frame_fresh = True  # pyvistaqt's flag: blit the frame without rendering it
+        super().paintGL()
+
+
 class PairView(QtWidgets.QWidget):
     """Source (left) and target (right) side by side, cameras linked unless unlinked."""
 
@@ -131,8 +163,8 @@ class PairView(QtWidgets.QWidget):
         super().__init__(parent)
         # One headlight per view, not pyvista's kit of five lights: the colours read the same from
         # every side, and software GL shades each pixel once per light (a fifth off a 50k render).
-        self.plotter = QtInteractor(self, shape=(1, 2), border=False, auto_update=False, multi_samples=0,
-                                    lighting="none")
+        self.plotter = _Interactor(self, shape=(1, 2), border=False, auto_update=False, multi_samples=0,
+                                   lighting="none")
         for renderer in self.plotter.renderers:
             renderer.add_light(pv.Light(light_type="headlight"))
         self.plotter.set_background(BACKGROUND)

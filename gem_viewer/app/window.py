@@ -330,23 +330,29 @@ class MainWindow(QtWidgets.QMainWindow):
         self.stage_clock.stop()  # a job that ends in a stage (the filter plot's eigenvalues) keeps its label
         completed_run = self.session.job is Job.RUN and self.session.completed_run
         self.session.end_job()
-        self.progress.setRange(0, 1)
-        self.progress.setValue(1 if completed_run else 0)
-        if not completed_run:
-            self.progress.setFormat("")
+        self._set_progress(1, 1 if completed_run else 0, None if completed_run else "")
         if completed_run:
             self._run_completed()
         action, self._after_job = self._after_job, None
         if action is not None:
             action()
 
+    def _set_progress(self, maximum: int, value: int, text: str | None) -> None:
+        """Set the progress bar (text None: keep it), repainted with the rest of the window:
+        QProgressBar.setValue repaints at once, and beside the 3D views every repaint composes
+        the whole window in software GL (17-34 ms at 50k vertices, once more per state)."""
+        self.progress.setUpdatesEnabled(False)
+        self.progress.setRange(0, maximum)
+        self.progress.setValue(value)
+        if text is not None:
+            self.progress.setFormat(text)
+        self.progress.setUpdatesEnabled(True)
+
     def _show_stage(self, event: StageEvent) -> None:
         if event.stage == "note":  # about the input: kept in the status bar, not overwritten by the next stage
             self.session.add_note(event.detail)
             return
-        self.progress.setRange(0, 1)  # preprocessing has no measurable fraction
-        self.progress.setValue(0)
-        self.progress.setFormat(event.stage)
+        self._set_progress(1, 0, event.stage)  # preprocessing has no measurable fraction
         self._stage_text, self._job_started = f"{event.stage}: {event.detail}", time.perf_counter() - event.elapsed
         self._stage_shown = self.stage_label.text()
         self._tick_stage()
@@ -500,9 +506,8 @@ class MainWindow(QtWidgets.QMainWindow):
         now = time.perf_counter()
         if state.iteration == 0:
             self._first_iteration_at = now
-        self.progress.setRange(0, max(1, state.n_iterations))
-        self.progress.setValue(state.iteration)
-        self.progress.setFormat(f"iteration {state.iteration}/{state.n_iterations}")
+        self._set_progress(max(1, state.n_iterations), state.iteration,
+                           f"iteration {state.iteration}/{state.n_iterations}")
         remaining = state.n_iterations - state.iteration
         if state.iteration > 0 and self._first_iteration_at is not None:
             eta = (now - self._first_iteration_at) / state.iteration * remaining

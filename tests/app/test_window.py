@@ -9,7 +9,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from PyQt5 import QtCore, QtGui
+from PyQt5 import QtCore, QtGui, QtWidgets
 
 from gem_viewer.app import colors
 from gem_viewer.app.controls import ParameterPanel
@@ -333,6 +333,32 @@ def test_a_view_rendered_alone_keeps_the_other_views_frame(finished_run, qtbot):
     is_red = (after[..., 0] > 200) & (after[..., 1] < 60) & (after[..., 2] < 60)
     assert not is_red[:, :half].any() and is_red[:, half:].mean() > 0.02
     _flush(window)  # the run's colours again
+
+
+def test_a_paint_qt_asks_for_shows_the_last_frame_without_rendering_it(finished_run, qtbot):
+    """Qt repaints the views for reasons of its own (other widgets changing); rendering both views
+    at each was 40-60 ms at 50k vertices. A resize still renders."""
+    window = finished_run
+    views = window.views
+    views.request_render(views.source, views.target)
+    views.render_now()
+    qtbot.wait(50)
+    renders = []
+    observer = views.plotter.ren_win.AddObserver("EndEvent", lambda *_: renders.append(1))
+    try:
+        before = _view_pixels(window)
+        QtWidgets.QOpenGLWidget.update(views.plotter)  # a paint asked for by Qt, not by a change
+        qtbot.wait(100)
+        assert renders == [] and np.array_equal(_view_pixels(window), before)
+        views.plotter.iren.interactor.InvokeEvent("MouseWheelForwardEvent")  # the user zooms: no refit on resize
+        renders.clear()
+        width = views.plotter.width()
+        window.resize(window.width() + 40, window.height())
+        qtbot.waitUntil(lambda: views.plotter.width() != width and len(renders) > 0, timeout=2000)
+    finally:
+        views.plotter.ren_win.RemoveObserver(observer)
+        window.resize(window.width() - 40, window.height())
+        views.reset_cameras()
 
 
 def test_a_screenshot_shows_both_meshes_in_colour(finished_run, tmp_path):
