@@ -61,22 +61,31 @@ class RigidFrame:
         self._last_residuals = None  # (size, map, residuals, nearest mapped neighbours) of the last call
         self.incidence = sp.csr_matrix((np.ones(self.faces.size), (self.faces.ravel(), np.repeat(
             np.arange(len(self.faces)), 3))), shape=(len(self.source), len(self.faces)))  # vertex x face
+        # Every place a vertex holds in the balls, grouped by vertex: (ball's vertex, position in it).
+        owner, position = np.nonzero(self.neighbours >= 0)
+        held = self.neighbours[owner, position]
+        order = np.argsort(held, kind="stable")
+        self._held_from = np.concatenate([[0], np.cumsum(np.bincount(held, minlength=len(self.source)))])
+        self._held_in, self._held_at = owner[order], position[order]
 
     def fit(self, vertices: np.ndarray, mapping: np.ndarray, anchors: np.ndarray, size: int, *,
             place: bool = False, cancel: Callable[[], bool] | None = None
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Fit, for each of `vertices`, the rigid motion that carries its `size` nearest anchor
         neighbours onto their images. Returns (fitted: bool per vertex, residual of each fit in
-        edge lengths, and with `place` the position each fitted vertex is carried to: from a
-        fit weighted by closeness, with the affine correction)."""
+        edge lengths, with `place` the position each fitted vertex is carried to: from a fit
+        weighted by closeness, with the affine correction; and per vertex the position in its
+        ball of the farthest anchor it read, the ball's width where it has fewer than `size`)."""
         fitted = np.zeros(len(vertices), dtype=bool)
         residual = np.empty(len(vertices))
         predicted = np.empty((len(vertices), 3))
+        reach = np.empty(len(vertices), dtype=np.int64)
         for start in range(0, len(vertices), CHUNK):
             if cancel is not None and cancel():
                 raise Cancelled("cancelled")
             rows = vertices[start:start + CHUNK]
             nearest, weights = self._nearest_anchors(rows, anchors, size)
+            reach[start:start + CHUNK] = np.where(weights[:, -1], nearest[:, -1], self.neighbours.shape[1])
             enough = weights.sum(axis=1) >= MIN_ANCHORS
             rows, nearest, weights = rows[enough], nearest[enough], weights[enough].astype(np.float64)
             chosen = np.maximum(np.take_along_axis(self.neighbours[rows], nearest, axis=1), 0)
@@ -89,7 +98,7 @@ class RigidFrame:
                 closeness = weights / np.maximum(np.take_along_axis(self.distances[rows], nearest, axis=1),
                                                  1e-12 * self.unit) ** DISTANCE_POWER
                 predicted[at] = self._carry(self.source[rows], points, images, closeness)
-        return fitted, residual[fitted], predicted[fitted]
+        return fitted, residual[fitted], predicted[fitted], reach
 
     def _carry(self, vertex: np.ndarray, points: np.ndarray, images: np.ndarray, weights: np.ndarray) -> np.ndarray:
         """Where the weighted rigid motion of points -> images, corrected by the affine map that
@@ -125,7 +134,7 @@ class RigidFrame:
         else:
             chosen = self._nearest_mapped(mapped, size)
             result = np.full(len(mapping), np.inf)
-        fitted, residual, _ = self.fit(vertices, mapping, mapped, size, cancel=cancel)
+        fitted, residual, _, _ = self.fit(vertices, mapping, mapped, size, cancel=cancel)
         result[vertices[fitted]] = residual
         self._last_residuals = (size, mapping.copy(), result.copy(), chosen)
         return result
@@ -137,6 +146,13 @@ class RigidFrame:
         usable = (neighbours >= 0) & anchors[np.maximum(neighbours, 0)]
         nearest = np.argsort(~usable, axis=1, kind="stable")[:, :size]
         return nearest, np.take_along_axis(usable, nearest, axis=1)
+
+    def balls_holding(self, vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Where `vertices` are in the balls: (the ball's vertex, the position in its ball), one per place."""
+        starts = self._held_from[vertices]
+        counts = self._held_from[vertices + 1] - starts
+        index = np.repeat(starts - np.cumsum(counts) + counts, counts) + np.arange(counts.sum())
+        return self._held_in[index], self._held_at[index]
 
     def _nearest_mapped(self, mapped: np.ndarray, size: int) -> np.ndarray:
         """Per source vertex, its `size` nearest mapped neighbours (itself where there are fewer)."""
@@ -228,10 +244,13 @@ class RigidFrame:
 class Placements:
     """The re-placement fits of a pass, per source vertex: whether it could be fitted, the
     residual, where it is carried, and the target vertices nearest to that (SNAP_CANDIDATES,
-    nearest first, with their distances). A fit reads only the anchors in the vertex's ball
-    and their images, so a next pass, whose anchors are these plus the vertices placed surely
-    (their images fixed from then on), refits only the vertices with a new anchor among the
-    nearest anchors of their ball."""
+    nearest first, with their distances; rows of vertices not fitted are not read). A fit
+    reads only the `size` nearest anchors in the vertex's ball and their images, so a next
+    pass, whose anchors are these plus the vertices placed surely (their images fixed from
+    then on), refits only the vertices with a new anchor nearer than the farthest they read
+    (`reach`; a third of the refits on SCAPE had a new anchor in the ball beyond it)."""
+
+    _ARRAYS = ("fitted", "residual", "predicted", "snap_candidates", "snap_distance", "reach")
 
     def __init__(self, anchors: np.ndarray, n_vertices: int, n_targets: int):
         self.anchors = anchors.copy()
@@ -241,6 +260,7 @@ class Placements:
         count = min(SNAP_CANDIDATES, n_targets)
         self.snap_candidates = np.zeros((n_vertices, count), dtype=np.int64)
         self.snap_distance = np.zeros((n_vertices, count))
+        self.reach = np.zeros(n_vertices, dtype=np.int64)
 
     @classmethod
     def of(cls, frame: RigidFrame, movable: np.ndarray, mapping: np.ndarray, anchors: np.ndarray, size: int,
@@ -248,20 +268,16 @@ class Placements:
         fits = cls(anchors, len(mapping), len(frame.target))
         stale = movable
         if reuse is not None and not (reuse.anchors & ~anchors).any():
-            neighbours = frame.neighbours[movable]
-            in_ball = neighbours >= 0
-            old = in_ball & reuse.anchors[np.maximum(neighbours, 0)]
-            new = in_ball & anchors[np.maximum(neighbours, 0)] & ~old
-            # A fit reads the `size` nearest anchors of the ball: a new anchor changes it only when
-            # fewer than `size` old ones are nearer (a third of the refits on SCAPE were not needed).
-            changed = (new & (np.cumsum(old, axis=1) - old < size)).any(axis=1)
-            unchanged = movable[~changed]
-            for name in ("fitted", "residual", "predicted", "snap_candidates", "snap_distance"):
-                getattr(fits, name)[unchanged] = getattr(reuse, name)[unchanged]
-            stale = movable[changed]
-        fitted, residual, predicted = frame.fit(stale, mapping, anchors, size, place=True, cancel=cancel)
+            for name in cls._ARRAYS:
+                getattr(fits, name)[:] = getattr(reuse, name)
+            ball, position = frame.balls_holding(np.flatnonzero(anchors & ~reuse.anchors))
+            changed = np.zeros(len(mapping), dtype=bool)
+            changed[ball[position < reuse.reach[ball]]] = True
+            stale = movable[changed[movable]]
+        fitted, residual, predicted, reach = frame.fit(stale, mapping, anchors, size, place=True, cancel=cancel)
+        fits.reach[stale], fits.fitted[stale] = reach, fitted
         done = stale[fitted]
-        fits.fitted[done], fits.residual[done], fits.predicted[done] = True, residual, predicted
+        fits.residual[done], fits.predicted[done] = residual, predicted
         count = fits.snap_candidates.shape[1]
         distance, candidates = frame.tree.query(predicted, k=count)
         fits.snap_distance[done], fits.snap_candidates[done] = distance.reshape(-1, count), candidates.reshape(-1, count)

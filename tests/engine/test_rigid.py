@@ -265,8 +265,11 @@ def test_fits_reused_after_new_anchors_are_the_fits_computed_afresh(flipped_pair
     movable = np.flatnonzero(~more)
     reused = Placements.of(frame, movable, mapping, more, 8, before, None)
     fresh = Placements.of(frame, movable, mapping, more, 8, None, None)
-    for name in ("fitted", "residual", "predicted", "snap_candidates", "snap_distance"):
-        assert np.array_equal(getattr(reused, name)[movable], getattr(fresh, name)[movable]), name
+    assert np.array_equal(reused.fitted[movable], fresh.fitted[movable])
+    assert np.array_equal(reused.reach[movable], fresh.reach[movable])
+    fitted = movable[fresh.fitted[movable]]
+    for name in ("residual", "predicted", "snap_candidates", "snap_distance"):
+        assert np.array_equal(getattr(reused, name)[fitted], getattr(fresh, name)[fitted]), name
 
 
 @pytest.mark.dataset
