@@ -347,9 +347,9 @@ def estimated_bytes(n_m: int, n_n: int, params: GemParameters) -> float:
     shot = 8 * 32 * (params.shot_bins + 1) * (n_m + n_n)
     if params.thresholds is None:
         balls = 0
-    elif params.landmark_test == "rigid":  # the source's balls, its positions, the target's k-d tree, one fit chunk
-        from .rigid import CHUNK, SNAP_CANDIDATES
-        balls = 16 * params.rigid_ball * n_m + 64 * (n_m + n_n) + 24 * CHUNK * (params.rigid_ball + 16 * params.rigid_neighbours) \
+    elif params.landmark_test == "rigid":  # the source's balls and where each vertex is in them, its positions,
+        from .rigid import CHUNK, SNAP_CANDIDATES  # the target's k-d tree, one fit chunk
+        balls = 24 * params.rigid_ball * n_m + 64 * (n_m + n_n) + 24 * CHUNK * (params.rigid_ball + 16 * params.rigid_neighbours) \
             + 24 * SNAP_CANDIDATES * n_m
     else:
         balls = 16 * (params.source_ball * n_m + params.target_ball * n_n)

@@ -62,11 +62,10 @@ class RigidFrame:
         self.incidence = sp.csr_matrix((np.ones(self.faces.size), (self.faces.ravel(), np.repeat(
             np.arange(len(self.faces)), 3))), shape=(len(self.source), len(self.faces)))  # vertex x face
         # Every place a vertex holds in the balls, grouped by vertex: (ball's vertex, position in it).
-        owner, position = np.nonzero(self.neighbours >= 0)
-        held = self.neighbours[owner, position]
-        order = np.argsort(held, kind="stable")
-        self._held_from = np.concatenate([[0], np.cumsum(np.bincount(held, minlength=len(self.source)))])
-        self._held_in, self._held_at = owner[order], position[order]
+        width, held = self.neighbours.shape[1], self.neighbours.ravel()
+        places = np.argsort(held, kind="stable")[np.count_nonzero(held < 0):]  # the padding (-1) sorts first
+        self._held_from = np.concatenate([[0], np.cumsum(np.bincount(held[places], minlength=len(self.source)))])
+        self._held_in, self._held_at = (places // width).astype(np.int32), (places % width).astype(np.int32)
 
     def fit(self, vertices: np.ndarray, mapping: np.ndarray, anchors: np.ndarray, size: int, *,
             place: bool = False, cancel: Callable[[], bool] | None = None
