@@ -7,7 +7,7 @@ silently. Ranges in tooltips repeat what the engine checks, for reading only.
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import fields, replace
 from typing import Callable
 
 import numpy as np
@@ -84,6 +84,17 @@ def schedule(start: float, end: float, steps: int) -> tuple[float, ...]:
 
 def format_thresholds(thresholds: tuple[float, ...]) -> str:
     return ", ".join(repr(value) for value in thresholds)
+
+
+def nearest_preset(params: GemParameters, shown: str) -> str:
+    """The preset these parameters differ from in the fewest fields (the one shown on a tie): the
+    panel names it, "(modified)" when they are not exactly it, as `--preset isometric --iterations 3`."""
+    def differences(name: str) -> int:
+        preset = GemParameters.preset(name)
+        return sum(getattr(params, field.name) != getattr(preset, field.name) for field in fields(GemParameters))
+
+    fewest = min(differences(name) for name in PRESETS)
+    return shown if differences(shown) == fewest else next(name for name in PRESETS if differences(name) == fewest)
 
 
 class ParameterPanel(QtWidgets.QWidget):
@@ -321,8 +332,10 @@ class ParameterPanel(QtWidgets.QWidget):
         problem = self.problem_text()
         self.problem.setText(problem)
         self.problem.setVisible(bool(problem))
-        matching = [name for name in PRESETS if not problem and self.parameters() == GemParameters.preset(name)]
-        if matching:
-            self.preset.setCurrentText(matching[0])
-        self.preset_state.setText("" if matching else "(modified)")
+        modified = bool(problem)
+        if not problem:
+            nearest = nearest_preset(self.parameters(), self.preset.currentText())
+            self.preset.setCurrentText(nearest)
+            modified = self.parameters() != GemParameters.preset(nearest)
+        self.preset_state.setText("(modified)" if modified else "")
         self.changed.emit()

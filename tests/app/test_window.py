@@ -662,3 +662,17 @@ def test_the_parameter_panel_shows_every_parameter_and_gives_it_back(qapp, param
     assert panel.problem_text() == ""
     if params.face_propagation == 0:
         assert panel.face_propagation.text() == "off"
+
+
+@pytest.mark.parametrize("params, shown", [
+    (GemParameters.preset("isometric", iterations=3), "isometric"),  # --preset isometric --iterations 3
+    (GemParameters.preset("non-isometric", k=80), "non-isometric"),
+    (GemParameters(rigid_passes=5), "rigid-landmarks"),
+    (GemParameters.preset("isometric"), "isometric")])
+def test_the_panel_names_the_preset_the_parameters_come_nearest(qapp, params, shown):
+    panel = ParameterPanel()
+    panel.set_parameters(params)
+    assert panel.preset.currentText() == shown
+    assert panel.preset_state.text() == ("" if params == GemParameters.preset(shown) else "(modified)")
+    panel.k.setValue(params.k + 1)  # an edit keeps the preset it started from
+    assert panel.preset.currentText() == shown and panel.preset_state.text() == "(modified)"
