@@ -293,7 +293,7 @@ class Heatmap(QtWidgets.QWidget):
         if self.image is not None:
             painter.drawImage(rect, self.image)
         else:
-            painter.drawText(rect, QtCore.Qt.AlignCenter, "no eigenvalues yet")
+            painter.drawText(rect, QtCore.Qt.AlignCenter | QtCore.Qt.TextWordWrap, "no eigenvalues yet")
         painter.setPen(QtGui.QColor(120, 120, 120))
         painter.drawRect(rect)
         painter.setPen(QtGui.QColor(60, 60, 60))
