@@ -89,12 +89,12 @@ def format_thresholds(thresholds: tuple[float, ...]) -> str:
 def nearest_preset(params: GemParameters, shown: str) -> str:
     """The preset these parameters differ from in the fewest fields (the one shown on a tie): the
     panel names it, "(modified)" when they are not exactly it, as `--preset isometric --iterations 3`."""
-    def differences(name: str) -> int:
+    def differences(name: str) -> tuple[int, bool]:
         preset = GemParameters.preset(name)
-        return sum(getattr(params, field.name) != getattr(preset, field.name) for field in fields(GemParameters))
+        return sum(getattr(params, field.name) != getattr(preset, field.name) for field in fields(GemParameters)), \
+            name != shown
 
-    fewest = min(differences(name) for name in PRESETS)
-    return shown if differences(shown) == fewest else next(name for name in PRESETS if differences(name) == fewest)
+    return min(PRESETS, key=differences)
 
 
 class ParameterPanel(QtWidgets.QWidget):
@@ -334,8 +334,9 @@ class ParameterPanel(QtWidgets.QWidget):
         self.problem.setVisible(bool(problem))
         modified = bool(problem)
         if not problem:
-            nearest = nearest_preset(self.parameters(), self.preset.currentText())
+            params = self.parameters()
+            nearest = nearest_preset(params, self.preset.currentText())
             self.preset.setCurrentText(nearest)
-            modified = self.parameters() != GemParameters.preset(nearest)
+            modified = params != GemParameters.preset(nearest)
         self.preset_state.setText("(modified)" if modified else "")
         self.changed.emit()

@@ -249,6 +249,7 @@ def test_passes_that_reuse_the_previous_fits_place_as_a_full_refit(flipped_pair)
     assert np.array_equal(*results)
     assert np.mean(results[0] == np.arange(source.n_vertices)) > np.mean(start == np.arange(source.n_vertices))
 
+
 def test_fits_reused_after_new_anchors_are_the_fits_computed_afresh(flipped_pair):
     """Bit for bit, for every vertex: new anchors scattered over the shape fall among some vertices'
     nearest anchors, and only beyond them for others (whose fits are reused)."""
