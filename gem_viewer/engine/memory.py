@@ -1,10 +1,35 @@
-"""Memory guard: refuse a step that would not fit, instead of being killed half-way."""
+"""Memory: refuse a step that would not fit, instead of being killed half-way; and the page
+size numpy asks Linux for."""
 
 from __future__ import annotations
 
 import os
 
 from .errors import MemoryLimitError
+
+
+def use_small_pages() -> bool:
+    """Turn numpy's transparent-huge-page advice off for this process, unless the user set
+    NUMPY_MADVISE_HUGEPAGE (numpy's own switch, read at its import). Returns whether it is off.
+
+    numpy asks Linux for 2 MB pages for every array of 4 MB or more. On a virtual machine
+    whose host has taken the guest's free memory back (this project's 2-core VM), the first
+    touch of such a page costs ~15 ms: 100 MB of new arrays took 0.7 s, against 0.04 s in
+    small pages (0.02 s in huge pages the host still holds). A SCAPE run touches ~3.4 GB of
+    new pages over its course (847k small-page faults for a peak of 0.8 GB). The maps are
+    the same either way.
+    """
+    if "NUMPY_MADVISE_HUGEPAGE" in os.environ:
+        return False
+    try:
+        from numpy._core.multiarray import _set_madvise_hugepage
+    except ImportError:  # numpy < 2
+        try:
+            from numpy.core.multiarray import _set_madvise_hugepage
+        except ImportError:  # a numpy without the switch: nothing to turn off
+            return False
+    _set_madvise_hugepage(False)
+    return True
 
 
 def available_bytes() -> int | None:

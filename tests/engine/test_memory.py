@@ -1,0 +1,35 @@
+"""The page size the engine's processes ask for (memory.use_small_pages)."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+# What numpy's huge-page advice was, after the engine is imported in a fresh process.
+_ADVICE_AFTER_IMPORT = """
+import gem_viewer.engine
+try:
+    from numpy._core.multiarray import _set_madvise_hugepage
+except ImportError:
+    from numpy.core.multiarray import _set_madvise_hugepage
+print(_set_madvise_hugepage(True))
+"""
+
+
+def _advice_after_import(**env) -> str:
+    environment = {key: value for key, value in os.environ.items() if key != "NUMPY_MADVISE_HUGEPAGE"}
+    environment.update(env)
+    result = subprocess.run([sys.executable, "-c", _ADVICE_AFTER_IMPORT], env=environment, capture_output=True,
+                            text=True, check=True)
+    return result.stdout.strip()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="numpy advises huge pages on Linux only")
+def test_importing_the_engine_turns_numpys_huge_page_advice_off():
+    assert _advice_after_import() == "False"
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="numpy advises huge pages on Linux only")
+def test_the_users_own_numpy_setting_is_kept():
+    assert _advice_after_import(NUMPY_MADVISE_HUGEPAGE="1") == "True"
