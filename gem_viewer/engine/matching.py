@@ -204,12 +204,15 @@ def exact_factors(left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.n
     bits = (52 - int(np.ceil(np.log2(inner)))) // 2
 
     def integral(matrix: np.ndarray) -> np.ndarray:
-        largest = float(np.abs(matrix).max()) if matrix.size else 0.0
+        # No temporaries beyond the result: these are factors of tens of MB, each new one is
+        # page faults (a spectral step's arrays are a SCAPE run's ~3 GB of them).
+        largest = max(float(matrix.max()), -float(matrix.min())) if matrix.size else 0.0
         if largest == 0.0 or not np.isfinite(largest):
             if not np.isfinite(largest):
                 raise ValueError("greedy matching needs finite scores")
             return np.zeros_like(matrix, dtype=np.float64)
-        return np.rint(np.ldexp(matrix, bits - int(np.ceil(np.log2(largest)))))
+        scaled = np.ldexp(matrix, bits - int(np.ceil(np.log2(largest))))
+        return np.rint(scaled, out=scaled)
 
     return integral(np.asarray(left, dtype=np.float64)), integral(np.asarray(right, dtype=np.float64))
 
