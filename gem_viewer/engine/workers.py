@@ -3,8 +3,15 @@ the blocks of a greedy matching's first pass, the batches of geodesic balls.
 
 Threads, not processes: the costly parts (SuperLU, BLAS, numpy's loops, the k-d tree)
 release the GIL, and a thread fills the Shape's caches in place, with no copy of the
-eigenvectors between processes. While a worker runs, BLAS is held to one thread, so that
+eigenvectors between processes. While workers run, BLAS is held to one thread, so that
 two workers on two cores do not oversubscribe them.
+
+The thread that starts the workers sets that limit and restores it, never a worker:
+OpenBLAS (0.3.30-0.3.31 here) ignores a change of its thread count made by any thread but
+the main one once the main thread has made one, so a limit set by one worker and restored
+by another stayed at one thread after the run (a flaky test). A whole SCAPE run with BLAS
+on one thread throughout took as long as with two outside the workers (17.8 and 18.4 s
+against 17.7 and 21.4 s), so the limit covers all the time workers exist.
 """
 
 from __future__ import annotations
@@ -33,18 +40,15 @@ _pin = None
 def one_blas_thread() -> Iterator[None]:
     """BLAS on one thread while anyone is inside this block.
 
-    The limit is process-wide, so it is counted: set by the first to enter and restored
-    by the last to leave (a limit set and restored by each thread on its own would be
-    restored by the first to finish while another still relies on it).
+    The limit is process-wide, so it is counted: set by the first to enter and restored by
+    the last to leave, which must be the same thread (module docstring): the callers here
+    enter it in the thread that starts the workers, before they start, and leave it after
+    they have ended.
     """
     global _pin_users, _pin
     with _pin_lock:
         if _pin_users == 0:
             _pin = threadpool_limits(limits=1, user_api="blas")
-        else:
-            # Set again: another library's own limit, left in another thread meanwhile, may have
-            # restored the threads it found (a flaky CI failure: BLAS back at 2 inside the block).
-            threadpool_limits(limits=1, user_api="blas")
         _pin_users += 1
     try:
         yield
@@ -70,24 +74,23 @@ class SideBySide:
         self._stop = threading.Event()
         self._pool = ThreadPoolExecutor(max_workers=WORKERS, thread_name_prefix="gem-preprocess")
         self._futures: list[Future] = []
+        self._blas = one_blas_thread()
 
     def __enter__(self) -> "SideBySide":
+        self._blas.__enter__()
         return self
 
     def __exit__(self, *exc_info) -> None:
         self._stop.set()
         self._pool.shutdown(wait=True, cancel_futures=True)
+        self._blas.__exit__(None, None, None)
 
     def cancelled(self) -> bool:
         return self._stop.is_set()
 
     def submit(self, task: Callable[[Callable[[], bool]], object]) -> Future:
         """Run `task(cancel)` on a worker."""
-        def pinned():
-            with one_blas_thread():
-                return task(self.cancelled)
-
-        future = self._pool.submit(pinned)
+        future = self._pool.submit(task, self.cancelled)
         self._futures.append(future)
         return future
 
@@ -122,20 +125,17 @@ def ordered_map(function: Callable[[T], R], items: Iterable[T],
             yield function(item)
         return
 
-    def pinned(item):
-        with one_blas_thread():
-            return function(item)
-
-    pool = ThreadPoolExecutor(max_workers=WORKERS, thread_name_prefix="gem-blocks")
-    try:
-        ahead = WORKERS + 1  # in flight at once: keeps every worker busy, and memory to a few blocks
-        futures = [pool.submit(pinned, item) for item in items[:ahead]]
-        for index in range(len(items)):
-            if cancel is not None and cancel():
-                raise Cancelled("cancelled")
-            if index + ahead < len(items):
-                futures.append(pool.submit(pinned, items[index + ahead]))
-            yield futures[index].result()
-            futures[index] = None  # the consumer has it: do not keep it alive here
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+    with one_blas_thread():
+        pool = ThreadPoolExecutor(max_workers=WORKERS, thread_name_prefix="gem-blocks")
+        try:
+            ahead = WORKERS + 1  # in flight at once: keeps every worker busy, and memory to a few blocks
+            futures = [pool.submit(function, item) for item in items[:ahead]]
+            for index in range(len(items)):
+                if cancel is not None and cancel():
+                    raise Cancelled("cancelled")
+                if index + ahead < len(items):
+                    futures.append(pool.submit(function, items[index + ahead]))
+                yield futures[index].result()
+                futures[index] = None  # the consumer has it: do not keep it alive here
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)

@@ -1,10 +1,11 @@
 """The side-by-side helpers: results in order, cancel, and one BLAS limit for all threads."""
 
+import os
 import threading
 
 import numpy as np
 import pytest
-from threadpoolctl import threadpool_info
+from threadpoolctl import threadpool_info, threadpool_limits
 
 from gem_viewer.engine import workers
 from gem_viewer.engine.errors import Cancelled
@@ -40,25 +41,49 @@ def test_ordered_map_stops_on_cancel_and_leaves_no_thread():
     assert not [t for t in threading.enumerate() if t.name.startswith("gem-")]
 
 
-def test_blas_limit_is_held_until_the_last_thread_leaves():
+def _unlimited_blas() -> list[int]:
+    """BLAS's thread counts, after this (the main) thread has changed them once, as any
+    caller's own limit does: from then on OpenBLAS ignores changes made by other threads."""
+    if (os.cpu_count() or 1) < 2 or {"OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"} & set(os.environ):
+        pytest.skip("BLAS is set to one thread here: no limit to observe")
+    with threadpool_limits(limits=1, user_api="blas"):
+        pass
     original = _blas_threads()
-    if max(original, default=1) < 2:
-        pytest.skip("BLAS already runs on one thread here: no limit to observe")
-    inside, release = threading.Event(), threading.Event()
+    assert original and min(original) >= 2  # not left at one thread by an earlier test's limit
+    return original
 
-    def hold():
+
+def test_workers_run_with_one_blas_thread_and_the_limit_is_restored_after_them():
+    original = _unlimited_blas()
+    with workers.SideBySide(lambda: False) as side:
+        # A worker's own ordered map (the geodesic balls' batches) nests inside the limit.
+        seen = side.result(side.submit(lambda cancel: [_blas_threads()] + list(
+            workers.ordered_map(lambda _: _blas_threads(), range(4)))))
+    assert all(set(threads) <= {1} for threads in seen)
+    assert _blas_threads() == original
+    assert all(set(threads) <= {1} for threads in workers.ordered_map(lambda _: _blas_threads(), range(4)))
+    assert _blas_threads() == original
+
+
+def test_the_blas_limit_is_held_until_the_last_user_leaves():
+    original = _unlimited_blas()
+    inside, release = threading.Event(), threading.Event()
+    seen = []
+
+    def nested():  # a worker's block inside the starting thread's one
         with workers.one_blas_thread():
+            seen.append(_blas_threads())
             inside.set()
             release.wait(60)
 
-    other = threading.Thread(target=hold)
-    other.start()
-    assert inside.wait(60)
     with workers.one_blas_thread():
-        assert set(_blas_threads()) <= {1}
-    assert set(_blas_threads()) <= {1}  # this thread left, the other is still inside
-    release.set()
-    other.join()
+        other = threading.Thread(target=nested)
+        other.start()
+        assert inside.wait(60)
+        release.set()
+        other.join()
+        assert set(_blas_threads()) <= {1}  # the worker left, this thread is still inside
+    assert set(seen[0]) <= {1}
     assert _blas_threads() == original
 
 
