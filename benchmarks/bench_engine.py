@@ -32,6 +32,7 @@ from results_file import write_newest_first
 REPO = Path(__file__).resolve().parents[1]
 LINES: list[str] = []
 MEDIAN_COLD_WALL: dict[str, float] = {}
+MEDIAN_COLD_ENGINE: dict[str, float] = {}  # preprocess + iterations: what ZoomOut's seconds count on its side
 
 
 def report(line: str) -> None:
@@ -76,6 +77,7 @@ def bench_case(root: Path, case: str, runs: int, warm: bool) -> None:
         median = {key: statistics.median(r[key] for r in results) for key in ("wall", "preprocess", "iterations", "peak_mb")}
         if mode == "cold":
             MEDIAN_COLD_WALL[case] = median["wall"]
+            MEDIAN_COLD_ENGINE[case] = statistics.median(r["preprocess"] + r["iterations"] for r in results)
         report(f"{case:8s} {Path(source).stem}->{Path(target).stem} {mode:5s} wall {median['wall']:6.1f}s  preprocess {median['preprocess']:6.1f}s  "
               f"iterations {median['iterations']:5.1f}s  peak {median['peak_mb']:6.0f} MB  "
               f"target {'<= ' + str(TARGET_SECONDS[case]) + 's cold' if mode == 'cold' else '-'}  "
@@ -106,7 +108,10 @@ def bench_zoomout(root: Path, runs: int) -> None:
                for _ in range(runs)]
     seconds = statistics.median(r["seconds"] for r in results)
     source, target, _ = CASES[ZOOMOUT_CASE]
-    ratio = "".join(f", {seconds / wall:.1f}x the cold wall of {case} (target >= {ZOOMOUT_TARGET_RATIO}x)"
+    # ZoomOut's seconds are the SHOT map's and its own: no process start, mesh loading or
+    # evaluation, which a cold wall includes; both ratios are given.
+    ratio = "".join(f", {seconds / wall:.1f}x the cold wall of {case} and {seconds / MEDIAN_COLD_ENGINE[case]:.1f}x "
+                    f"its preprocessing + iterations (target >= {ZOOMOUT_TARGET_RATIO}x)"
                     for case, wall in MEDIAN_COLD_WALL.items() if CASES[case][:2] == (source, target))
     report(f"zoomout  {Path(source).stem}->{Path(target).stem}: {seconds:6.1f}s (SHOT map included), accuracy@0 "
            f"{results[0]['accuracy'] * 100:5.1f}%  (median of {len(results)}; "
