@@ -147,7 +147,11 @@ def measure(app, source: Path, target: Path, params, runs: int, verbose: bool, e
     QtCore.QCoreApplication.sendPostedEvents(None, QtCore.QEvent.DeferredDelete)
     worst = max(results, key=lambda r: r["stall_ms"])
     summary = {key: statistics.median(r[key] for r in results) for key in results[0] if key != "stall_during"}
-    return {**summary, "worst_stall_ms": worst["stall_ms"], "worst_stall_during": worst["stall_during"]}
+    # The window keeps the pair's operators: only its first run computes them (the others are
+    # a user's reruns with other parameters), so the seconds are given apart.
+    reruns = [r["seconds"] for r in results[1:]]
+    return {**summary, "first_run_s": results[0]["seconds"], "rerun_s": statistics.median(reruns) if reruns else None,
+            "worst_stall_ms": worst["stall_ms"], "worst_stall_during": worst["stall_during"]}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -190,11 +194,12 @@ def main(argv: list[str] | None = None) -> int:
              f"load average {load:.1f} on {os.cpu_count()} cores at the end, {time.strftime('%Y-%m-%d %H:%M')}",
              f"(stall: longest gap of a {TICK_MS} ms QTimer during a run, beyond its period; update: one iteration "
              "redrawn and rendered; cancel: Cancel during iteration 2 until idle)", "",
-             "| pair | vertices | run s | view update ms (median / max) | longest stall ms (median / worst run) "
-             "| worst stall during | cancel s | exact |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| pair | vertices | first run s (cold) | rerun s | view update ms (median / max) "
+             "| longest stall ms (median / worst run) | worst stall during | cancel s | exact |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for name, n, r in rows:
-        lines.append(f"| {name} | {n:,} | {r['seconds']:.1f} | {r['update_ms']:.0f} / {r['update_max_ms']:.0f} | "
+        rerun = "—" if r["rerun_s"] is None else f"{r['rerun_s']:.1f}"
+        lines.append(f"| {name} | {n:,} | {r['first_run_s']:.1f} | {rerun} | {r['update_ms']:.0f} / {r['update_max_ms']:.0f} | "
                      f"{r['stall_ms']:.0f} / {r['worst_stall_ms']:.0f} | {r['worst_stall_during']} | "
                      f"{r['cancel_s']:.2f} | {100 * r['accuracy']:.1f}% |")
     print("\n" + "\n".join(lines))

@@ -1,6 +1,5 @@
 """The side-by-side helpers: results in order, cancel, and one BLAS limit for all threads."""
 
-import os
 import threading
 
 import numpy as np
@@ -17,9 +16,12 @@ def _blas_threads() -> list[int]:
 
 def test_ordered_map_gives_results_in_order_from_several_threads():
     names = set()
+    together = threading.Barrier(workers.WORKERS, timeout=60)  # the first items wait for each other
 
     def square(x):
         names.add(threading.current_thread().name)
+        if x < workers.WORKERS:
+            together.wait()
         return np.full(1000, x) @ np.full(1000, x)
 
     assert list(workers.ordered_map(square, range(20))) == [1000 * x * x for x in range(20)]
@@ -41,20 +43,22 @@ def test_ordered_map_stops_on_cancel_and_leaves_no_thread():
     assert not [t for t in threading.enumerate() if t.name.startswith("gem-")]
 
 
-def _unlimited_blas() -> list[int]:
-    """BLAS's thread counts, after this (the main) thread has changed them once, as any
-    caller's own limit does: from then on OpenBLAS ignores changes made by other threads."""
-    if (os.cpu_count() or 1) < 2 or {"OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"} & set(os.environ):
-        pytest.skip("BLAS is set to one thread here: no limit to observe")
-    with threadpool_limits(limits=1, user_api="blas"):
-        pass
-    original = _blas_threads()
-    assert original and min(original) >= 2  # not left at one thread by an earlier test's limit
-    return original
+@pytest.fixture
+def two_blas_threads():
+    """BLAS on two threads, set by this (the main) thread as any caller's own limit would be:
+    from then on OpenBLAS ignores changes made by other threads."""
+    limit = threadpool_limits(limits=2, user_api="blas")
+    try:
+        counts = _blas_threads()
+        if min(counts, default=1) < 2:
+            pytest.skip("BLAS cannot run two threads here: no limit to observe")
+        yield counts
+    finally:
+        limit.restore_original_limits()
 
 
-def test_workers_run_with_one_blas_thread_and_the_limit_is_restored_after_them():
-    original = _unlimited_blas()
+def test_workers_run_with_one_blas_thread_and_the_limit_is_restored_after_them(two_blas_threads):
+    original = two_blas_threads
     with workers.SideBySide(lambda: False) as side:
         # A worker's own ordered map (the geodesic balls' batches) nests inside the limit.
         seen = side.result(side.submit(lambda cancel: [_blas_threads()] + list(
@@ -65,8 +69,8 @@ def test_workers_run_with_one_blas_thread_and_the_limit_is_restored_after_them()
     assert _blas_threads() == original
 
 
-def test_the_blas_limit_is_held_until_the_last_user_leaves():
-    original = _unlimited_blas()
+def test_the_blas_limit_is_held_until_the_last_user_leaves(two_blas_threads):
+    original = two_blas_threads
     inside, release = threading.Event(), threading.Event()
     seen = []
 
