@@ -45,6 +45,9 @@ def add_parameter_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--face-propagation", type=float, metavar="FRACTION",
                        help="when this fraction of faces land on faces (shapes of one triangulation), each "
                             "iteration ends by re-deriving the map face by face; 0: never (the paper's presets)")
+    group.add_argument("--refinement", type=float, metavar="FRACTION",
+                       help="when fewer than this fraction of the vertices are landmarks at the end (shapes meshed "
+                            "apart), the map is refined with them fixed; 0: never (the paper's presets)")
     group.add_argument("--rigid-neighbours", type=int, help="neighbours per local rigid fit")
     group.add_argument("--rigid-passes", type=int, help="rigid re-placement passes after each landmark test (0: none)")
     group.add_argument("--rigid-ball", type=int, help="geodesic neighbours in which the rigid fits find anchors")
@@ -62,7 +65,7 @@ def parameters_from_arguments(args: argparse.Namespace, default_preset: str = "r
     overrides = {name: getattr(args, name) for name in ("k", "e", "iterations", "source_ball", "target_ball", "protocol",
                                                         "two_hop_rounds", "landmark_test", "rigid_neighbours",
                                                         "rigid_passes", "rigid_ball", "two_hop_ties",
-                                                        "face_propagation")
+                                                        "face_propagation", "refinement")
                  if getattr(args, name) is not None}
     if args.thresholds is not None:
         overrides["thresholds"] = parse_thresholds(args.thresholds)

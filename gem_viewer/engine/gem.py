@@ -42,6 +42,7 @@ from .memory import require as require_memory
 from .mesh import Mesh, require_area
 from .params import GemParameters
 from .propagation import HalfEdges, propagate_faces
+from .refine import K_END, rigid_smoothing, spectral_upsampling
 from .rigid import RigidFrame
 from .shape import Shape
 from .workers import WORKERS, SideBySide
@@ -170,8 +171,9 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
 
     yield stage("initial map", "greedy matching of SHOT descriptors" if start_map is None else "the given start map")
     n_m = shape_m.n_vertices
-    yield output.state(0, mapping, np.zeros(n_m, dtype=bool), np.full(n_m, np.nan), None,
-                       {"initial map": initial_seconds})
+    state = output.state(0, mapping, np.zeros(n_m, dtype=bool), np.full(n_m, np.nan), None,
+                         {"initial map": initial_seconds})
+    yield state
 
     all_landmarks, no_test = np.ones(n_m, dtype=bool), np.full(n_m, np.nan)
     tie_positions = None
@@ -244,7 +246,32 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
             for state, _ in last_threshold.continued(params.two_hop_rounds + iteration,
                                                      params.two_hop_rounds + params.iterations):
                 yield state
-            return
+            break
+    if rigid and params.refinement and state.landmarks.mean() < params.refinement:
+        yield stage("refinement", f"{state.landmarks.mean():.0%} of the vertices are landmarks: the shapes are "
+                                  "meshed apart, the others are refined")
+        yield refined_state(source, target, state, params, clock, check_cancel)
+
+
+def refined_state(source: Shape, target: Shape, final: IterationState, params: GemParameters, clock: float,
+                  cancel: Callable[[], bool] | None = None) -> IterationState:
+    """The final map refined with its landmarks fixed (refine.py), in the caller's direction,
+    many-to-one: numbered one after the last iteration."""
+    started = time.perf_counter()
+    with SideBySide(cancel or (lambda: False)) as workers:
+        bases = [workers.submit(lambda cancel, shape=shape: shape.surface_basis(K_END, cancel=cancel))
+                 for shape in (source, target)]
+        balls = workers.submit(lambda cancel: source.geodesic_balls(params.rigid_ball, cancel=cancel))
+        (basis_m, mass_m), (basis_n, _) = (workers.result(future) for future in bases)
+        frame = RigidFrame(source.mesh, target.mesh, workers.result(balls))
+    fixed = final.landmarks & ~final.filled
+    mapping = spectral_upsampling(basis_m, mass_m, basis_n, np.asarray(final.correspondence), fixed, cancel)
+    mapping = rigid_smoothing(frame, mapping, fixed, cancel)
+    mapping.setflags(write=False)
+    no_fill = np.zeros(len(mapping), dtype=bool)
+    no_fill.setflags(write=False)
+    return IterationState(final.iteration + 1, final.iteration + 1, mapping, no_fill, final.landmarks, final.lmd,
+                          None, {"refinement": time.perf_counter() - started}, time.perf_counter() - clock)
 
 
 class _Recurrence:

@@ -20,7 +20,7 @@ TWO_HOP_TIES = ("index", "nearest")
 RIGID_THRESHOLDS = (0.3,)  # fit residual in mean edge lengths; on SCAPE tuning pairs 93-97% of the pairs under it are right
 # What the paper's method is, against this project's defaults (the rigid-landmarks preset).
 _PAPER = {"two_hop_rounds": 0, "landmark_test": "lmd", "rigid_passes": 0, "spectral": True, "two_hop_ties": "index",
-          "face_propagation": 0.0}
+          "face_propagation": 0.0, "refinement": 0.0}
 # Bounds on what can be meant (the paper: k = 500, 10-60 iterations, balls of 30/120 vertices,
 # e = 10, a SHOT radius of 0.05 sqrt(area)); beyond them a run only wastes hours or memory.
 MAX_K = 100_000  # k x n eigenvector entries: 40 GB at 50k vertices
@@ -76,6 +76,10 @@ class GemParameters:
         of the same orientation (the shapes share their triangulation), each iteration ends
         by re-deriving the map from its largest such region, face by face (propagation.py);
         0: never, as in the paper.
+    refinement: when fewer than this fraction of the source vertices are landmarks after the
+        last iteration (shapes meshed apart: most vertices have no exact counterpart), the map
+        is refined with the landmarks fixed (refine.py: spectral upsampling, then rigid
+        smoothing), many-to-one, as a last state; 0: never, as in the paper.
     """
 
     k: int = 500
@@ -96,6 +100,7 @@ class GemParameters:
     spectral: bool = False
     two_hop_ties: str = "nearest"
     face_propagation: float = 0.9
+    refinement: float = 0.5
 
     def __post_init__(self):
         for name, value in _plain_numbers(self):
@@ -145,10 +150,8 @@ class GemParameters:
                                  "landmark_test 'lmd'.")
         _positive("e", self.e, MAX_E)
         _positive("shot_radius", self.shot_radius, MAX_SHOT_RADIUS)
-        if isinstance(self.face_propagation, bool) or not isinstance(self.face_propagation, (int, float)) \
-                or not 0 <= self.face_propagation <= 1:
-            raise ParameterError(f"The 'face_propagation' parameter must be a fraction from 0 (off) to 1. "
-                                 f"Got {_short(self.face_propagation)}.")
+        _fraction("face_propagation", self.face_propagation)
+        _fraction("refinement", self.refinement)
         if self.thresholds is not None:
             if not isinstance(self.thresholds, tuple):
                 raise ParameterError(f"The 'thresholds' parameter must be a list of numbers (or None for LMD off). "
@@ -231,6 +234,11 @@ def _positive(name: str, value: Any, maximum: float = math.inf) -> None:
             or value > maximum):
         limit = "" if maximum == math.inf else f" and at most {maximum:g}"
         raise ParameterError(f"The '{name}' parameter must be a finite number > 0{limit}. Got {_short(value)}.")
+
+
+def _fraction(name: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value <= 1:
+        raise ParameterError(f"The '{name}' parameter must be a fraction from 0 (off) to 1. Got {_short(value)}.")
 
 
 def _short(value: Any) -> str:

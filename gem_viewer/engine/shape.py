@@ -53,6 +53,7 @@ class Shape:
         self._eigen = _Recent()
         self._descriptors = _Recent()
         self._balls = _Recent()
+        self._surface_bases = _Recent()
         self._lock = threading.Lock()
 
     def __getstate__(self) -> dict:  # picklable with its operators (a lock is not), e.g. to a Dask worker
@@ -109,6 +110,14 @@ class Shape:
                 (radius, n_bins, min_neighbors),
                 lambda: shot_descriptors(self.mesh, radius_fraction=radius, n_bins=n_bins,
                                          min_neighbors=min_neighbors, cancel=cancel))
+
+    def surface_basis(self, k: int, cancel: Callable[[], bool] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(eigenfunctions (n, k), mass (n,)) of the cotangent Laplacian at unit area (refine.py)."""
+        from .refine import surface_basis
+
+        k = min(k, self.n_vertices - 1)
+        with self._lock:
+            return self._surface_bases.get_or_make(k, lambda: surface_basis(self.mesh, k, cancel=cancel))
 
     def geodesic_balls(self, size: int, cancel: Callable[[], bool] | None = None) -> LocalGeodesics:
         with self._lock:

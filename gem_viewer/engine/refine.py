@@ -1,0 +1,95 @@
+"""Refinement of a map between shapes meshed apart, where most vertices have no exact counterpart.
+
+Not in the paper. The 2-hop step and the rigid landmark test find exact pairs where both
+shapes sample the same points (SCAPE, FAUST, TOSCA); on shapes remeshed on their own (a
+user's scans, remeshed FAUST/TOSCA) a vertex's true image lies between target vertices, few
+pairs pass the test and the rest of the map is coarse. There the map is refined in two steps,
+the landmarks (the pairs the rigid test accepted) held fixed throughout:
+
+1. Spectral upsampling (ZoomOut, Melzi et al. 2019): the functional map of the current
+   point map in the first k eigenfunctions of each shape's cotangent Laplacian, then each
+   source vertex's image as the target vertex nearest to it in that spectral embedding,
+   for k growing from K_START to K_END. It repairs regions the map placed coarsely, since
+   a few hundred low-frequency functions are carried along as a whole.
+2. Rigid smoothing: each other vertex is carried by the rigid motion (with the affine
+   correction) that fits its nearest geodesic neighbours onto their images, and snapped to
+   the nearest target vertex, a few times. It removes the spectral step's jitter where the
+   skin stretches, which isometric eigenfunctions do not follow.
+
+The refined map is many-to-one, as a map between differently sampled surfaces is.
+Everything reads positions, areas and neighbourhoods only, never vertex indices as such.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+import scipy.sparse as sp
+
+from .errors import Cancelled
+from .operators import cotangent_stiffness, vertex_areas
+from .rigid import RigidFrame
+from .spectrum import smallest_eigenpairs
+
+K_START, K_END, K_STEP = 20, 150, 10  # the spectral upsampling's basis sizes
+SMOOTHING_NEIGHBOURS = 16  # neighbours per rigid smoothing fit
+SMOOTHING_PASSES = 3
+NEAREST_BLOCK = 2048  # source rows per block of the nearest-neighbour products
+
+
+def surface_basis(mesh, k: int, cancel: Callable[[], bool] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(vectors (n, k), mass (n,)): the k smallest eigenfunctions of the cotangent Laplacian,
+    W phi = lambda M phi with M the lumped mixed-Voronoi areas, the shape scaled to unit area
+    (so that both shapes' embeddings are comparable); orthonormal in that mass."""
+    mass = vertex_areas(mesh) / mesh.area
+    # An unreferenced vertex has no area: a tiny one keeps the problem definite.
+    mass = np.maximum(mass, 1e-9 / mesh.n_vertices)
+    scale = 1.0 / np.sqrt(mass)
+    symmetric = sp.diags(scale) @ (cotangent_stiffness(mesh) / mesh.area) @ sp.diags(scale)
+    norm = float(abs(symmetric).sum(axis=1).max()) or 1.0
+    _, vectors = smallest_eigenpairs((symmetric + symmetric.T) / (2.0 * norm), k, cancel=cancel)
+    return vectors * scale[:, None], mass
+
+
+def nearest_rows(query: np.ndarray, points: np.ndarray, cancel: Callable[[], bool] | None = None) -> np.ndarray:
+    """For each row of `query`, the index of the nearest row of `points` (Euclidean, by
+    blocks of matrix products; an exact tie goes to the lower index)."""
+    squared = np.einsum("ij,ij->i", points, points)
+    nearest = np.empty(len(query), dtype=np.int64)
+    for start in range(0, len(query), NEAREST_BLOCK):
+        if cancel is not None and cancel():
+            raise Cancelled("cancelled")
+        block = query[start:start + NEAREST_BLOCK]
+        nearest[start:start + NEAREST_BLOCK] = np.argmin(squared[None, :] - 2.0 * (block @ points.T), axis=1)
+    return nearest
+
+
+def spectral_upsampling(basis_m: np.ndarray, mass_m: np.ndarray, basis_n: np.ndarray, mapping: np.ndarray,
+                        fixed: np.ndarray, cancel: Callable[[], bool] | None = None) -> np.ndarray:
+    """ZoomOut from `mapping` (target per source vertex), the `fixed` vertices keeping their images.
+
+    At each size k: C = Phi_M^T A_M Phi_N[T] (k x k, the map's pull-back of the target's
+    functions), then T(i) = the target vertex j nearest Phi_M[i] among the rows Phi_N[j] C^T."""
+    basis_m, basis_n = basis_m.astype(np.float32), basis_n.astype(np.float32)
+    weighted = basis_m * mass_m.astype(np.float32)[:, None]
+    mapping = mapping.copy()
+    movable = ~fixed
+    for k in range(K_START, min(K_END, basis_m.shape[1], basis_n.shape[1]) + 1, K_STEP):
+        functional = weighted[:, :k].T @ basis_n[mapping, :k]
+        mapping[movable] = nearest_rows(basis_m[movable, :k], basis_n[:, :k] @ functional.T, cancel)
+    return mapping
+
+
+def rigid_smoothing(frame: RigidFrame, mapping: np.ndarray, fixed: np.ndarray,
+                    cancel: Callable[[], bool] | None = None) -> np.ndarray:
+    """SMOOTHING_PASSES passes carrying every vertex but the `fixed` ones by the fit of its
+    nearest neighbours' images, snapped to the nearest target vertex."""
+    movable = np.flatnonzero(~fixed)
+    everyone = np.ones(len(mapping), dtype=bool)
+    for _ in range(SMOOTHING_PASSES):
+        fitted, _, carried, _ = frame.fit(movable, mapping, everyone, SMOOTHING_NEIGHBOURS, place=True,
+                                          cancel=cancel)
+        mapping = mapping.copy()
+        mapping[movable[fitted]] = frame.tree.query(carried)[1]
+    return mapping

@@ -1,0 +1,93 @@
+"""The refinement of maps between shapes meshed apart (engine/refine.py) and where run_gem uses it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gem_viewer.engine.gem import IterationState, run_gem
+from gem_viewer.engine.mesh import load_mesh
+from gem_viewer.engine.operators import cotangent_stiffness
+from gem_viewer.engine.params import GemParameters
+from gem_viewer.engine.refine import rigid_smoothing, spectral_upsampling, surface_basis
+from gem_viewer.engine.rigid import RigidFrame
+from gem_viewer.engine.shape import Shape
+
+from ..conftest import dataset
+
+
+def test_surface_basis_solves_the_generalised_problem(sample_shapes):
+    mesh = sample_shapes[0].mesh
+    vectors, mass = surface_basis(mesh, 30)
+    assert mass.sum() == pytest.approx(1.0, rel=1e-9)
+    np.testing.assert_allclose(vectors.T @ (mass[:, None] * vectors), np.eye(30), atol=1e-8)
+    stiffness = cotangent_stiffness(mesh) / mesh.area
+    values = np.einsum("ij,ij->j", vectors, stiffness @ vectors)
+    assert np.all(np.diff(values) >= -1e-9) and abs(values[0]) < 1e-8
+    residual = stiffness @ vectors - (mass[:, None] * vectors) * values
+    assert np.abs(residual).max() < 1e-6 * np.abs(stiffness @ vectors).max()
+    assert np.ptp(vectors[:, 0]) < 1e-8  # the constant function first
+
+
+def test_spectral_upsampling_smooths_a_jittered_map_and_keeps_fixed_pairs(sample_shapes):
+    source, target = sample_shapes  # the creature in two poses, vertex i <-> i
+    truth = np.arange(source.n_vertices)
+    rng = np.random.default_rng(3)
+    jittered = truth.copy()
+    moved = rng.choice(source.n_vertices, source.n_vertices // 2, replace=False)
+    rings = source.two_ring[moved].tolil().rows
+    jittered[moved] = [row[rng.integers(len(row))] for row in rings]  # two edges off
+    fixed = np.zeros(source.n_vertices, dtype=bool)
+    fixed[moved[:20]] = True
+    basis_m, mass_m = source.surface_basis(60)
+    basis_n, _ = target.surface_basis(60)
+    refined = spectral_upsampling(basis_m, mass_m, basis_n, jittered, fixed)
+    assert np.array_equal(refined[fixed], jittered[fixed])
+
+    def error(mapping):
+        return np.linalg.norm(target.mesh.vertices[mapping] - target.mesh.vertices[truth], axis=1).mean()
+
+    assert error(refined) < 0.5 * error(jittered)
+
+
+def test_rigid_smoothing_puts_back_vertices_slid_off_their_image(sample_shapes):
+    source, target = sample_shapes
+    frame = RigidFrame(source.mesh, target.mesh, source.geodesic_balls(120))
+    truth = np.arange(source.n_vertices)
+    slid = truth.copy()
+    rng = np.random.default_rng(5)
+    moved = rng.choice(source.n_vertices, 200, replace=False)
+    neighbours = source.adjacency[moved].tolil().rows
+    slid[moved] = [row[0] for row in neighbours]  # each one edge off
+    fixed = np.ones(source.n_vertices, dtype=bool)
+    fixed[moved] = False
+    smoothed = rigid_smoothing(frame, slid, fixed)
+    assert np.array_equal(smoothed[fixed], slid[fixed])
+    assert np.mean(smoothed[moved] == truth[moved]) > 0.9
+
+
+def test_exact_pairs_are_not_refined(sample_shapes):
+    states = [event for event in run_gem(*sample_shapes, GemParameters()) if isinstance(event, IterationState)]
+    assert "refinement" not in states[-1].timings
+    assert states[-1].iteration == states[-1].n_iterations
+
+
+@pytest.mark.dataset
+def test_a_remeshed_pair_is_refined_below_the_coarse_map():
+    """FAUST_r tr_reg_000 -> tr_reg_001 (remeshed apart), a short schedule to stay quick."""
+    folder = dataset("FAUST_r")
+    source, target = (Shape(load_mesh(folder / f"{name}.off")) for name in ("tr_reg_000", "tr_reg_001"))
+    points = [np.loadtxt(folder / "corres" / f"{name}.vts", dtype=np.int64) - 1 for name in ("tr_reg_000", "tr_reg_001")]
+    events = list(run_gem(source, target, GemParameters(two_hop_rounds=15, iterations=3)))
+    states = [event for event in events if isinstance(event, IterationState)]
+    assert any(getattr(event, "stage", None) == "refinement" for event in events)
+    coarse, refined = states[-2], states[-1]
+    assert refined.timings.keys() == {"refinement"} and refined.iteration == coarse.iteration + 1
+    assert np.array_equal(refined.correspondence[refined.landmarks], coarse.correspondence[coarse.landmarks])
+
+    def mean_distance(state):  # Euclidean, in units of sqrt(area): enough to rank two maps
+        found = target.mesh.vertices[state.correspondence[points[0]]]
+        return np.linalg.norm(found - target.mesh.vertices[points[1]], axis=1).mean() / np.sqrt(target.mesh.area)
+
+    assert mean_distance(refined) < 0.6 * mean_distance(coarse)
+    assert mean_distance(refined) < 0.02
