@@ -45,9 +45,10 @@ def add_parameter_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--face-propagation", type=float, metavar="FRACTION",
                        help="when this fraction of faces land on faces (shapes of one triangulation), each "
                             "iteration ends by re-deriving the map face by face; 0: never (the paper's presets)")
-    group.add_argument("--refinement", type=float, metavar="FRACTION",
-                       help="when fewer than this fraction of the vertices are landmarks at the end (shapes meshed "
-                            "apart), the map is refined with them fixed; 0: never (the paper's presets)")
+    group.add_argument("--refinement", type=float, metavar="EDGES",
+                       help="when the final map's local fits land farther than this (median, in edge lengths) from "
+                            "the nearest target vertex (shapes meshed apart), the map is refined with its landmarks "
+                            "fixed; 0: never (the paper's presets)")
     group.add_argument("--rigid-neighbours", type=int, help="neighbours per local rigid fit")
     group.add_argument("--rigid-passes", type=int, help="rigid re-placement passes after each landmark test (0: none)")
     group.add_argument("--rigid-ball", type=int, help="geodesic neighbours in which the rigid fits find anchors")

@@ -243,14 +243,16 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
         # propagation into a fixed point).
         if (params.thresholds is None or iteration >= len(params.thresholds)) and \
                 last_threshold.returns(state, mapping):
-            for state, _ in last_threshold.continued(params.two_hop_rounds + iteration,
-                                                     params.two_hop_rounds + params.iterations):
+            for state, mapping in last_threshold.continued(params.two_hop_rounds + iteration,
+                                                           params.two_hop_rounds + params.iterations):
                 yield state
             break
-    if rigid and params.refinement and state.landmarks.mean() < params.refinement:
-        yield stage("refinement", f"{state.landmarks.mean():.0%} of the vertices are landmarks: the shapes are "
-                                  "meshed apart, the others are refined")
-        yield refined_state(source, target, state, params, clock, check_cancel)
+    if rigid and params.refinement:
+        gap = frame.sampling_gap(mapping, params.rigid_neighbours, cancel=check_cancel)
+        if gap > params.refinement:
+            yield stage("refinement", f"the local fits land {gap:.2f} edge lengths from the nearest target vertex "
+                                      "(median): the shapes are sampled apart, the map is refined")
+            yield refined_state(source, target, state, params, clock, check_cancel)
 
 
 def refined_state(source: Shape, target: Shape, final: IterationState, params: GemParameters, clock: float,
@@ -265,7 +267,8 @@ def refined_state(source: Shape, target: Shape, final: IterationState, params: G
         (basis_m, mass_m), (basis_n, _) = (workers.result(future) for future in bases)
         frame = RigidFrame(source.mesh, target.mesh, workers.result(balls))
     fixed = final.landmarks & ~final.filled
-    mapping = spectral_upsampling(basis_m, mass_m, basis_n, np.asarray(final.correspondence), fixed, cancel)
+    mapping = spectral_upsampling(basis_m, mass_m, basis_n, np.asarray(final.correspondence), fixed,
+                                  target.adjacency, cancel)
     mapping = rigid_smoothing(frame, mapping, fixed, cancel)
     mapping.setflags(write=False)
     no_fill = np.zeros(len(mapping), dtype=bool)

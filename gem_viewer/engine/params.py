@@ -76,9 +76,10 @@ class GemParameters:
         of the same orientation (the shapes share their triangulation), each iteration ends
         by re-deriving the map from its largest such region, face by face (propagation.py);
         0: never, as in the paper.
-    refinement: when fewer than this fraction of the source vertices are landmarks after the
-        last iteration (shapes meshed apart: most vertices have no exact counterpart), the map
-        is refined with the landmarks fixed (refine.py: spectral upsampling, then rigid
+    refinement: with the rigid test, when the final map's local fits carry the source vertices
+        farther than this (the median, in mean target edge lengths) from the nearest target
+        vertex, the shapes are sampled apart (most vertices have no exact counterpart) and the
+        map is refined with the landmarks fixed (refine.py: spectral upsampling, then rigid
         smoothing), many-to-one, as a last state; 0: never, as in the paper.
     """
 
@@ -100,7 +101,7 @@ class GemParameters:
     spectral: bool = False
     two_hop_ties: str = "nearest"
     face_propagation: float = 0.9
-    refinement: float = 0.5
+    refinement: float = 0.25
 
     def __post_init__(self):
         for name, value in _plain_numbers(self):
@@ -151,7 +152,7 @@ class GemParameters:
         _positive("e", self.e, MAX_E)
         _positive("shot_radius", self.shot_radius, MAX_SHOT_RADIUS)
         _fraction("face_propagation", self.face_propagation)
-        _fraction("refinement", self.refinement)
+        _fraction("refinement", self.refinement)  # beyond half an edge no fit could land
         if self.thresholds is not None:
             if not isinstance(self.thresholds, tuple):
                 raise ParameterError(f"The 'thresholds' parameter must be a list of numbers (or None for LMD off). "

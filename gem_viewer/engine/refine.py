@@ -31,8 +31,11 @@ from .errors import Cancelled
 from .operators import cotangent_stiffness, vertex_areas
 from .rigid import RigidFrame
 from .spectrum import smallest_eigenpairs
+from .workers import one_blas_thread
 
 K_START, K_END, K_STEP = 20, 150, 10  # the spectral upsampling's basis sizes
+K_GLOBAL = 40  # up to this size the nearest target is searched among all vertices, then near the image
+LOCAL_RINGS = 3
 SMOOTHING_NEIGHBOURS = 16  # neighbours per rigid smoothing fit
 SMOOTHING_PASSES = 3
 NEAREST_BLOCK = 2048  # source rows per block of the nearest-neighbour products
@@ -66,19 +69,65 @@ def nearest_rows(query: np.ndarray, points: np.ndarray, cancel: Callable[[], boo
 
 
 def spectral_upsampling(basis_m: np.ndarray, mass_m: np.ndarray, basis_n: np.ndarray, mapping: np.ndarray,
-                        fixed: np.ndarray, cancel: Callable[[], bool] | None = None) -> np.ndarray:
+                        fixed: np.ndarray, adjacency_n: sp.csr_matrix,
+                        cancel: Callable[[], bool] | None = None) -> np.ndarray:
     """ZoomOut from `mapping` (target per source vertex), the `fixed` vertices keeping their images.
 
     At each size k: C = Phi_M^T A_M Phi_N[T] (k x k, the map's pull-back of the target's
-    functions), then T(i) = the target vertex j nearest Phi_M[i] among the rows Phi_N[j] C^T."""
-    basis_m, basis_n = basis_m.astype(np.float32), basis_n.astype(np.float32)
-    weighted = basis_m * mass_m.astype(np.float32)[:, None]
-    mapping = mapping.copy()
-    movable = ~fixed
+    functions), then T(i) = the target vertex j nearest Phi_M[i] among the rows Phi_N[j] C^T:
+    among all target vertices up to K_GLOBAL functions, where whole regions still move, then
+    among the LOCAL_RINGS-ring of the current image (each step moves an image by a few
+    vertices at most there), which keeps the cost linear in the vertices."""
+    with one_blas_thread():  # thin products: a second BLAS thread only contends with the other core
+        return _upsampled(basis_m.astype(np.float32), mass_m.astype(np.float32), basis_n.astype(np.float32),
+                          mapping.copy(), np.flatnonzero(~fixed), adjacency_n, cancel)
+
+
+def _upsampled(basis_m, mass_m, basis_n, mapping, movable, adjacency_n, cancel):
+    weighted = basis_m * mass_m[:, None]
+    rings = None
     for k in range(K_START, min(K_END, basis_m.shape[1], basis_n.shape[1]) + 1, K_STEP):
         functional = weighted[:, :k].T @ basis_n[mapping, :k]
-        mapping[movable] = nearest_rows(basis_m[movable, :k], basis_n[:, :k] @ functional.T, cancel)
+        embedded = basis_n[:, :k] @ functional.T
+        if k <= K_GLOBAL:
+            mapping[movable] = nearest_rows(basis_m[movable, :k], embedded, cancel)
+            continue
+        if rings is None:
+            rings = _rings(adjacency_n, LOCAL_RINGS)
+        mapping[movable] = _nearest_in_rings(basis_m[movable, :k], embedded, rings, mapping[movable], cancel)
     return mapping
+
+
+def _rings(adjacency: sp.csr_matrix, count: int) -> np.ndarray:
+    """(n, width) the vertices within `count` edges of each vertex (itself included), in index
+    order, padded with -1."""
+    reach = (adjacency + sp.identity(adjacency.shape[0], format="csr")).tocsr()
+    rings = reach
+    for _ in range(count - 1):
+        rings = (rings @ reach).tocsr()
+    rings.sort_indices()
+    sizes = np.diff(rings.indptr)
+    padded = np.full((len(sizes), sizes.max(initial=1)), -1, dtype=np.int64)
+    padded[np.repeat(np.arange(len(sizes)), sizes), np.arange(rings.nnz) - np.repeat(rings.indptr[:-1], sizes)] = \
+        rings.indices
+    return padded
+
+
+def _nearest_in_rings(query: np.ndarray, points: np.ndarray, rings: np.ndarray, images: np.ndarray,
+                      cancel: Callable[[], bool] | None = None) -> np.ndarray:
+    """For each query row, the nearest row of `points` among the ring of its current image
+    (an exact tie to the lower index)."""
+    nearest = np.empty(len(query), dtype=np.int64)
+    block_rows = max(1, NEAREST_BLOCK * 16 // rings.shape[1])
+    for start in range(0, len(query), block_rows):
+        if cancel is not None and cancel():
+            raise Cancelled("cancelled")
+        candidates = rings[images[start:start + block_rows]]
+        offset = points[np.maximum(candidates, 0)] - query[start:start + block_rows, None, :]
+        distance = np.einsum("ijk,ijk->ij", offset, offset)
+        distance[candidates < 0] = np.inf
+        nearest[start:start + block_rows] = candidates[np.arange(len(candidates)), np.argmin(distance, axis=1)]
+    return nearest
 
 
 def rigid_smoothing(frame: RigidFrame, mapping: np.ndarray, fixed: np.ndarray,

@@ -208,6 +208,15 @@ class RigidFrame:
         sure[candidates[self.folded(updated, winding, candidates)]] = False
         return updated, sure, fits
 
+    def sampling_gap(self, mapping: np.ndarray, size: int, cancel: Callable[[], bool] | None = None) -> float:
+        """The median distance, in edge lengths, from where the fit of each source vertex's `size`
+        nearest neighbours carries it to the nearest target vertex. Shapes that share their
+        sampling (one template in two poses, or a mesh and its refinement) put those points on
+        vertices wherever the map is right; shapes meshed apart put them between vertices."""
+        fitted, _, carried, _ = self.fit(np.arange(len(mapping)), mapping, mapping >= 0, size, place=True,
+                                         cancel=cancel)
+        return float(np.median(self.tree.query(carried)[0]) / self.unit) if fitted.any() else 0.0
+
     def folds(self, mapping: np.ndarray) -> tuple[int, np.ndarray]:
         """The map's winding and the source vertices it folds (`folded`), every face read once.
         The winding is 1 when most faces land facing the way the target's surface does (their

@@ -41,7 +41,7 @@ def test_spectral_upsampling_smooths_a_jittered_map_and_keeps_fixed_pairs(sample
     fixed[moved[:20]] = True
     basis_m, mass_m = source.surface_basis(60)
     basis_n, _ = target.surface_basis(60)
-    refined = spectral_upsampling(basis_m, mass_m, basis_n, jittered, fixed)
+    refined = spectral_upsampling(basis_m, mass_m, basis_n, jittered, fixed, target.adjacency)
     assert np.array_equal(refined[fixed], jittered[fixed])
 
     def error(mapping):
