@@ -13,7 +13,7 @@ healthy partner and the base of the awkward variants.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -28,6 +28,9 @@ PLY_HEADER = ("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproper
 TRIANGLE_OFF = "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"
 JUNK = bytes(range(256)) * 4
 QUICK = {"k": 40, "iterations": 2}
+# Each handled case runs under every preset, the default first: short runs of each.
+PRESETS = {"rigid-landmarks": {"two_hop_rounds": 2, "iterations": 2}, "isometric": QUICK,
+           "non-isometric": {"iterations": 10}}  # 2-hop steps alone: a few more to converge
 
 
 @dataclass(frozen=True)
@@ -37,19 +40,30 @@ class Case:
     problem: str | None = None  # refused: part of the one-line message; None: handled
     error: str = "MeshError"  # the library's exception for a refused case
     note: str | None = None  # handled: part of a note the loaded meshes or the run give
-    overrides: dict = field(default_factory=lambda: dict(QUICK))  # of the isometric preset
+    overrides: dict = field(default_factory=dict)  # over the preset's short run (PRESETS)
     check: Callable[[Path, Path, np.ndarray], None] | None = field(default=None, repr=False)
+    preset: str = "isometric"
+    landmark_note: bool = False  # the note comes from the landmark test: none when a preset has it off
 
     @property
     def refused(self) -> bool:
         return self.problem is not None
 
+    @property
+    def all_overrides(self) -> dict:
+        return {**PRESETS[self.preset], **self.overrides}
+
     def parameters(self) -> GemParameters:
-        return GemParameters.preset("isometric", **self.overrides)
+        return GemParameters.preset(self.preset, **self.all_overrides)
 
     def cli_arguments(self) -> list[str]:
-        return ["--preset", "isometric", *(text for name, value in self.overrides.items()
-                                           for text in (f"--{name}", "off" if value is None else str(value)))]
+        return ["--preset", self.preset, *cli_options(self.all_overrides)]
+
+
+def cli_options(overrides: dict) -> list[str]:
+    """gem-match's options for these parameter overrides."""
+    return [text for name, value in overrides.items()
+            for text in (f"--{name.replace('_', '-')}", "off" if value is None else str(value))]
 
 
 def creature() -> tuple[Path, Path]:
@@ -102,10 +116,34 @@ def _latin1_comment(suffix: str) -> Callable[[Path], tuple[Path, Path]]:
     return write
 
 
-def _flat_grid(folder: Path) -> tuple[Path, Path]:
-    grid = planar_grid(30)
-    path = write_off(folder / "flat.off", grid.vertices, grid.faces)
-    return path, path
+def _flat_grid(side: int) -> Callable[[Path], tuple[Path, Path]]:
+    def write(folder: Path) -> tuple[Path, Path]:
+        grid = planar_grid(side)
+        path = write_off(folder / "flat.off", grid.vertices, grid.faces)
+        return path, path
+    return write
+
+
+def _to_itself(name: str, make: Callable[[], "trimesh.Trimesh"]) -> Callable[[Path], tuple[Path, Path]]:
+    """A trimesh-made shape matched to itself."""
+    def write(folder: Path) -> tuple[Path, Path]:
+        shape = make()
+        path = write_off(folder / name, np.asarray(shape.vertices), np.asarray(shape.faces))
+        return path, path
+    return write
+
+
+def _icosphere() -> "trimesh.Trimesh":
+    import trimesh
+
+    return trimesh.creation.icosphere(subdivisions=2)  # 162 vertices, every SHOT descriptor zero
+
+
+def _tetrahedron() -> "trimesh.Trimesh":
+    import trimesh
+
+    return trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
+                           process=False)
 
 
 def _directory(folder: Path) -> tuple[Path, Path]:
@@ -248,7 +286,7 @@ CASES = [
          "no faces (a point cloud)"),
     Case("only degenerate faces", _text_source("degenerate.off", TRIANGLE_OFF.replace("3 0 1 2", "3 0 0 1")),
          "no proper triangles"),
-    Case("fewer vertices than k", _single_triangle, "k = 500", error="ParameterError", overrides={}),
+    Case("fewer vertices than k", _single_triangle, "k = 500", error="ParameterError", overrides={"k": 500}),
     Case("a FIFO named .off", _fifo, "is not a regular file (a FIFO)"),
     Case("a link to /dev/zero", _link_to_zero, "is not a regular file (a device)"),
     Case("all vertices coincide", _text_source("point.off", "OFF\n3 1 0\n1 1 1\n1 1 1\n1 1 1\n3 0 1 2\n"),
@@ -271,21 +309,31 @@ CASES = [
          check=_creature_vertices_keep_partners),
     Case("several connected components", _variant("island.off", _with_island), note="connected components",
          check=_creature_vertices_keep_partners),
-    Case("a single triangle (k = 2)", _single_triangle, overrides={"k": 2, "iterations": 2},
+    Case("a single triangle (k = 2)", _single_triangle, overrides={"k": 2},
          check=_is_a_permutation),
-    Case("wildly different scales (target x 1000)", _scaled, note="rescaled", check=_creature_vertices_keep_partners),
+    Case("wildly different scales (target x 1000)", _scaled, note="rescaled", landmark_note=True,
+         check=_creature_vertices_keep_partners),
     Case("source larger than target", _larger_source, note="nearest matched vertex", check=_larger_source_is_filled),
     Case("two identical meshes", _identical, check=_is_identity),
     Case("a Latin-1 byte in an OFF comment", _latin1_comment(".off"), check=_creature_vertices_keep_partners),
     Case("a Latin-1 byte in an OBJ comment", _latin1_comment(".obj"), check=_creature_vertices_keep_partners),
     # Every interior vertex has the same SHOT descriptor: nearly every score ties (issue 10's
     # 40 x 40 grid needed 4.6 GB; tests/engine/test_matching.py checks memory and exactness).
-    Case("a flat grid matched to itself", _flat_grid, overrides={"k": 10, "iterations": 2, "thresholds": None},
+    Case("a flat grid matched to itself", _flat_grid(30), overrides={"k": 10}, check=_is_a_permutation),
+    # Every SHOT descriptor is zero (too few neighbours in the support), so every 2-hop score
+    # is zero too (the default preset once stopped on an empty score matrix: issue 23).
+    Case("a 20 x 20 grid matched to itself", _flat_grid(20), overrides={"k": 10}, check=_is_a_permutation),
+    Case("a 162-vertex icosphere matched to itself", _to_itself("ico2.off", _icosphere), overrides={"k": 10},
+         check=_is_a_permutation),
+    Case("a tetrahedron matched to itself", _to_itself("tetrahedron.off", _tetrahedron), overrides={"k": 2},
          check=_is_a_permutation),
 ]
 
 REFUSED = [case for case in CASES if case.refused]
-HANDLED = [case for case in CASES if not case.refused]
+HANDLED = [replace(case, name=f"{case.name} [{preset}]", preset=preset,
+                   note=None if case.landmark_note and GemParameters.preset(preset).thresholds is None else case.note)
+           for case in CASES if not case.refused for preset in PRESETS]
+CASES = REFUSED + HANDLED
 
 
 def case_ids(cases: list[Case]) -> list[str]:

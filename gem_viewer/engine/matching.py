@@ -91,7 +91,8 @@ def greedy_sparse(scores: sp.spmatrix, cancel: Callable[[], bool] | None = None,
         raise ValueError("greedy_sparse needs non-negative scores (implicit zeros must rank last)")
     values = csc.data
     # Small integer scores (2-hop witness counts) sort by radix in linear time.
-    small_integers = values.size and values.max() < 2**15 and np.array_equal(values, np.round(values))
+    # (No scores at all, as when no vertex has an image yet, count as small integers too.)
+    small_integers = not values.size or (values.max() < 2**15 and np.array_equal(values, np.round(values)))
     if tie_key is not None and not small_integers:
         raise ValueError("a tie key orders integer scores below 2^15 only")
     all_rows = csc.indices

@@ -13,7 +13,7 @@ import pytest
 from gem_viewer.cli.match import main
 from gem_viewer.engine.correspondence import read_correspondence
 from gem_viewer.engine.samples import sample_pair
-from tests.catalogue import CASES, FILE_CASES, OUTPUT_CASES, case_ids, creature, run_inputs
+from tests.catalogue import CASES, FILE_CASES, OUTPUT_CASES, PRESETS, case_ids, cli_options, creature, run_inputs
 
 
 def test_demo_writes_the_map_and_a_report(tmp_path, capsys):
@@ -91,6 +91,14 @@ def test_the_catalogue_of_bad_and_awkward_inputs(tmp_path, capsys, case):
     assert all(line.startswith("note: ") for line in err.splitlines())
     assert (case.note is None and err == "") or (case.note is not None and case.note in err)
     case.check(source, target, read_correspondence(output))
+
+
+def test_a_start_map_with_no_image_at_all_runs_to_a_map(tmp_path, capsys):
+    start, output = tmp_path / "none.npy", tmp_path / "map.txt"
+    np.save(start, np.full(3298, -1))
+    assert main(["--demo", "--start-map", str(start), "-o", str(output), "--quiet",
+                 *cli_options(PRESETS["rigid-landmarks"])]) == 0
+    assert capsys.readouterr().err == "" and sorted(read_correspondence(output).tolist()) == list(range(3298))
 
 
 @pytest.mark.parametrize("case", FILE_CASES, ids=case_ids(FILE_CASES))

@@ -19,7 +19,7 @@ from gem_viewer.engine.gem import IterationState, StageEvent, run_gem
 from gem_viewer.engine.mesh import load_mesh
 from gem_viewer.engine.params import GemParameters, parameters_from_file
 from gem_viewer.engine.shape import Shape
-from tests.catalogue import FILE_CASES, HANDLED, OUTPUT_CASES, REFUSED, case_ids, creature, run_inputs
+from tests.catalogue import FILE_CASES, HANDLED, OUTPUT_CASES, PRESETS, REFUSED, case_ids, creature, run_inputs
 
 
 @pytest.mark.parametrize("case", REFUSED, ids=case_ids(REFUSED))
@@ -46,6 +46,16 @@ def test_a_handled_input_gives_a_complete_map_and_its_notes(tmp_path, case):
     else:
         assert any(case.note in note for note in notes), notes
     case.check(source, target, final.correspondence)
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+def test_a_start_map_with_no_image_at_all_gives_a_complete_map(preset):
+    # Every 2-hop score is then zero (the default preset stopped on that empty matrix: issue 23).
+    source, target = (load_mesh(path) for path in creature())
+    states = [event for event in run_gem(Shape(source), Shape(target), GemParameters.preset(preset, **PRESETS[preset]),
+                                         start_map=np.full(source.n_vertices, -1))
+              if isinstance(event, IterationState)]
+    assert sorted(states[-1].correspondence.tolist()) == list(range(target.n_vertices))
 
 
 def test_same_map_across_processes(tmp_path):
