@@ -194,6 +194,14 @@ def _with_flat_triangle(vertices, faces):
     return np.vstack([vertices, line]), np.vstack([faces, [0, len(vertices), len(vertices) + 1]])
 
 
+def _on_a_line(vertices, faces):
+    # Every vertex but two on the x axis: the faces have (nearly) no area and 3,221 of the
+    # 3,298 SHOT descriptors are zero (the greedy once took 95 s on them: issue 23).
+    flat = vertices.copy()
+    flat[2:, 1:] = 0.0
+    return flat, faces
+
+
 def _with_repeated_face(vertices, faces):
     return vertices, np.vstack([faces, faces[:5]])
 
@@ -325,6 +333,8 @@ CASES = [
     Case("a 20 x 20 grid matched to itself", _flat_grid(20), overrides={"k": 10}, check=_is_a_permutation),
     Case("a 162-vertex icosphere matched to itself", _to_itself("ico2.off", _icosphere), overrides={"k": 10},
          check=_is_a_permutation),
+    Case("the creature squashed onto a line but for two vertices", _variant("line.off", _on_a_line),
+         note="have zero area", check=_is_a_permutation),
     Case("a tetrahedron matched to itself", _to_itself("tetrahedron.off", _tetrahedron), overrides={"k": 2},
          check=_is_a_permutation),
 ]
@@ -334,6 +344,7 @@ HANDLED = [replace(case, name=f"{case.name} [{preset}]", preset=preset,
                    note=None if case.landmark_note and GemParameters.preset(preset).thresholds is None else case.note)
            for case in CASES if not case.refused for preset in PRESETS]
 CASES = REFUSED + HANDLED
+DEFAULT_PRESET_HANDLED = [case for case in HANDLED if case.preset == next(iter(PRESETS))]  # the viewer's
 
 
 def case_ids(cases: list[Case]) -> list[str]:

@@ -227,9 +227,27 @@ def greedy_lowrank(left: np.ndarray, right: np.ndarray, *, candidates: int = CAN
     """
     left, right = exact_factors(left, right)
     _check_cancel(cancel)  # each step here takes ~0.3 s at 50k vertices and k = 500
-    scores = _ScreenedProduct(left, right)
-    _check_cancel(cancel)
-    return _greedy_candidates(scores, left.shape[0], right.shape[1], candidates=candidates, cancel=cancel)
+    n_rows, n_cols = left.shape[0], right.shape[1]
+    rows, cols = np.flatnonzero(left.any(axis=1)), np.flatnonzero(right.any(axis=0))
+    if (len(rows) == n_rows and len(cols) == n_cols) or left.min(initial=0) < 0 or right.min(initial=0) < 0:
+        scores = _ScreenedProduct(left, right)
+        _check_cancel(cancel)
+        return _greedy_candidates(scores, n_rows, n_cols, candidates=candidates, cancel=cancel)
+    # Non-negative scores (SHOT's) with zero rows or columns (vertices without a descriptor):
+    # the reference takes every positive pair first, among the other rows and columns, then
+    # pairs what is left, all of it scoring 0, in column-major order: the i-th free column
+    # with the i-th free row. Zero rows and columns would otherwise all tie in the candidate
+    # heap (a few hundred times slower).
+    taken = _greedy_candidates(_ScreenedProduct(left[rows], right[:, cols]), len(rows), len(cols),
+                               candidates=candidates, cancel=cancel, positive_only=True)
+    row_of_col = np.full(n_cols, -1, dtype=np.int64)
+    row_of_col[cols[taken >= 0]] = rows[taken[taken >= 0]]
+    row_used = np.zeros(n_rows, dtype=bool)
+    row_used[row_of_col[row_of_col >= 0]] = True
+    free_cols, free_rows = np.flatnonzero(row_of_col < 0), np.flatnonzero(~row_used)
+    count = min(len(free_cols), len(free_rows))
+    row_of_col[free_cols[:count]] = free_rows[:count]
+    return row_of_col
 
 
 class _ScreenedProduct:
@@ -254,6 +272,7 @@ class _ScreenedProduct:
         # pair of a block comes to `exact`, and each distinct pair of factor rows is scored once.
         self.left_groups = _duplicate_rows(self.left)
         self.right_groups = _duplicate_rows(self.right_t)
+        self.row_groups = None if self.left_groups is None else self.left_groups[1]
 
     def approximate(self, rows: np.ndarray, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         # All columns (the first pass): no copy of the right factor.
@@ -323,19 +342,36 @@ class _DenseScores:
 
 
 def _greedy_candidates(scores, n_rows: int, n_cols: int, *, candidates: int,
-                       cancel: Callable[[], bool] | None) -> np.ndarray:
+                       cancel: Callable[[], bool] | None, positive_only: bool = False) -> np.ndarray:
     """Each row keeps the first `candidates` columns of its own order; a heap holds each
     free row's best free candidate, which is the best pair overall when it comes out
     of the heap still free. A row whose candidates are all taken enters the heap with
     the key of its last candidate, a bound on everything it has left; when that bound
     comes out, the row and the most depleted others are recomputed over the free columns.
+    With `positive_only` the matching stops before the first pair scoring 0 or less.
     `scores` is a _ScreenedProduct or _DenseScores: `exact` must give the same value for
     a pair whatever else it computes, `approximate` be within `bound` of it.
+
+    Rows with equal scores everywhere (equal factor rows, `scores.row_groups`: zero SHOT
+    descriptors on coarse or flat meshes) rank in index order on every column, so only the
+    lowest free row of each group is in play: it alone is in the heap, and when it is matched
+    the next one takes over its candidates. Otherwise every row of a large group would
+    re-enter the heap after each column taken (hours on 3,298 vertices).
     """
     row_of_col = np.full(n_cols, -1, dtype=np.int64)
     n_pairs = min(n_rows, n_cols)
     if n_pairs == 0:
         return row_of_col
+    group_of_row = getattr(scores, "row_groups", None)
+    if group_of_row is None:
+        group_of_row = np.arange(n_rows)
+    # Each group's rows in index order; the first one in play, the others waiting.
+    members = np.argsort(group_of_row, kind="stable")
+    next_member = np.full(n_rows, -1, dtype=np.int64)
+    same_group = group_of_row[members[1:]] == group_of_row[members[:-1]]
+    next_member[members[:-1][same_group]] = members[1:][same_group]
+    waiting = np.zeros(n_rows, dtype=bool)
+    waiting[members[1:][same_group]] = True
     candidates = max(1, min(candidates, n_cols))
     cand_cols = np.zeros((n_rows, candidates), dtype=np.int64)
     cand_vals = np.zeros((n_rows, candidates), dtype=np.float64)
@@ -371,8 +407,19 @@ def _greedy_candidates(scores, n_rows: int, n_cols: int, *, candidates: int,
         for entry in heads:
             heapq.heappush(heap, entry)
 
-    block_rows = max(1, min(n_rows, BLOCK_BYTES // (8 * n_cols)))
-    blocks = [np.arange(start, min(start + block_rows, n_rows)) for start in range(0, n_rows, block_rows)]
+    def push_next_free(row: int, ver: int) -> None:
+        """Push the row's first candidate from its pointer on whose column is free (its last
+        candidate when none is: every free column ranks after it)."""
+        position = int(pointer[row])
+        while position < cand_count[row] and col_taken[cand_cols[row, position]]:
+            position += 1
+        pointer[row] = position
+        last = min(position, int(cand_count[row]) - 1)
+        heapq.heappush(heap, (-float(cand_vals[row, last]), int(cand_cols[row, last]), row, ver))
+
+    in_play = np.flatnonzero(~waiting)
+    block_rows = max(1, min(len(in_play), BLOCK_BYTES // (8 * n_cols)))
+    blocks = [in_play[start:start + block_rows] for start in range(0, len(in_play), block_rows)]
     every_col = np.arange(n_cols)
     # The first pass sees every column free, so its blocks are independent: side by side.
     first_pass = ordered_map(lambda rows: _row_prefixes(scores, rows, every_col, candidates), blocks, cancel)
@@ -382,27 +429,28 @@ def _greedy_candidates(scores, n_rows: int, n_cols: int, *, candidates: int,
     matched = 0
     while matched < n_pairs:
         neg_value, col, row, ver = heapq.heappop(heap)
+        if positive_only and neg_value >= 0:
+            break  # the heap's top bounds every pair left: none is positive
         if ver != version[row]:
             continue
         if pointer[row] == cand_count[row]:
-            refresh(_most_depleted(row, row_done, cand_cols, cand_count, col_taken))
+            refresh(_most_depleted(row, row_done | waiting, cand_cols, cand_count, col_taken))
             continue
         if col_taken[col]:
-            position = int(pointer[row]) + 1
-            while position < cand_count[row] and col_taken[cand_cols[row, position]]:
-                position += 1
-            pointer[row] = position
-            if position < cand_count[row]:
-                heapq.heappush(heap, (-float(cand_vals[row, position]), int(cand_cols[row, position]), row, ver))
-            else:
-                # Every free column of this row ranks after its last candidate.
-                last = int(cand_count[row]) - 1
-                heapq.heappush(heap, (-float(cand_vals[row, last]), int(cand_cols[row, last]), row, ver))
+            pointer[row] += 1
+            push_next_free(row, ver)
             continue
         row_of_col[col] = row
         col_taken[col] = True
         row_done[row] = True
         matched += 1
+        successor = int(next_member[row])
+        if successor >= 0:  # the next row of the group: the same scores, so the same candidates
+            waiting[successor] = False
+            cand_cols[successor], cand_vals[successor] = cand_cols[row], cand_vals[row]
+            cand_count[successor], pointer[successor] = cand_count[row], pointer[row]
+            version[successor] += 1
+            push_next_free(successor, int(version[successor]))
     return row_of_col
 
 

@@ -21,7 +21,7 @@ from gem_viewer.engine.correspondence import read_correspondence, write_correspo
 from gem_viewer.engine.gem import StageEvent
 from gem_viewer.engine.params import GemParameters
 from gem_viewer.engine.samples import sample_pair
-from tests.catalogue import FILE_CASES, HANDLED, OUTPUT_CASES, REFUSED, case_ids, run_inputs
+from tests.catalogue import DEFAULT_PRESET_HANDLED, FILE_CASES, OUTPUT_CASES, REFUSED, case_ids, run_inputs
 
 QUICK = GemParameters.preset("isometric", k=30, iterations=3)
 RUN_TIMEOUT_MS = 60000
@@ -426,7 +426,7 @@ def test_a_run_the_meshes_cannot_take_is_explained_before_run(qtbot, any_window,
     assert not window.run_button.isEnabled()
 
 
-@pytest.mark.parametrize("case", HANDLED, ids=case_ids(HANDLED))
+@pytest.mark.parametrize("case", DEFAULT_PRESET_HANDLED, ids=case_ids(DEFAULT_PRESET_HANDLED))
 def test_an_awkward_pair_opens_runs_and_says_what_is_unusual(qtbot, any_window, tmp_path, case):
     window = any_window
     source, target = case.write(tmp_path)

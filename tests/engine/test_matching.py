@@ -141,6 +141,25 @@ def test_a_planar_grid_ties_almost_every_score_and_still_equals_the_reference():
     assert np.array_equal(greedy_lowrank(descriptors, descriptors.T), greedy_dense_reference(left @ right))
 
 
+def test_rows_of_equal_scores_take_their_turns_without_crowding_the_heap():
+    import time
+
+    # 1,600 vertices, all but 5 with a zero SHOT descriptor (a coarse mesh): every zero row
+    # once re-entered the heap after each column taken, 16 s here (111 s at 3,298); now ~0.4 s.
+    def mostly_zero(n: int) -> tuple[np.ndarray, np.ndarray]:
+        left, right = np.zeros((n, 352)), np.zeros((352, n))
+        rng = np.random.default_rng(7)
+        left[:5], right[:, :5] = rng.random((5, 352)), rng.random((352, 5))
+        return left, right
+
+    started = time.perf_counter()
+    greedy_lowrank(*mostly_zero(1600))
+    assert time.perf_counter() - started < 10.0
+    left, right = mostly_zero(400)  # the reference's scan is a Python loop over n^2 pairs
+    exact_left, exact_right = exact_factors(left, right)
+    assert np.array_equal(greedy_lowrank(left, right), greedy_dense_reference(exact_left @ exact_right))
+
+
 def test_the_exact_tie_break_stays_within_the_guarded_workspace():
     import tracemalloc
 
