@@ -154,7 +154,7 @@ def _directory(folder: Path) -> tuple[Path, Path]:
 
 def write_off(path: Path, vertices: np.ndarray, faces: np.ndarray) -> Path:
     lines = ["OFF", f"{len(vertices)} {len(faces)} 0"]
-    lines += [" ".join(f"{x:.6f}" for x in vertex) for vertex in vertices]
+    lines += [" ".join(f"{x:.9g}" for x in vertex) for vertex in vertices]
     lines += ["3 " + " ".join(map(str, face)) for face in faces]
     path.write_text("\n".join(lines) + "\n")
     return path
@@ -300,7 +300,13 @@ CASES = [
     Case("all vertices coincide", _text_source("point.off", "OFF\n3 1 0\n1 1 1\n1 1 1\n1 1 1\n3 0 1 2\n"),
          "has no surface area"),
     Case("coordinates of 1e308", _text_source("huge.off", TRIANGLE_OFF.replace("\n1 0 0", "\n1e308 0 0")),
-         "coordinates beyond 1e+100"),
+         "coordinates beyond 1e+75"),
+    # Between 1.2e77 and 1e100 the area once overflowed (nan-fold sizes, exit 1), below 1e-77
+    # it was zero and the message blamed coincident vertices (issue 23).
+    Case("the creature scaled by 1e90", _variant("huge.off", lambda vertices, faces: (vertices * 1e90, faces)),
+         "coordinates beyond 1e+75, where areas overflow"),
+    Case("the creature scaled by 1e-80", _variant("tiny.off", lambda vertices, faces: (vertices * 1e-80, faces)),
+         "where areas underflow to zero; rescale it"),
     Case("an OFF face declaring 10^6 corners", _text_source("corners.off", TRIANGLE_OFF.replace("3 0 1 2", "1000000 0 1 2")),
          "face 0 declares 1,000,000 corners and lists 3"),
     Case("PLY content named .off", _text_source("ply.off", PLY_HEADER + "0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"),

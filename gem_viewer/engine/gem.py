@@ -158,7 +158,7 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
         if lmd_on:
             target_scale = _lmd_scale(shape_m, shape_n)
             if target_scale != 1.0:
-                yield stage("note", f"the shapes' sizes differ {max(target_scale, 1 / target_scale):.1f}-fold: "
+                yield stage("note", f"the shapes' sizes differ {max(target_scale, 1 / target_scale):.4g}-fold: "
                                     "target distances are rescaled to the source's size for the LMD")
             yield stage("geodesics", "local geodesic distances")
             if rigid:

@@ -25,7 +25,10 @@ MESH_EXTENSIONS = (".off", ".ply", ".obj", ".stl")
 # Bounds on what can be meant: 2D-GEM's largest benchmark meshes have ~50k vertices.
 MAX_VERTICES = 2_000_000
 MAX_FILE_BYTES = 2 * 2**30
-MAX_COORDINATE = 1e100  # squared, still far from float64's overflow at 1.8e308
+# An area is a norm of a cross product: coordinates to the 4th power inside, which overflows
+# float64 (1.8e308) from ~1.2e77 and underflows to zero below ~1e-77 (issue 23).
+MAX_COORDINATE = 1e75
+MIN_EXTENT = 1e-70  # the largest side of the bounding box
 UNREFERENCED_RATIO = 10  # refused: ten times more vertices than the faces use
 
 
@@ -128,6 +131,9 @@ def mesh_from_arrays(vertices, faces, name: str = "mesh", path: str | None = Non
         first = int(np.flatnonzero(huge)[0])
         raise MeshError(label, f"{int(huge.sum())} vertices have coordinates beyond {MAX_COORDINATE:g}, where "
                                f"areas overflow (first: vertex {first} = {vertices[first].tolist()}); rescale it")
+    extent = float(np.ptp(vertices, axis=0).max())
+    if 0 < extent < MIN_EXTENT:
+        raise MeshError(label, f"spans only {extent:.3g} units, where areas underflow to zero; rescale it")
     if faces.size == 0:
         raise MeshError(label, f"has {len(vertices)} vertices but no faces (a point cloud); "
                                "2D-GEM needs a triangle mesh")
