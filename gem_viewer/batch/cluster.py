@@ -38,7 +38,7 @@ def connect(workers: int | None = None, scheduler: str | None = None) -> Iterato
     # One thread per process: the engine is single-threaded numpy/scipy (BLAS pinned to one
     # thread), so processes, not threads, use the cores. The nanny also sets OMP/MKL/OPENBLAS
     # threads to 1 in each worker (distributed's pre-spawn-environ default).
-    with warnings.catch_warnings():  # "port 8787 is in use": another port is taken, and said below
+    with warnings.catch_warnings(), _stderr_silenced():  # "port 8787 is in use": another port is taken, and said below
         warnings.simplefilter("ignore", UserWarning)
         cluster = LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
                                host="127.0.0.1", dashboard_address="127.0.0.1:8787", silence_logs=logging.CRITICAL)
@@ -47,6 +47,33 @@ def connect(workers: int | None = None, scheduler: str | None = None) -> Iterato
             yield client
     finally:
         cluster.close()
+
+
+@contextmanager
+def _stderr_silenced() -> Iterator[None]:
+    """File descriptor 2 on /dev/null: the worker processes started meanwhile inherit it, so that
+    a Ctrl-C, which reaches them too, does not print their import tracebacks after the one line."""
+    import sys
+
+    sys.stderr.flush()
+    saved = os.dup(2)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
+
+
+def silence_exit() -> None:
+    """Send what the interpreter prints on its way out to /dev/null: after a Ctrl-C while the cluster
+    started, distributed's exit hook closes the half-made cluster with tracebacks."""
+    import sys
+
+    sys.stderr.flush()
+    os.dup2(os.open(os.devnull, os.O_WRONLY), 2)
 
 
 def dashboard(client) -> str | None:

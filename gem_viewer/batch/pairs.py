@@ -15,6 +15,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..engine.atomic import input_problem
 from ..engine.errors import GemError
 from ..engine.params import GemParameters
 
@@ -48,10 +49,11 @@ class BatchPair:
 def read_pairs(path: str | os.PathLike) -> list[BatchPair]:
     """The pairs of a PAIRS.csv; BatchError names the file, the line and the problem."""
     path = Path(path)
+    problem = input_problem(path)  # a FIFO or a device would be waited on or read for ever
+    if problem is not None:
+        raise BatchError(f"{path}: {problem}")
     try:
         text = path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise BatchError(f"{path}: file not found") from None
     except (OSError, UnicodeDecodeError) as error:
         raise BatchError(f"{path}: cannot be read ({getattr(error, 'strerror', None) or error})") from error
     reader = csv.DictReader(text.splitlines())
@@ -88,7 +90,10 @@ def read_pairs(path: str | os.PathLike) -> list[BatchPair]:
 
 
 def file_hash(path: Path) -> str | None:
-    """SHA-256 of the file's bytes, None when it cannot be read (the pair then fails when run)."""
+    """SHA-256 of the file's bytes, None when it cannot be read (the pair then fails when run,
+    saying why): a FIFO or a device is never opened."""
+    if input_problem(path) is not None:
+        return None
     digest = hashlib.sha256()
     try:
         with open(path, "rb") as stream:

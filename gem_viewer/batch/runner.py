@@ -22,18 +22,19 @@ from __future__ import annotations
 import csv
 import hashlib
 import io
+import os
 import time
 import uuid
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterable
 
-from ..engine.atomic import atomic_open
+from ..engine.atomic import atomic_open, check_output
 from ..engine.errors import ParameterError, describe_error
 from ..engine.gem import check_run
 from ..engine.params import GemParameters
 from . import tasks
 from .cluster import connect, dashboard
-from .pairs import BatchPair, file_hash, inputs_key, parameters_hash
+from .pairs import BatchError, BatchPair, file_hash, inputs_key, parameters_hash
 
 SUMMARY = "summary.csv"
 COLUMNS = ("source", "target", "status", "error", "seconds", "peak_memory_mb", "landmarks", "accuracy_at_0",
@@ -44,18 +45,23 @@ Say = Callable[[str], None]
 
 
 def run_batch(pairs: list[BatchPair], params: GemParameters, out_dir: str | Path, *, workers: int | None = None,
-              scheduler: str | None = None, client=None, say: Say | None = None) -> list[dict]:
+              scheduler: str | None = None, client=None, say: Say | None = None,
+              inputs: Iterable[str | os.PathLike | None] = ()) -> list[dict]:
     """Match every pair; the summary rows in the pairs' order (status done, failed or skipped).
 
     `client`: a distributed.Client to use (else one is made from `workers` / `scheduler`,
-    see cluster.connect). `say` gets the progress lines.
+    see cluster.connect). `say` gets the progress lines. `inputs`: files besides the pairs'
+    that no output may replace (the pairs CSV). Outputs that cannot be written, or would
+    replace an input, raise OutputFileError before any work.
     """
     say = say or (lambda text: None)
-    out_dir = Path(out_dir)
+    out_dir = Path(out_dir).absolute()  # the workers (--scheduler: elsewhere) do not share the client's folder
+    inputs = [*inputs, *(path for pair in pairs for path in (pair.source, pair.target, *pair.ground_truth_files))]
+    check_output(out_dir / SUMMARY, inputs)  # before any work: a read-only folder or summary, or an input
+    previous = read_summary(out_dir / SUMMARY)
     params_hash = parameters_hash(params)
     hashes = {path: file_hash(path) for pair in pairs for path in (pair.source, pair.target, *pair.ground_truth_files)}
     keys = {pair.name: inputs_key(pair, hashes, params_hash) for pair in pairs}
-    previous = read_summary(out_dir / SUMMARY)
     rows: dict[str, dict] = {}
     for pair in pairs:
         old = previous.get(pair.name)
@@ -63,6 +69,9 @@ def run_batch(pairs: list[BatchPair], params: GemParameters, out_dir: str | Path
                 and (out_dir / pair.name).is_file()):
             rows[pair.name] = {**old, "status": "skipped"}
     todo = [pair for pair in pairs if pair.name not in rows]
+    for pair in todo:
+        if os.path.lexists(out_dir / pair.name):  # only an existing file can be an input (or a device)
+            check_output(out_dir / pair.name, inputs)
     say(f"{len(pairs)} pairs: {len(rows)} already done with the same inputs, {len(todo)} to run")
     # A mesh that cannot even be read fails its pairs here, without a cluster (load_mesh says why at once).
     unreadable = {path: tasks.inspect_mesh(path) for pair in todo for path in (pair.source, pair.target)
@@ -82,11 +91,17 @@ def run_batch(pairs: list[BatchPair], params: GemParameters, out_dir: str | Path
 
 
 def read_summary(path: Path) -> dict[str, dict]:
-    """The rows of an earlier summary.csv by map name ({} when there is none or it is unreadable)."""
+    """The rows of an earlier summary.csv by map name ({} when there is none or it is unreadable);
+    BatchError when it is some other CSV, which the batch would replace."""
     try:
         with open(path, newline="") as stream:
-            return {row["map"]: row for row in csv.DictReader(stream) if row.get("map")}
-    except (OSError, csv.Error, KeyError):
+            reader = csv.DictReader(stream)
+            missing = [name for name in ("map", "status", "inputs") if name not in (reader.fieldnames or ())]
+            if missing:
+                raise BatchError(f"{path}: is not a gem-batch summary (no {', '.join(missing)} column), and the "
+                                 "batch would replace it: move it or choose another --out-dir")
+            return {row["map"]: row for row in reader if row.get("map")}
+    except (OSError, csv.Error):
         return {}
 
 

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from .. import __version__
 from ..batch import read_pairs, run_batch
+from ..batch.cluster import silence_exit
 from ..arguments import ErrorRaisingParser, add_parameter_arguments, output_folder, parameters_from_arguments
 from .common import run_command
 
@@ -35,7 +36,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_command(build_parser, _run, argv)
+    status = run_command(build_parser, _run, argv)
+    if status == 130 and argv is None:  # a program's exit (tests call main with their arguments)
+        silence_exit()  # the one line is out: nothing after it
+    return status
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -43,7 +47,8 @@ def _run(args: argparse.Namespace) -> int:
     pairs = read_pairs(args.pairs)
     out = output_folder(Path(args.out_dir))
     say = None if args.quiet else (lambda text: print(text, file=sys.stderr, flush=True))
-    rows = run_batch(pairs, params, out, workers=args.workers, scheduler=args.scheduler, say=say)
+    rows = run_batch(pairs, params, out, workers=args.workers, scheduler=args.scheduler, say=say,
+                     inputs=[args.pairs, args.params])
     count = {status: sum(row["status"] == status for row in rows) for status in ("done", "skipped", "failed")}
     failed = count["failed"]
     if say:

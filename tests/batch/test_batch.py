@@ -190,3 +190,87 @@ def test_ctrl_c_keeps_every_finished_map(folder):
     # A pair may have finished on its worker after the client stopped collecting: its map is
     # whole (written atomically) but has no row yet, so the next run redoes it.
     assert not list(out.glob(".*.part")) and {r["map"] for r in rows} <= {p.name for p in out.glob("*.txt")}
+
+
+def _batch(folder, *extra) -> int:
+    return main([str(folder / "pairs.csv"), "--out-dir", str(folder / "out"), "--workers", "1", "--quiet",
+                 "--preset", "non-isometric", "--iterations", "3", *extra])
+
+
+def test_a_fifo_is_never_opened_as_pairs_file_mesh_or_ground_truth(folder, capsys):
+    os.mkfifo(folder / "fifo.csv")
+    assert main([str(folder / "fifo.csv"), "--out-dir", str(folder / "out")]) == 2
+    assert capsys.readouterr().err == f"error: {folder / 'fifo.csv'}: is not a regular file (a FIFO)\n"
+    os.mkfifo(folder / "meshes" / "pipe.off")
+    os.mkfifo(folder / "meshes" / "pipe.txt")
+    (folder / "pairs.csv").write_text("source,target,gt\nmeshes/pipe.off,meshes/creature_a.off,\n"
+                                      "meshes/creature_a.off,meshes/creature_b.off,meshes/pipe.txt\n")
+    assert _batch(folder) == 1  # before: hashing the FIFO waited for a writer for ever
+    errors = [row["error"] for row in summary(folder / "out")]
+    assert all("is not a regular file (a FIFO)" in error for error in errors), errors
+
+
+@pytest.mark.parametrize("where", ["a ground truth named like the map", "the pairs file as summary.csv"])
+def test_an_input_inside_the_out_dir_is_never_replaced(folder, capsys, where):
+    out = folder / "out"
+    out.mkdir()
+    truth = out / "creature_a__creature_b.txt"
+    truth.write_text("".join(f"{i} {i}\n" for i in range(3298)))
+    (folder / "pairs.csv").write_text("source,target,gt\nmeshes/creature_a.off,meshes/creature_b.off,"
+                                      "out/creature_a__creature_b.txt\n")
+    if where == "the pairs file as summary.csv":
+        truth.unlink()
+        (folder / "pairs.csv").replace(out / "summary.csv")
+        (folder / "pairs.csv").write_text("source,target\nmeshes/creature_a.off,meshes/creature_b.off\n")
+        (out / "summary.csv").write_text((folder / "pairs.csv").read_text().replace("meshes/", "../meshes/"))
+        pairs, before = out / "summary.csv", (out / "summary.csv").read_bytes()
+        code = main([str(pairs), "--out-dir", str(out), "--workers", "1", "--quiet"])
+    else:
+        pairs, before = truth, truth.read_bytes()
+        code = _batch(folder)
+    err = capsys.readouterr().err
+    assert code == 2 and "is also an input" in err and err.count("\n") == 1, err
+    assert pairs.read_bytes() == before
+
+
+@pytest.mark.parametrize("summary_file, problem", [
+    ("folder", "is a directory"), ("read-only", "is read-only"),
+    ("another CSV", "is not a gem-batch summary (no map, status, inputs column)"),
+])
+def test_an_output_that_cannot_be_written_is_refused_before_the_cluster_starts(folder, capsys, summary_file,
+                                                                               problem):
+    out = folder / "out"
+    out.mkdir()
+    path = out / "summary.csv"
+    if summary_file == "folder":
+        path.mkdir()
+    else:
+        path.write_text("name,score\nx,1\n")
+        path.chmod(0o444 if summary_file == "read-only" else 0o644)
+    started = time.perf_counter()
+    assert _batch(folder) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: {path}: ") and problem in err and err.count("\n") == 1, err
+    assert sorted(p.name for p in out.iterdir()) == ["summary.csv"]  # no pair ran
+    assert time.perf_counter() - started < 5  # no cluster was started either
+
+
+def test_a_relative_out_dir_is_the_clients_folder_not_the_workers(client, folder, monkeypatch):
+    monkeypatch.chdir(folder)  # the workers stay in the folder pytest started in
+    out = f"out-{os.getpid()}"
+    (folder / out).mkdir()
+    rows = run_batch(read_pairs(folder / "pairs.csv")[:1], FAST, out, client=client)
+    assert rows[0]["status"] == "done", rows[0]["error"]
+    assert (folder / out / NAMES[0]).is_file() and (folder / out / "summary.csv").is_file()
+
+
+def test_ctrl_c_while_the_cluster_starts_prints_one_line(folder):
+    command = [sys.executable, "-m", "gem_viewer.cli.batch", str(folder / "pairs.csv"), "--out-dir",
+               str(folder / "out"), "--workers", "2", "--preset", "non-isometric", "--iterations", "3"]
+    process = subprocess.Popen(command, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    first = process.stderr.readline()  # "3 pairs: ... 3 to run": the cluster starts next
+    time.sleep(0.5)
+    os.killpg(process.pid, signal.SIGINT)
+    _, rest = process.communicate(timeout=60)
+    assert first.endswith("to run\n") and process.returncode == 130
+    assert rest.strip().splitlines()[-1] == "error: interrupted" and "Traceback" not in rest, rest
