@@ -73,7 +73,8 @@ def plan(args: argparse.Namespace) -> tuple[PairSpec, GemParameters, ScriptOptio
         spec = PairSpec(sample.source, sample.target, truth, tuple(args.gt_refs) if args.gt_refs else None)
         default_preset = sample.preset
     params = parameters_from_arguments(args, default_preset)
-    inputs = [spec.source, spec.target, *ground_truth_files(spec.ground_truth, spec.references), args.params]
+    inputs = [spec.source, spec.target, *ground_truth_files(spec.ground_truth, spec.references), args.params,
+              args.map, args.compare]
     if args.export:
         if not (args.run or args.map):
             raise UsageError("--export writes the map of a run: add --run (or --map)")

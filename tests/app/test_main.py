@@ -99,3 +99,14 @@ def test_the_screenshot_and_the_export_cannot_be_one_file(tmp_path, capsys):
     shot.symlink_to(export.name)
     assert main(["--run", "--export", str(export), "--screenshot", str(shot)]) == 2
     assert capsys.readouterr().err == f"error: {shot}: is given as two different outputs of this run\n"
+
+
+@pytest.mark.parametrize("flag", ["--map", "--compare"])
+def test_the_export_cannot_replace_the_shown_or_compared_map(tmp_path, capsys, flag):
+    shown = tmp_path / "s.txt"
+    shown.write_text("".join(f"{i} {i}\n" for i in range(3298)))
+    before = shown.read_bytes()
+    assert main([flag, str(shown), "--run", "--export", str(shown)]) == 2  # before: the run replaced it
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: {shown}: is also an input") and err.count("\n") == 1
+    assert shown.read_bytes() == before
