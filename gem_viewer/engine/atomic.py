@@ -106,20 +106,24 @@ def _kind(mode: int) -> str:
 
 
 @contextmanager
-def atomic_open(path: str | os.PathLike, mode: str = "w", **kwargs) -> Iterator[IO]:
+def atomic_open(path: str | os.PathLike, mode: str = "w", *, follow_links: bool = True, **kwargs) -> Iterator[IO]:
     """Open a temporary file beside the output; on success it replaces the output in one step.
 
     Refuses (OutputFileError) what `check_output` refuses, except inputs, which only the caller knows.
+    `follow_links` False (a folder of the program's own files): a symlink at `path` is itself
+    replaced by the new file, and nothing is checked or written through it.
     """
-    check_output(path)
-    target = resolved_output(path)
+    if follow_links:
+        check_output(path)
+    target = resolved_output(path) if follow_links else Path(path)
     try:
         handle, temporary = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".part")
     except OSError as error:
         raise OutputFileError(path, f"cannot write: {error.strerror}") from error
     try:
         with os.fdopen(handle, mode, **kwargs) as stream:
-            os.fchmod(stream.fileno(), target.stat().st_mode & 0o777 if target.exists() else 0o666 & ~_UMASK)
+            kept = target.exists() and (follow_links or not target.is_symlink())
+            os.fchmod(stream.fileno(), target.stat().st_mode & 0o777 if kept else 0o666 & ~_UMASK)
             yield stream
             stream.flush()
             os.fsync(stream.fileno())

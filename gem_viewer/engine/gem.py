@@ -115,6 +115,8 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
     lmd_on = params.thresholds is not None
     rigid = lmd_on and params.landmark_test == "rigid"
     spectral = params.spectral_step
+    for problem in dict.fromkeys(shape.cache_problem for shape in (source, target) if shape.cache_problem):
+        yield stage("note", problem)
     if swapped:
         yield stage("note", f"the source has more vertices than the target: the target is matched into it and the "
                             f"{source.n_vertices - target.n_vertices} source vertices left over are filled by the "

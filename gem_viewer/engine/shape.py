@@ -114,8 +114,24 @@ class Shape:
         with self._lock:
             return self._balls.get_or_make(size, lambda: local_geodesics(self.mesh, size, cancel=cancel))
 
-    def _cache_file(self, k: int) -> Path | None:
+    @property
+    def cache_problem(self) -> str | None:
+        """Why the eigenpair cache is not used, or None: a folder other users can write to could
+        hold their entries (verified, but a link planted there is worse)."""
         if self.cache_dir is None:
+            return None
+        for folder in (self.cache_dir, self.cache_dir / "eigen"):
+            try:
+                mode = folder.stat().st_mode
+            except OSError:
+                continue  # not there yet: made by this user, with the umask
+            if mode & 0o022:
+                return (f"the eigenpair cache {folder} is writable by other users, so it is not used "
+                        "(chmod go-w it, or set GEM_VIEWER_CACHE to a folder of your own)")
+        return None
+
+    def _cache_file(self, k: int) -> Path | None:
+        if self.cache_dir is None or self.cache_problem is not None:
             return None
         return self.cache_dir / "eigen" / f"{self.mesh.content_hash[:40]}-k{k}-v{EIGEN_CACHE_VERSION}.npz"
 
@@ -148,7 +164,9 @@ class Shape:
             if os.path.lexists(path) and not path.is_dir() and input_problem(path) is not None:
                 path.unlink()  # a FIFO or device in the cache's own folder: not the user's file
             _remove_stale_parts(path.parent)
-            with atomic_open(path, "wb") as stream:
+            # A link at the entry's name is replaced, never written through: the cache's folder
+            # holds entries only, and a planted link must not make a run replace another file.
+            with atomic_open(path, "wb", follow_links=False) as stream:
                 np.savez(stream, values=pair[0], vectors=pair[1], checksum=_eigen_checksum(*pair))
         except OSError:
             pass  # the cache is an optimisation: a read-only or full disk must not stop a run

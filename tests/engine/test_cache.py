@@ -132,3 +132,29 @@ def test_temporary_files_of_killed_writes_are_removed_once_stale(tmp_path, fresh
     os.utime(stale, (0, 0))
     shape.eigenpairs(K)
     assert not stale.exists() and recent.exists()  # a recent one may be another process's write
+
+
+def test_a_link_planted_at_the_entry_is_replaced_not_written_through(tmp_path, fresh):
+    shape = _cached_shape(tmp_path / "cache")
+    path = shape._cache_file(K)
+    path.parent.mkdir(parents=True)
+    victim = tmp_path / "victim.txt"
+    victim.write_text("another user's file\n")
+    path.symlink_to(victim)  # before: the run replaced victim.txt with the entry
+    assert np.array_equal(shape.eigenpairs(K)[1], fresh[1])
+    assert victim.read_text() == "another user's file\n"
+    assert path.is_file() and not path.is_symlink()
+
+
+def test_a_cache_folder_others_can_write_to_is_not_used_and_said(tmp_path):
+    from gem_viewer.engine.gem import StageEvent, run_gem
+    from gem_viewer.engine.params import GemParameters
+
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    shared.chmod(0o777)
+    shape = _cached_shape(shared)
+    assert "is writable by other users, so it is not used" in shape.cache_problem
+    events = run_gem(shape, _cached_shape(shared), GemParameters.preset("isometric", k=K, iterations=1))
+    notes = [event.detail for event in events if isinstance(event, StageEvent) and event.stage == "note"]
+    assert notes == [shape.cache_problem] and list(shared.iterdir()) == []
