@@ -38,7 +38,7 @@ POLL_SECONDS = 0.05  # how often the relay passes a cancel on while it waits for
 # The engine at gem-match's priority: at nice 5 any other busy process took the CPU from it (a SCAPE
 # run in the window took 516 s beside a 2-worker gem-bench, gem-match 84 s). The window keeps its
 # share: it renders one view per turn of its event loop, during a run at most once a second.
-ENGINE_NICENESS = 0
+ENGINE_NICENESS = 0  # or the caller's nice value, when higher (see _lower_priority)
 # The geodesic errors' process yields to the engine: computed for every state a run shows, at the
 # engine's priority they took a core from it (a SCAPE run in the window 1.7x gem-match's time).
 MEASURES_NICENESS = 19
@@ -227,10 +227,13 @@ def _serve(connection, cancel, niceness: int) -> None:
 
 
 def _lower_priority(niceness: int) -> None:
-    """Give the child's process the nice value `niceness`. On Linux a nice value is per thread,
-    and BLAS started its threads when numpy was imported: each one is reniced."""
+    """Give the child's process the nice value `niceness`, or the caller's when that is higher
+    (`nice -n 19 gem-viewer`: the engine never gets more priority than the window's caller).
+    On Linux a nice value is per thread, and BLAS started its threads when numpy was imported:
+    each one is reniced."""
     if not hasattr(os, "setpriority"):
         return
+    niceness = max(niceness, os.getpriority(os.PRIO_PROCESS, 0))  # inherited from the caller
     tasks = Path("/proc/self/task")
     threads = [int(task.name) for task in tasks.iterdir()] if tasks.is_dir() else [0]
     for thread in threads:

@@ -103,3 +103,31 @@ def test_a_run_sends_the_eigenvalues_only_when_its_spectral_step_has_them(params
     events = list(run_pair(source, target, params, False, None, lambda: False))
     assert sum(isinstance(event, Spectrum) for event in events) == spectra
     assert source.has_eigenpairs(params.k) == bool(spectra)  # the default preset never computes them
+
+
+def test_the_engine_process_keeps_its_callers_niceness():
+    # Run in a child of its own so that this test's nice value is not the suite's.
+    script = """
+import os, sys
+import numpy as np
+from gem_viewer.app.engine_host import ProcessEngine
+from gem_viewer.engine.evaluate import identity_ground_truth
+from gem_viewer.engine.mesh import load_mesh
+from gem_viewer.engine.samples import sample_pair
+os.nice(7)
+target = load_mesh(sample_pair("creature").target)
+service = ProcessEngine()
+try:  # one request answered: the child has set its priority
+    next(iter(service.errors(target, np.arange(target.n_vertices), identity_ground_truth(3298, 3298), lambda: False)))
+    tasks = f"/proc/{service._process.pid}/task"
+    print(os.getpriority(os.PRIO_PROCESS, 0),
+          min(int(open(f"{tasks}/{task}/stat").read().rsplit(")", 1)[1].split()[16]) for task in os.listdir(tasks)))
+finally:
+    service.close()
+"""
+    import subprocess
+    import sys
+
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True)
+    caller, engine = map(int, result.stdout.split())
+    assert caller >= 7 and engine == caller  # before: 0, a raised priority (as root)
