@@ -57,7 +57,7 @@ def run_job(job: dict, scratch: Path) -> dict:
     ({"outputs": ..., "peak_memory_mb": ...}), or {"error": one line}."""
     job_path = scratch / f"{job['id']}.json"
     job_path.write_text(json.dumps(job))
-    completed = subprocess.run([sys.executable, "-m", "gem_viewer.bench.worker", str(job_path)],
+    completed = subprocess.run([sys.executable, "-m", "gem_viewer.bench.worker", str(job_path), str(os.getpid())],
                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     if completed.returncode != 0:
         lines = [line for line in completed.stderr.splitlines() if line.startswith("error: ")]

@@ -1,4 +1,4 @@
-"""One benchmark job in a fresh process: `python -m gem_viewer.bench.worker JOB.json`.
+"""One benchmark job in a fresh process: `python -m gem_viewer.bench.worker JOB.json [PARENT_PID]`.
 
 A fresh process per job makes its peak resident memory (ru_maxrss) the job's own: the
 interpreter, numpy/scipy and the two meshes are in it (the `baseline` job measures just
@@ -9,7 +9,9 @@ those), nothing from another method is. The job file says what to compute; the r
 from __future__ import annotations
 
 import json
+import os
 import resource
+import signal
 import sys
 from pathlib import Path
 
@@ -52,8 +54,25 @@ def run_job(job: dict) -> dict[str, methods.Output]:
     raise ValueError(f"unknown job {kind!r}")
 
 
+def end_with_parent(parent: int) -> None:
+    """Have Linux end this process (SIGTERM) when the process that started it ends: a method
+    runs for up to an hour, and a gem-bench stopped meanwhile (SIGTERM, a lost worker) must not
+    leave it running. Elsewhere nothing is asked."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent:  # it ended before the request was made
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
 def main(argv: list[str] | None = None) -> int:
-    job_path = Path((argv if argv is not None else sys.argv[1:])[0])
+    arguments = argv if argv is not None else sys.argv[1:]
+    job_path = Path(arguments[0])
+    if len(arguments) > 1:
+        end_with_parent(int(arguments[1]))
     try:
         outputs = run_job(json.loads(job_path.read_text()))
         result = {"peak_memory_mb": peak_memory_mb(), "outputs": {}}

@@ -172,3 +172,32 @@ def test_a_new_method_joins_earlier_results_and_shuffled_targets_score_the_same(
     before = section["pairs"][0]["methods"]["gem-rigid"]["accuracy_at_0"]
     assert abs(entry["gem-rigid"]["accuracy_at_0"] - before) < 0.02 and before > 0.9
     assert "shuffled (seed 5)" in (shuffled / "results.md").read_text()
+
+
+def test_a_method_process_ends_with_the_process_that_started_it(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    job = tmp_path / "job.json"
+    os.mkfifo(job)  # the job waits for ever on reading it: a method that runs on
+    starter = subprocess.Popen([sys.executable, "-c", f"""
+import os, subprocess, sys, time
+child = subprocess.Popen([sys.executable, "-m", "gem_viewer.bench.worker", {str(job)!r}, str(os.getpid())])
+print(child.pid, flush=True)
+time.sleep(600)
+"""], stdout=subprocess.PIPE, text=True)
+    child = int(starter.stdout.readline())
+    time.sleep(3)  # the child is past its imports, waiting on the job
+    starter.send_signal(signal.SIGTERM)  # as a stopped gem-bench's Dask worker
+    starter.wait(timeout=30)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and os.path.exists(f"/proc/{child}") and \
+            open(f"/proc/{child}/stat").read().rsplit(")", 1)[1].split()[0] != "Z":
+        time.sleep(0.1)
+    alive = os.path.exists(f"/proc/{child}") and open(f"/proc/{child}/stat").read().rsplit(")", 1)[1].split()[0] != "Z"
+    if alive:
+        os.kill(child, signal.SIGKILL)  # leave nothing behind, then fail
+    assert not alive  # before: it ran on with parent 1
