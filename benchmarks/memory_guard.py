@@ -4,11 +4,11 @@ more than 1.5x what `engine.gem.estimated_bytes` said before it started.
 Each run is one fresh process: it loads the two meshes, resets the kernel's peak-RSS mark
 (/proc/self/clear_refs, Linux), runs 2D-GEM to the end without any disk cache (so the
 eigensolver runs), and reports its peak RSS above the RSS it had before the run. Runs: every
-handled case of tests/catalogue.py (with its parameters), issue 10's 40 x 40 planar grid, and
-three real pairs (SCAPE and TOSCA with the paper's isometric preset and with the default
+handled case of tests/catalogue.py (with its parameters), issue 10's 40 x 40 planar grid, a
+sweep of geodesic-ball sizes on the creature (issue 23), and three real pairs (SCAPE and TOSCA with the paper's isometric preset and with the default
 rigid-landmarks one, TOPKIDS with the non-isometric one).
 
-    python benchmarks/memory_guard.py [--root ../shared/datasets] [--only catalogue|real]
+    python benchmarks/memory_guard.py [--root ../shared/datasets] [--only catalogue|balls|real]
 
 Prints each row as it is measured and writes the table to benchmarks/results/memory_guard.md.
 """
@@ -26,6 +26,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 ALLOWED_RATIO = 1.5
+BALL_SWEEP = (120, 1000, 3000)  # geodesic neighbours per vertex, both shapes
 REAL_PAIRS = [  # (source, target, preset)
     ("SCAPE/mesh000.off", "SCAPE/mesh001.off", "isometric"),
     ("SCAPE/mesh000.off", "SCAPE/mesh001.off", "rigid-landmarks"),
@@ -77,6 +78,7 @@ def _runs(root: Path | None, only: str | None):
     """(label, source, target, params), the catalogue's first."""
     sys.path.insert(0, str(REPO))
     from gem_viewer.engine.params import GemParameters
+    from gem_viewer.engine.samples import sample_pair
     from tests.catalogue import HANDLED, planar_grid, write_off
 
     if only in (None, "catalogue"):
@@ -89,6 +91,11 @@ def _runs(root: Path | None, only: str | None):
         grid = planar_grid(40)  # issue 10's case: 4.6 GB asked for while the guard said 29 MB
         path = write_off(folder / "grid40.off", grid.vertices, grid.faces)
         yield "40 x 40 planar grid to itself (non-isometric)", path, path, GemParameters.preset("non-isometric")
+    if only in (None, "balls"):  # issue 23: 1.23 GB measured against 381 MB estimated at 1000
+        pair = sample_pair("creature")
+        for size in BALL_SWEEP:
+            yield (f"creature, geodesic balls of {size} (isometric)", pair.source, pair.target,
+                   GemParameters.preset("isometric", source_ball=size, target_ball=size))
     if only in (None, "real"):
         if root is None:
             print("no dataset root: real pairs skipped", file=sys.stderr)
@@ -106,7 +113,7 @@ def main() -> int:
         return 0
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--root", help="dataset root (default: $GEM_VIEWER_DATASETS, else ../shared/datasets)")
-    parser.add_argument("--only", choices=("catalogue", "real"))
+    parser.add_argument("--only", choices=("catalogue", "balls", "real"))
     args = parser.parse_args()
     root = Path(args.root or os.environ.get("GEM_VIEWER_DATASETS") or REPO.parent / "shared" / "datasets")
     root = root if root.is_dir() else None

@@ -356,7 +356,15 @@ def estimated_bytes(n_m: int, n_n: int, params: GemParameters) -> float:
     else:
         balls = 16 * (params.source_ball * n_m + params.target_ball * n_n)
     per_vertex = 2400 + 512  # 2-hop scores (~150 per column) and greedy candidates
-    return eigen + shot + balls + per_vertex * larger + WORKSPACE_BYTES + WORKERS * BLOCK_BYTES
+    # Workspaces that are never held at once: the geodesic balls' batches (WORKERS per shape, the
+    # shapes side by side) while preprocessing, the greedy's later.
+    workspace = WORKSPACE_BYTES + WORKERS * BLOCK_BYTES
+    if params.thresholds is not None and params.landmark_test != "rigid":
+        from .geodesics import batch_workspace_bytes
+
+        workspace = max(workspace, WORKERS * (batch_workspace_bytes(n_m, params.source_ball)
+                                              + batch_workspace_bytes(n_n, params.target_ball)))
+    return eigen + shot + balls + per_vertex * larger + workspace
 
 
 def _lmd_scale(shape_m: Shape, shape_n: Shape) -> float:

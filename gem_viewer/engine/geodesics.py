@@ -183,6 +183,20 @@ def local_geodesics(mesh: Mesh, size: int, *, cancel: Callable[[], bool] | None 
     return LocalGeodesics(indices, distances)
 
 
+def batch_workspace_bytes(n_vertices: int, size: int) -> float:
+    """Memory one batch of `local_geodesics` holds at its peak (WORKERS batches run at once):
+    the dense distance table of its sources over the region they reach; the finite entries'
+    indices, padded rows and their sort, ~48 bytes per vertex each source reaches; and some
+    eight (sources, ranks) arrays of the ordering and the wavefront. The region and reach are
+    fitted to the creature, FAUST and SCAPE at balls of 30 to 1000 (the region: ~2.7 batches
+    of vertices at 30, ~3.7 at 120, n at 1000 on FAUST)."""
+    batch = min(n_vertices, BATCH_SOURCES)
+    ranks = min(n_vertices, int(np.ceil(RANK_MARGIN * min(size, n_vertices))))
+    region = min(n_vertices, batch + 8.4 * np.sqrt(batch * ranks))
+    reach = min(region, 1.5 * ranks)
+    return batch * (8 * region + 48 * reach + 64 * ranks)
+
+
 def _component_sizes(graph: sp.csr_matrix) -> np.ndarray:
     _, labels = connected_components(graph, directed=False)
     return np.bincount(labels)[labels]

@@ -33,3 +33,23 @@ def test_importing_the_engine_turns_numpys_huge_page_advice_off():
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="numpy advises huge pages on Linux only")
 def test_the_users_own_numpy_setting_is_kept():
     assert _advice_after_import(NUMPY_MADVISE_HUGEPAGE="1") == "True"
+
+
+def test_the_geodesic_balls_peak_within_the_guards_count_of_them():
+    import tracemalloc
+
+    from gem_viewer.engine.geodesics import batch_workspace_bytes, local_geodesics
+    from gem_viewer.engine.mesh import load_mesh
+    from gem_viewer.engine.samples import sample_pair
+    from gem_viewer.engine.workers import WORKERS
+
+    mesh = load_mesh(sample_pair("creature").source)
+    size = 120  # issue 23: the balls' result alone was counted, ~9x too little per entry
+    tracemalloc.start()
+    try:
+        local_geodesics(mesh, size)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    counted = 16 * size * mesh.n_vertices + WORKERS * batch_workspace_bytes(mesh.n_vertices, size)
+    assert counted / 2 <= peak <= 1.5 * counted
