@@ -401,6 +401,11 @@ FILE_CASES = [
              _file("short.txt", "".join(f"{i} {i}\n" for i in range(10))),
              "covers source vertices 0..9, the source mesh has 3298"),
     FileCase("a FIFO as ground truth", "gt", _file("pipe.txt", os.mkfifo), "is not a regular file (a FIFO)"),
+    # Issue 23: these ended in exit 1 (nan% and no report; int('+-5') and int('3²') raising).
+    FileCase("a ground truth with no known vertex", "gt", _file("none.npy", lambda path: np.save(path, np.full(3298, -1))),
+             "gives no source vertex a known target"),
+    FileCase("a map line '0 +-5'", "gt", _file("signs.txt", "0 +-5\n"), "line 1 is not two integer indices"),
+    FileCase("a map line '3²'", "start-map", _file("square.txt", "0 3\u00b2\n"), "line 1 is not two integer indices"),
     FileCase("a start map index of 10^26", "start-map", _file("start.txt", "0 100000000000000000000000000\n"),
              "line 1 holds an index beyond any mesh"),
     FileCase("parameters nested 100,000 deep", "params", _file("deep.json", "[" * 100_000), "nested too deeply"),
@@ -482,4 +487,6 @@ OUTPUT_CASES = [
     OutputCase("a link to /dev/full", _symlink_to("/dev/full"), "is a device, not a regular file"),
     OutputCase("a folder that does not exist", lambda folder, inputs: folder / "missing" / "map.txt",
                "does not exist"),
+    OutputCase("a 300-character name", lambda folder, inputs: folder / ("m" * 296 + ".txt"),
+               "cannot be written: File name too long"),  # issue 23: an OSError, exit 1 (the viewer: a traceback)
 ]

@@ -52,7 +52,11 @@ def resolved_output(path: str | os.PathLike) -> Path:
 def check_output(path: str | os.PathLike, inputs: Iterable[str | os.PathLike | None] = ()) -> None:
     """Raise OutputFileError if writing `path` would fail or destroy something (see the module notes)."""
     target = resolved_output(path)
-    if target.exists():
+    try:
+        exists = target.exists()
+    except OSError as error:  # a name too long for the file system, say
+        raise OutputFileError(path, f"cannot be written: {error.strerror}") from error
+    if exists:
         mode = target.stat().st_mode
         if stat.S_ISDIR(mode):
             raise OutputFileError(path, "is a directory")

@@ -190,7 +190,9 @@ def _read_pairs(path: Path, suffix: str, one_based: bool | None) -> tuple[np.nda
 
 
 def _is_int(text: str) -> bool:
-    return text.lstrip("+-").isdigit()
+    """An optional sign and ASCII digits ('3²' and '+-5' are not integers, though isdigit passes '²')."""
+    digits = text[1:] if text[:1] in ("+", "-") else text
+    return digits.isascii() and digits.isdigit()
 
 
 def _pairs_to_mapping(path: Path, sources: np.ndarray, targets: np.ndarray, n_source: int | None) -> np.ndarray:

@@ -59,7 +59,7 @@ def ground_truth_from_file(path: str | os.PathLike, n_source: int, n_target: int
     if len(targets) != n_source:
         raise GroundTruthError(f"{path}: covers source vertices 0..{len(targets) - 1}, the source mesh has "
                                f"{n_source} (another mesh's ground truth, or a truncated file?)")
-    return GroundTruth(targets, f"file {path}")
+    return _with_a_known_vertex(GroundTruth(targets, f"file {path}"), [path])
 
 
 def read_reference_file(path: str | os.PathLike, n_vertices: int) -> np.ndarray:
@@ -77,7 +77,7 @@ def ground_truth_from_references(source_ref: str | os.PathLike, n_source: int, n
         if to_null.max(initial=-1) >= n_target:
             raise GroundTruthError(f"{source_ref}: refers to vertex {int(to_null.max())}, "
                                    f"the target has only 0..{n_target - 1}")
-        return GroundTruth(to_null, f"reference {Path(source_ref).name}")
+        return _with_a_known_vertex(GroundTruth(to_null, f"reference {Path(source_ref).name}"), [source_ref])
     target_to_null = read_reference_file(target_ref, n_target)
     size = int(max(to_null.max(initial=-1), target_to_null.max(initial=-1))) + 1
     null_to_target = np.full(size, -1, dtype=np.int64)
@@ -85,7 +85,9 @@ def ground_truth_from_references(source_ref: str | os.PathLike, n_source: int, n
     # Reverse order so that the lowest kid_j index is written last and wins.
     null_to_target[target_to_null[known[::-1]]] = known[::-1]
     targets = np.where(to_null >= 0, null_to_target[np.maximum(to_null, 0)], -1)
-    return GroundTruth(targets, f"references {Path(source_ref).name} -> {Path(target_ref).name}")
+    # References without a shared null-shape vertex know no pair.
+    return _with_a_known_vertex(GroundTruth(targets, f"references {Path(source_ref).name} -> "
+                                                     f"{Path(target_ref).name}"), [source_ref, target_ref])
 
 
 def unfolded_edge_graph(mesh: Mesh) -> sp.csr_matrix:
@@ -214,3 +216,12 @@ def load_ground_truth(spec: str | None, references: list[str] | None, n_source: 
     if spec == "identity":
         return identity_ground_truth(n_source, n_target)
     return ground_truth_from_file(spec, n_source, n_target)
+
+
+def _with_a_known_vertex(truth: GroundTruth, files: list[str]) -> GroundTruth:
+    """The ground truth, or GroundTruthError naming its files when it knows no vertex's target
+    (an accuracy of nothing: nan%, and a report that could not be written)."""
+    if truth.n_known == 0:
+        raise GroundTruthError(f"{', '.join(map(str, files))}: gives no source vertex a known target "
+                               "(every entry is -1, 'none')")
+    return truth

@@ -4,8 +4,9 @@ size numpy asks Linux for."""
 from __future__ import annotations
 
 import os
+import re
 
-from .errors import MemoryLimitError
+from .errors import MemoryLimitError, ParameterError
 
 
 def use_small_pages() -> bool:
@@ -51,9 +52,21 @@ def require(n_bytes: float, what: str) -> None:
     users who want to keep headroom.
     """
     limit = os.environ.get("GEM_VIEWER_MEMORY_LIMIT")
-    available = int(limit) if limit else available_bytes()
+    available = memory_limit(limit) if limit else available_bytes()
     if available is not None and n_bytes > available:
         raise MemoryLimitError(f"{what} needs about {_readable(n_bytes)}, only {_readable(available)} is available")
+
+
+_UNITS = {"": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
+
+
+def memory_limit(text: str) -> int:
+    """GEM_VIEWER_MEMORY_LIMIT in bytes: a number, optionally with K, M, G or T (binary, a B or iB after it allowed)."""
+    match = re.fullmatch(r"\s*([0-9]+(?:\.[0-9]*)?)\s*([KMGT]?)(?:i?B)?\s*", text, flags=re.IGNORECASE)
+    if match is None:
+        raise ParameterError(f"GEM_VIEWER_MEMORY_LIMIT={text!r} is not an amount of memory "
+                             "(bytes, or with a unit: 4GB, 512M)")
+    return int(float(match.group(1)) * _UNITS[match.group(2).upper()])
 
 
 def _readable(n_bytes: float) -> str:

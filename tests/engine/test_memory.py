@@ -53,3 +53,13 @@ def test_the_geodesic_balls_peak_within_the_guards_count_of_them():
         tracemalloc.stop()
     counted = 16 * size * mesh.n_vertices + WORKERS * batch_workspace_bytes(mesh.n_vertices, size)
     assert counted / 2 <= peak <= 1.5 * counted
+
+
+def test_the_memory_limit_takes_units_and_refuses_what_is_not_an_amount():
+    from gem_viewer.engine.errors import ParameterError
+    from gem_viewer.engine.memory import memory_limit
+
+    assert memory_limit("4GB") == memory_limit("4 GiB") == memory_limit("4g") == 4 * 2**30  # before: exit 1
+    assert memory_limit("1500000000") == 1_500_000_000 and memory_limit("0.5M") == 2**19
+    with pytest.raises(ParameterError, match="GEM_VIEWER_MEMORY_LIMIT='4 apples' is not an amount of memory"):
+        memory_limit("4 apples")
