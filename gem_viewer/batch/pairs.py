@@ -67,11 +67,15 @@ def read_pairs(path: str | os.PathLike) -> list[BatchPair]:
     folder = path.absolute().parent  # absolute: the workers of a cluster do not share the client's folder
     pairs, names = [], {}
     for line, raw in enumerate(reader, start=2):
-        row = {key.strip(): (value or "").strip() for key, value in raw.items() if key is not None}
+        if None in raw:  # csv.DictReader's key for fields beyond the header's
+            raise BatchError(f"{path}: line {line} has more fields than the header ({', '.join(columns)})")
+        row = {key.strip(): (value or "").strip() for key, value in raw.items()}
         if not any(row.values()):
             continue
         if not row.get("source") or not row.get("target"):
             raise BatchError(f"{path}: line {line}: needs both a source and a target")
+        if any("\0" in value for value in row.values()):
+            raise BatchError(f"{path}: line {line}: a path holds a NUL byte")
         gt = row.get("gt") or None
         refs = tuple(folder / part for part in (row.get("gt_refs") or "").split())
         if gt and refs:

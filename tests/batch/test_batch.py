@@ -160,6 +160,8 @@ def test_bad_rows_fail_alone_with_one_line_each(folder, capsys):
     ("source,target\nx.off,\n", "line 2: needs both a source and a target"),
     ("source,target\n", "no pairs (only a header)"),
     ("source,target\na/x.off,y.off\nb/x.off,y.off\n", "lines 2 and 3 would both write x__y.txt"),
+    ("source,target\nx\0.off,y.off\n", "line 2: a path holds a NUL byte"),  # issue 23: exit 1 (ValueError)
+    ("source,target\nx.off,y.off,z.off\n", "line 2 has more fields than the header (source, target)"),
 ])
 def test_a_bad_pairs_file_is_refused_with_one_line(tmp_path, capsys, content, message):
     if content is not None:
