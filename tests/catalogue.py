@@ -404,6 +404,9 @@ FILE_CASES = [
     # Issue 23: these ended in exit 1 (nan% and no report; int('+-5') and int('3²') raising).
     FileCase("a ground truth with no known vertex", "gt", _file("none.npy", lambda path: np.save(path, np.full(3298, -1))),
              "gives no source vertex a known target"),
+    FileCase("a uint64 .npy value of 2^63 + 1", "gt",
+             _file("huge.npy", lambda path: np.save(path, np.array([0, 2**63 + 1], dtype=np.uint64))),
+             "holds target index 9223372036854775809, beyond any mesh"),  # issue 23: read as "none"
     FileCase("a map line '0 +-5'", "gt", _file("signs.txt", "0 +-5\n"), "line 1 is not two integer indices"),
     FileCase("a map line '3²'", "start-map", _file("square.txt", "0 3\u00b2\n"), "line 1 is not two integer indices"),
     FileCase("a start map index of 10^26", "start-map", _file("start.txt", "0 100000000000000000000000000\n"),

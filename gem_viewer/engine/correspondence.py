@@ -65,8 +65,8 @@ def write_correspondence(path: str | os.PathLike, mapping: np.ndarray, *, one_ba
                 lines.append("# gem_viewer correspondence: source target")
                 lines.extend(f"# {key}: {' '.join(str(value).split())}" for key, value in (header or {}).items())
                 lines.append(f"# indexing: {'1' if one_based else '0'}-based")
-            else:
-                lines.append("source,target")
+            else:  # the indexing, where it is not the default, as a comment the reader honours
+                lines.extend([*(["# indexing: 1-based"] if one_based else []), "source,target"])
             separator = " " if suffix == ".txt" else ","
             body = io.StringIO()
             np.savetxt(body, pairs, fmt="%d", delimiter=separator)
@@ -121,6 +121,8 @@ def _read_npy(path: Path) -> np.ndarray:
         raise CorrespondenceFileError(path, f"must hold a 1-D integer array, holds {mapping.dtype} {mapping.shape}")
     if mapping.size and mapping.min() < -1:
         raise CorrespondenceFileError(path, f"holds target index {int(mapping.min())} (only -1 means none)")
+    if mapping.size and int(mapping.max()) > np.iinfo(np.int64).max:  # uint64: would wrap to negative, "none"
+        raise CorrespondenceFileError(path, f"holds target index {int(mapping.max())}, beyond any mesh")
     return mapping.astype(np.int64)
 
 

@@ -487,7 +487,8 @@ def filter_weights(values_n: np.ndarray, values_m: np.ndarray, e: float) -> np.n
     taken as zero, so that a fractional e stays defined."""
     target_powers = np.maximum(values_n, 0.0) ** e
     source_powers = np.maximum(values_m, 0.0) ** e
-    return 1.0 / ((target_powers[:, None] - source_powers[None, :]) ** 2 + 1.0)
+    with np.errstate(over="ignore"):  # e near 1000: a square beyond float64 is inf, its weight exactly 0
+        return 1.0 / ((target_powers[:, None] - source_powers[None, :]) ** 2 + 1.0)
 
 
 def spectral_update(vectors_n: np.ndarray, vectors_m: np.ndarray, filter_2d: np.ndarray, mapping: np.ndarray,

@@ -14,8 +14,8 @@ MAPPING = np.array([4, 0, -1, 2, 3], dtype=np.int64)
 def test_round_trip(tmp_path, suffix, one_based):
     path = tmp_path / f"map{suffix}"
     write_correspondence(path, MAPPING, one_based=one_based, header={"source": "a.off"})
-    read_one_based = one_based if suffix == ".csv" else None
-    assert np.array_equal(read_correspondence(path, n_source=5, one_based=read_one_based), MAPPING)
+    # Every format says its own indexing (issue 23: a 1-based CSV was read back as 0-based).
+    assert np.array_equal(read_correspondence(path, n_source=5), MAPPING)
 
 
 def test_text_layout(tmp_path):

@@ -253,3 +253,15 @@ def test_the_two_hop_step_scores_w2n_p_w2m_also_for_a_partial_map(sample_shapes)
                                 shape=(target.n_vertices, source.n_vertices))
     expected = greedy_sparse(target.two_ring @ permutation @ source.two_ring)
     assert np.array_equal(two_hop_step(target.two_ring, source.two_ring, mapping), expected)
+
+
+def test_the_largest_e_gives_exact_weights_without_a_warning():
+    import warnings
+
+    from gem_viewer.engine.gem import filter_weights
+
+    values = np.linspace(0.0, 2.0, 5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # issue 23: e = 1000 printed numpy's overflow warning
+        weights = filter_weights(values, values, 1000.0)
+    assert np.array_equal(weights.diagonal(), np.ones(5)) and weights[4, 0] == 0.0
