@@ -12,6 +12,7 @@ healthy partner and the base of the awkward variants.
 
 from __future__ import annotations
 
+import gzip
 import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -309,6 +310,11 @@ CASES = [
          "where areas underflow to zero; rescale it"),
     Case("an OFF face declaring 10^6 corners", _text_source("corners.off", TRIANGLE_OFF.replace("3 0 1 2", "1000000 0 1 2")),
          "face 0 declares 1,000,000 corners and lists 3"),
+    # Issue 23: both gave a cryptic message from the parser.
+    Case("a gzip-compressed OFF", _text_source("packed.off", gzip.compress(TRIANGLE_OFF.encode())),
+         "is gzip-compressed: decompress it first"),
+    Case("a UTF-16 OBJ", _text_source("wide.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n".encode("utf-16")),
+         "is UTF-16 text: save it as UTF-8 or ASCII"),
     Case("PLY content named .off", _text_source("ply.off", PLY_HEADER + "0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"),
          "holds PLY data, not OFF"),
     Case("10^5 vertices and one face", _many_loose_vertices, "only 3 of its 100,000 vertices belong to a face"),

@@ -283,6 +283,12 @@ def _read_with_trimesh(path: Path, suffix: str) -> tuple[np.ndarray, np.ndarray]
     import trimesh
 
     logging.getLogger("trimesh").setLevel(logging.ERROR)
+    with open(path, "rb") as stream:
+        start = stream.read(2)
+    if start == b"\x1f\x8b":
+        raise MeshError(str(path), "is gzip-compressed: decompress it first (gunzip)")
+    if start in (b"\xff\xfe", b"\xfe\xff"):
+        raise MeshError(str(path), "is UTF-16 text: save it as UTF-8 or ASCII")
     source = io.BytesIO(_text_content(path, suffix)) if suffix in (".off", ".obj") else str(path)
     try:
         # Malformed numbers make trimesh's casts warn; the validation below reports them.
