@@ -356,7 +356,7 @@ def _greedy_candidates(scores, n_rows: int, n_cols: int, *, candidates: int,
     descriptors on coarse or flat meshes) rank in index order on every column, so only the
     lowest free row of each group is in play: it alone is in the heap, and when it is matched
     the next one takes over its candidates. Otherwise every row of a large group would
-    re-enter the heap after each column taken (hours on 3,298 vertices).
+    re-enter the heap after each column taken (minutes on 3,298 vertices).
     """
     row_of_col = np.full(n_cols, -1, dtype=np.int64)
     n_pairs = min(n_rows, n_cols)

@@ -26,7 +26,7 @@ def test_text_layout(tmp_path):
     assert lines[:4] == ["# gem_viewer correspondence: source target", "# source: a.off", "# target: b.off",
                          "# indexing: 0-based"]
     assert lines[4:] == ["0 4", "1 0", "3 2", "4 3"]
-    assert csv.read_text().splitlines() == ["source,target", "1 5".replace(" ", ","), "2,1", "4,3", "5,4"]
+    assert csv.read_text().splitlines() == ["# indexing: 1-based", "source,target", "1,5", "2,1", "4,3", "5,4"]
 
 
 def test_failed_write_keeps_the_previous_file(tmp_path, monkeypatch):
