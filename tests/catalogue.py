@@ -12,8 +12,9 @@ healthy partner and the base of the awkward variants.
 
 from __future__ import annotations
 
+import gzip
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -28,6 +29,9 @@ PLY_HEADER = ("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproper
 TRIANGLE_OFF = "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"
 JUNK = bytes(range(256)) * 4
 QUICK = {"k": 40, "iterations": 2}
+# Each handled case runs under every preset, the default first: short runs of each.
+PRESETS = {"rigid-landmarks": {"two_hop_rounds": 2, "iterations": 2}, "isometric": QUICK,
+           "non-isometric": {"iterations": 10}}  # 2-hop steps alone: a few more to converge
 
 
 @dataclass(frozen=True)
@@ -37,19 +41,30 @@ class Case:
     problem: str | None = None  # refused: part of the one-line message; None: handled
     error: str = "MeshError"  # the library's exception for a refused case
     note: str | None = None  # handled: part of a note the loaded meshes or the run give
-    overrides: dict = field(default_factory=lambda: dict(QUICK))  # of the isometric preset
+    overrides: dict = field(default_factory=dict)  # over the preset's short run (PRESETS)
     check: Callable[[Path, Path, np.ndarray], None] | None = field(default=None, repr=False)
+    preset: str = "isometric"
+    landmark_note: bool = False  # the note comes from the landmark test: none when a preset has it off
 
     @property
     def refused(self) -> bool:
         return self.problem is not None
 
+    @property
+    def all_overrides(self) -> dict:
+        return {**PRESETS[self.preset], **self.overrides}
+
     def parameters(self) -> GemParameters:
-        return GemParameters.preset("isometric", **self.overrides)
+        return GemParameters.preset(self.preset, **self.all_overrides)
 
     def cli_arguments(self) -> list[str]:
-        return ["--preset", "isometric", *(text for name, value in self.overrides.items()
-                                           for text in (f"--{name}", "off" if value is None else str(value)))]
+        return ["--preset", self.preset, *cli_options(self.all_overrides)]
+
+
+def cli_options(overrides: dict) -> list[str]:
+    """gem-match's options for these parameter overrides."""
+    return [text for name, value in overrides.items()
+            for text in (f"--{name.replace('_', '-')}", "off" if value is None else str(value))]
 
 
 def creature() -> tuple[Path, Path]:
@@ -102,10 +117,34 @@ def _latin1_comment(suffix: str) -> Callable[[Path], tuple[Path, Path]]:
     return write
 
 
-def _flat_grid(folder: Path) -> tuple[Path, Path]:
-    grid = planar_grid(30)
-    path = write_off(folder / "flat.off", grid.vertices, grid.faces)
-    return path, path
+def _flat_grid(side: int) -> Callable[[Path], tuple[Path, Path]]:
+    def write(folder: Path) -> tuple[Path, Path]:
+        grid = planar_grid(side)
+        path = write_off(folder / "flat.off", grid.vertices, grid.faces)
+        return path, path
+    return write
+
+
+def _to_itself(name: str, make: Callable[[], "trimesh.Trimesh"]) -> Callable[[Path], tuple[Path, Path]]:
+    """A trimesh-made shape matched to itself."""
+    def write(folder: Path) -> tuple[Path, Path]:
+        shape = make()
+        path = write_off(folder / name, np.asarray(shape.vertices), np.asarray(shape.faces))
+        return path, path
+    return write
+
+
+def _icosphere() -> "trimesh.Trimesh":
+    import trimesh
+
+    return trimesh.creation.icosphere(subdivisions=2)  # 162 vertices, every SHOT descriptor zero
+
+
+def _tetrahedron() -> "trimesh.Trimesh":
+    import trimesh
+
+    return trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
+                           process=False)
 
 
 def _directory(folder: Path) -> tuple[Path, Path]:
@@ -116,7 +155,7 @@ def _directory(folder: Path) -> tuple[Path, Path]:
 
 def write_off(path: Path, vertices: np.ndarray, faces: np.ndarray) -> Path:
     lines = ["OFF", f"{len(vertices)} {len(faces)} 0"]
-    lines += [" ".join(f"{x:.6f}" for x in vertex) for vertex in vertices]
+    lines += [" ".join(f"{x:.9g}" for x in vertex) for vertex in vertices]
     lines += ["3 " + " ".join(map(str, face)) for face in faces]
     path.write_text("\n".join(lines) + "\n")
     return path
@@ -154,6 +193,14 @@ def _with_flat_triangle(vertices, faces):
     # Two new vertices on a line through vertex 0 (only x differs, so the area is exactly 0).
     line = vertices[0] + np.array([[0.5, 0, 0], [1.0, 0, 0]])
     return np.vstack([vertices, line]), np.vstack([faces, [0, len(vertices), len(vertices) + 1]])
+
+
+def _on_a_line(vertices, faces):
+    # Every vertex but two on the x axis: the faces have (nearly) no area and 3,221 of the
+    # 3,298 SHOT descriptors are zero (the greedy once took 95 s on them: issue 23).
+    flat = vertices.copy()
+    flat[2:, 1:] = 0.0
+    return flat, faces
 
 
 def _with_repeated_face(vertices, faces):
@@ -248,15 +295,26 @@ CASES = [
          "no faces (a point cloud)"),
     Case("only degenerate faces", _text_source("degenerate.off", TRIANGLE_OFF.replace("3 0 1 2", "3 0 0 1")),
          "no proper triangles"),
-    Case("fewer vertices than k", _single_triangle, "k = 500", error="ParameterError", overrides={}),
+    Case("fewer vertices than k", _single_triangle, "k = 500", error="ParameterError", overrides={"k": 500}),
     Case("a FIFO named .off", _fifo, "is not a regular file (a FIFO)"),
     Case("a link to /dev/zero", _link_to_zero, "is not a regular file (a device)"),
     Case("all vertices coincide", _text_source("point.off", "OFF\n3 1 0\n1 1 1\n1 1 1\n1 1 1\n3 0 1 2\n"),
          "has no surface area"),
     Case("coordinates of 1e308", _text_source("huge.off", TRIANGLE_OFF.replace("\n1 0 0", "\n1e308 0 0")),
-         "coordinates beyond 1e+100"),
+         "coordinates beyond 1e+75"),
+    # Between 1.2e77 and 1e100 the area once overflowed (nan-fold sizes, exit 1), below 1e-77
+    # it was zero and the message blamed coincident vertices (issue 23).
+    Case("the creature scaled by 1e90", _variant("huge.off", lambda vertices, faces: (vertices * 1e90, faces)),
+         "coordinates beyond 1e+75, where areas overflow"),
+    Case("the creature scaled by 1e-80", _variant("tiny.off", lambda vertices, faces: (vertices * 1e-80, faces)),
+         "where areas underflow to zero; rescale it"),
     Case("an OFF face declaring 10^6 corners", _text_source("corners.off", TRIANGLE_OFF.replace("3 0 1 2", "1000000 0 1 2")),
          "face 0 declares 1,000,000 corners and lists 3"),
+    # Issue 23: both gave a cryptic message from the parser.
+    Case("a gzip-compressed OFF", _text_source("packed.off", gzip.compress(TRIANGLE_OFF.encode())),
+         "is gzip-compressed: decompress it first"),
+    Case("a UTF-16 OBJ", _text_source("wide.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n".encode("utf-16")),
+         "is UTF-16 text: save it as UTF-8 or ASCII"),
     Case("PLY content named .off", _text_source("ply.off", PLY_HEADER + "0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"),
          "holds PLY data, not OFF"),
     Case("10^5 vertices and one face", _many_loose_vertices, "only 3 of its 100,000 vertices belong to a face"),
@@ -271,21 +329,34 @@ CASES = [
          check=_creature_vertices_keep_partners),
     Case("several connected components", _variant("island.off", _with_island), note="connected components",
          check=_creature_vertices_keep_partners),
-    Case("a single triangle (k = 2)", _single_triangle, overrides={"k": 2, "iterations": 2},
+    Case("a single triangle (k = 2)", _single_triangle, overrides={"k": 2},
          check=_is_a_permutation),
-    Case("wildly different scales (target x 1000)", _scaled, note="rescaled", check=_creature_vertices_keep_partners),
+    Case("wildly different scales (target x 1000)", _scaled, note="rescaled", landmark_note=True,
+         check=_creature_vertices_keep_partners),
     Case("source larger than target", _larger_source, note="nearest matched vertex", check=_larger_source_is_filled),
     Case("two identical meshes", _identical, check=_is_identity),
     Case("a Latin-1 byte in an OFF comment", _latin1_comment(".off"), check=_creature_vertices_keep_partners),
     Case("a Latin-1 byte in an OBJ comment", _latin1_comment(".obj"), check=_creature_vertices_keep_partners),
     # Every interior vertex has the same SHOT descriptor: nearly every score ties (issue 10's
     # 40 x 40 grid needed 4.6 GB; tests/engine/test_matching.py checks memory and exactness).
-    Case("a flat grid matched to itself", _flat_grid, overrides={"k": 10, "iterations": 2, "thresholds": None},
+    Case("a flat grid matched to itself", _flat_grid(30), overrides={"k": 10}, check=_is_a_permutation),
+    # Every SHOT descriptor is zero (too few neighbours in the support), so every 2-hop score
+    # is zero too (the default preset once stopped on an empty score matrix: issue 23).
+    Case("a 20 x 20 grid matched to itself", _flat_grid(20), overrides={"k": 10}, check=_is_a_permutation),
+    Case("a 162-vertex icosphere matched to itself", _to_itself("ico2.off", _icosphere), overrides={"k": 10},
+         check=_is_a_permutation),
+    Case("the creature squashed onto a line but for two vertices", _variant("line.off", _on_a_line),
+         note="have zero area", check=_is_a_permutation),
+    Case("a tetrahedron matched to itself", _to_itself("tetrahedron.off", _tetrahedron), overrides={"k": 2},
          check=_is_a_permutation),
 ]
 
 REFUSED = [case for case in CASES if case.refused]
-HANDLED = [case for case in CASES if not case.refused]
+HANDLED = [replace(case, name=f"{case.name} [{preset}]", preset=preset,
+                   note=None if case.landmark_note and GemParameters.preset(preset).thresholds is None else case.note)
+           for case in CASES if not case.refused for preset in PRESETS]
+CASES = REFUSED + HANDLED
+DEFAULT_PRESET_HANDLED = [case for case in HANDLED if case.preset == next(iter(PRESETS))]  # the viewer's
 
 
 def case_ids(cases: list[Case]) -> list[str]:
@@ -336,6 +407,14 @@ FILE_CASES = [
              _file("short.txt", "".join(f"{i} {i}\n" for i in range(10))),
              "covers source vertices 0..9, the source mesh has 3298"),
     FileCase("a FIFO as ground truth", "gt", _file("pipe.txt", os.mkfifo), "is not a regular file (a FIFO)"),
+    # Issue 23: these ended in exit 1 (nan% and no report; int('+-5') and int('3²') raising).
+    FileCase("a ground truth with no known vertex", "gt", _file("none.npy", lambda path: np.save(path, np.full(3298, -1))),
+             "gives no source vertex a known target"),
+    FileCase("a uint64 .npy value of 2^63 + 1", "gt",
+             _file("huge.npy", lambda path: np.save(path, np.array([0, 2**63 + 1], dtype=np.uint64))),
+             "holds target index 9223372036854775809, beyond any mesh"),  # issue 23: read as "none"
+    FileCase("a map line '0 +-5'", "gt", _file("signs.txt", "0 +-5\n"), "line 1 is not two integer indices"),
+    FileCase("a map line '3²'", "start-map", _file("square.txt", "0 3\u00b2\n"), "line 1 is not two integer indices"),
     FileCase("a start map index of 10^26", "start-map", _file("start.txt", "0 100000000000000000000000000\n"),
              "line 1 holds an index beyond any mesh"),
     FileCase("parameters nested 100,000 deep", "params", _file("deep.json", "[" * 100_000), "nested too deeply"),
@@ -417,4 +496,6 @@ OUTPUT_CASES = [
     OutputCase("a link to /dev/full", _symlink_to("/dev/full"), "is a device, not a regular file"),
     OutputCase("a folder that does not exist", lambda folder, inputs: folder / "missing" / "map.txt",
                "does not exist"),
+    OutputCase("a 300-character name", lambda folder, inputs: folder / ("m" * 296 + ".txt"),
+               "cannot be written: File name too long"),  # issue 23: an OSError, exit 1 (the viewer: a traceback)
 ]

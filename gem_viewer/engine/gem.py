@@ -116,6 +116,8 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
     lmd_on = params.thresholds is not None
     rigid = lmd_on and params.landmark_test == "rigid"
     spectral = params.spectral_step
+    for problem in dict.fromkeys(shape.cache_problem for shape in (source, target) if shape.cache_problem):
+        yield stage("note", problem)
     if swapped:
         yield stage("note", f"the source has more vertices than the target: the target is matched into it and the "
                             f"{source.n_vertices - target.n_vertices} source vertices left over are filled by the "
@@ -159,7 +161,7 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
         if lmd_on:
             target_scale = _lmd_scale(shape_m, shape_n)
             if target_scale != 1.0:
-                yield stage("note", f"the shapes' sizes differ {max(target_scale, 1 / target_scale):.1f}-fold: "
+                yield stage("note", f"the shapes' sizes differ {max(target_scale, 1 / target_scale):.4g}-fold: "
                                     "target distances are rescaled to the source's size for the LMD")
             yield stage("geodesics", "local geodesic distances")
             if rigid:
@@ -384,7 +386,15 @@ def estimated_bytes(n_m: int, n_n: int, params: GemParameters) -> float:
     else:
         balls = 16 * (params.source_ball * n_m + params.target_ball * n_n)
     per_vertex = 2400 + 512  # 2-hop scores (~150 per column) and greedy candidates
-    return eigen + shot + balls + per_vertex * larger + WORKSPACE_BYTES + WORKERS * BLOCK_BYTES
+    # Workspaces that are never held at once: the geodesic balls' batches (WORKERS per shape, the
+    # shapes side by side) while preprocessing, the greedy's later.
+    workspace = WORKSPACE_BYTES + WORKERS * BLOCK_BYTES
+    if params.thresholds is not None and params.landmark_test != "rigid":
+        from .geodesics import batch_workspace_bytes
+
+        workspace = max(workspace, WORKERS * (batch_workspace_bytes(n_m, params.source_ball)
+                                              + batch_workspace_bytes(n_n, params.target_ball)))
+    return eigen + shot + balls + per_vertex * larger + workspace
 
 
 def _lmd_scale(shape_m: Shape, shape_n: Shape) -> float:
@@ -507,7 +517,8 @@ def filter_weights(values_n: np.ndarray, values_m: np.ndarray, e: float) -> np.n
     taken as zero, so that a fractional e stays defined."""
     target_powers = np.maximum(values_n, 0.0) ** e
     source_powers = np.maximum(values_m, 0.0) ** e
-    return 1.0 / ((target_powers[:, None] - source_powers[None, :]) ** 2 + 1.0)
+    with np.errstate(over="ignore"):  # e near 1000: a square beyond float64 is inf, its weight exactly 0
+        return 1.0 / ((target_powers[:, None] - source_powers[None, :]) ** 2 + 1.0)
 
 
 def spectral_update(vectors_n: np.ndarray, vectors_m: np.ndarray, filter_2d: np.ndarray, mapping: np.ndarray,
