@@ -159,6 +159,14 @@ class ParameterPanel(QtWidgets.QWidget):
             "re-deriving the map from its largest such region, face by face, which puts back patches that slid by "
             "a vertex. Where triangulations differ (SCAPE: 66-68% of faces even under the true map) nothing is "
             "done. Valid: 0 (off, the paper's presets) to 1; rigid-landmarks: 0.9.")
+        self.refinement = _float_spin(0.0, 1.0, 2, 0.05)
+        self.refinement.setSpecialValueText("off")
+        self.refinement.setToolTip(
+            "Refinement of shapes meshed apart (edge lengths): when the final map's local rigid fits land farther "
+            "than this from the nearest target vertex (median), the shapes do not share their sampling, and the map "
+            "is refined with its landmarks fixed (ZoomOut, then rigid smoothing), many-to-one, as one more state. "
+            "Shapes of one template (SCAPE, FAUST, TOSCA) stay below it and keep their exact map. Valid: 0 (off, the "
+            "paper's presets) to 1; rigid-landmarks: 0.25.")
         self.spectral = QtWidgets.QCheckBox("spectral update")
         self.spectral.setToolTip("The paper's spectral update (eqs. 9, 10) re-matches the non-landmarks. Off: "
                                  "the rigid re-placement alone does (no eigenvectors needed; on SCAPE tuning "
@@ -225,6 +233,7 @@ class ParameterPanel(QtWidgets.QWidget):
             rigid_row.addWidget(spin, 1)
         form.addRow("Rigid fits", rigid_row)
         form.addRow("Face propagation", self.face_propagation)
+        form.addRow("Refinement", self.refinement)
         form.addRow("", self.spectral)
         form.addRow("Protocol", self.protocol)
         form.addRow(self.problem)
@@ -233,7 +242,8 @@ class ParameterPanel(QtWidgets.QWidget):
         for widget in (self.k, self.e, self.iterations):
             widget.valueChanged.connect(self._edited)
         for spin in (self.start, self.end, self.steps, self.source_ball, self.target_ball, self.two_hop_rounds,
-                     self.rigid_neighbours, self.rigid_passes, self.rigid_ball, self.face_propagation):
+                     self.rigid_neighbours, self.rigid_passes, self.rigid_ball, self.face_propagation,
+                     self.refinement):
             spin.valueChanged.connect(self._edited)
         self.protocol.currentIndexChanged.connect(self._edited)
         self.landmark_test.currentIndexChanged.connect(self._edited)
@@ -262,7 +272,8 @@ class ParameterPanel(QtWidgets.QWidget):
                        rigid_neighbours=self.rigid_neighbours.value(), rigid_passes=self.rigid_passes.value(),
                        rigid_ball=self.rigid_ball.value(), spectral=self.spectral.isChecked(),
                        two_hop_ties=self.two_hop_ties.currentText(),
-                       face_propagation=float(self.face_propagation.value()))
+                       face_propagation=float(self.face_propagation.value()),
+                       refinement=float(self.refinement.value()))
 
     def problem_text(self) -> str:
         """Empty when the parameters are valid (for the loaded pair too, see `pair_check`),
@@ -286,7 +297,7 @@ class ParameterPanel(QtWidgets.QWidget):
         try:
             self._base = params
             for name in ("k", "e", "iterations", "source_ball", "target_ball", "two_hop_rounds", "rigid_neighbours",
-                         "rigid_passes", "rigid_ball", "face_propagation"):
+                         "rigid_passes", "rigid_ball", "face_propagation", "refinement"):
                 getattr(self, name).setValue(getattr(params, name))
             self.protocol.setCurrentText(params.protocol)
             self.landmark_test.setCurrentText(params.landmark_test)
