@@ -345,8 +345,9 @@ CASES = [
     Case("a 20 x 20 grid matched to itself", _flat_grid(20), overrides={"k": 10}, check=_is_a_permutation),
     Case("a 162-vertex icosphere matched to itself", _to_itself("ico2.off", _icosphere), overrides={"k": 10},
          check=_is_a_permutation),
+    # No permutation asked: its fits land between vertices, so the default preset refines it many-to-one.
     Case("the creature squashed onto a line but for two vertices", _variant("line.off", _on_a_line),
-         note="have zero area", check=_is_a_permutation),
+         note="have zero area"),
     Case("a tetrahedron matched to itself", _to_itself("tetrahedron.off", _tetrahedron), overrides={"k": 2},
          check=_is_a_permutation),
 ]
