@@ -1,7 +1,8 @@
 """PAIRS.csv: the pairs of a batch, their output names and the hashes that decide a resume.
 
-Header `source,target` and optionally `gt` (`identity` or a correspondence file) and
-`gt_refs` (SHREC'16 TOPKIDS reference files, `SRC_REF [TGT_REF]` separated by a space);
+Header `source,target` and optionally `gt` (`identity` or a correspondence file),
+`gt_refs` (SHREC'16 TOPKIDS reference files, `SRC_REF [TGT_REF]` separated by a space) and
+`gt_vts` (remeshed FAUST / TOSCA ground truth, `SRC.vts TGT.vts` separated by a space);
 relative paths are taken from the CSV's folder (and sent to the workers as absolute paths).
 A row whose mesh is missing is not refused here: that pair fails alone when the batch runs.
 """
@@ -34,6 +35,7 @@ class BatchPair:
     gt: str | None = None  # "identity" or a resolved path
     gt_refs: tuple[Path, ...] = ()
     row: int = 0
+    gt_vts: tuple[Path, ...] = ()
 
     @property
     def name(self) -> str:
@@ -42,7 +44,7 @@ class BatchPair:
 
     @property
     def ground_truth_files(self) -> tuple[Path, ...]:
-        return ((Path(self.gt),) if self.gt and self.gt != "identity" else ()) + self.gt_refs
+        return ((Path(self.gt),) if self.gt and self.gt != "identity" else ()) + self.gt_refs + self.gt_vts
 
 
 def read_pairs(path: str | os.PathLike) -> list[BatchPair]:
@@ -57,11 +59,11 @@ def read_pairs(path: str | os.PathLike) -> list[BatchPair]:
     reader = csv.DictReader(text.splitlines())
     columns = [name.strip() for name in reader.fieldnames or []]
     if "source" not in columns or "target" not in columns:
-        raise BatchError(f"{path}: the first line must be a header with columns source,target[,gt][,gt_refs]; "
+        raise BatchError(f"{path}: the first line must be a header with columns source,target[,gt][,gt_refs][,gt_vts]; "
                          f"got {','.join(columns) or 'nothing'}")
-    unknown = sorted(set(columns) - {"source", "target", "gt", "gt_refs"})
+    unknown = sorted(set(columns) - {"source", "target", "gt", "gt_refs", "gt_vts"})
     if unknown:
-        raise BatchError(f"{path}: unknown column(s) {', '.join(unknown)} (expected source,target,gt,gt_refs)")
+        raise BatchError(f"{path}: unknown column(s) {', '.join(unknown)} (expected source,target,gt,gt_refs,gt_vts)")
     folder = path.absolute().parent  # absolute: the workers of a cluster do not share the client's folder
     pairs, names = [], {}
     for line, raw in enumerate(reader, start=2):
@@ -72,12 +74,16 @@ def read_pairs(path: str | os.PathLike) -> list[BatchPair]:
             raise BatchError(f"{path}: line {line}: needs both a source and a target")
         gt = row.get("gt") or None
         refs = tuple(folder / part for part in (row.get("gt_refs") or "").split())
-        if gt and refs:
-            raise BatchError(f"{path}: line {line}: give either gt or gt_refs, not both")
+        vts = tuple(folder / part for part in (row.get("gt_vts") or "").split())
+        given = [name for name, value in (("gt", gt), ("gt_refs", refs), ("gt_vts", vts)) if value]
+        if len(given) > 1:
+            raise BatchError(f"{path}: line {line}: give one of {', '.join(given)}, not several")
         if len(refs) > 2:
             raise BatchError(f"{path}: line {line}: gt_refs takes one or two reference files")
+        if vts and len(vts) != 2:
+            raise BatchError(f"{path}: line {line}: gt_vts takes two .vts files (source, target)")
         pair = BatchPair(folder / row["source"], folder / row["target"],
-                         gt if gt in (None, "identity") else str(folder / gt), refs, line)
+                         gt if gt in (None, "identity") else str(folder / gt), refs, line, vts)
         if pair.name in names:
             raise BatchError(f"{path}: lines {names[pair.name]} and {line} would both write {pair.name}")
         names[pair.name] = line

@@ -37,7 +37,7 @@ from .pairs import BatchPair, file_hash, inputs_key, parameters_hash
 
 SUMMARY = "summary.csv"
 COLUMNS = ("source", "target", "status", "error", "seconds", "peak_memory_mb", "landmarks", "accuracy_at_0",
-           "map", "n_source", "n_target", "inputs")
+           "mean_error", "n_evaluated", "map", "n_source", "n_target", "inputs")
 FINISHED = ("done", "skipped")
 SUMMARY_EVERY = 1.0  # seconds
 Say = Callable[[str], None]

@@ -79,7 +79,7 @@ def _match(pair: BatchPair, source: Shape, target: Shape, params: dict, out_dir:
     measured = _reset_peak_memory()
     parameters = GemParameters.from_dict(params)
     truth = load_ground_truth(pair.gt, [str(path) for path in pair.gt_refs] or None,
-                              source.n_vertices, target.n_vertices)
+                              source.n_vertices, target.n_vertices, [str(path) for path in pair.gt_vts] or None)
     identity = truth is not None and truth.description == "identity"
     notes, final = [], None
     with threadpool_limits(limits=1, user_api="blas"):
@@ -92,13 +92,11 @@ def _match(pair: BatchPair, source: Shape, target: Shape, params: dict, out_dir:
     assert isinstance(final, IterationState)
     write_correspondence(out_dir / pair.name, final.correspondence,
                          header=provenance_header(source.mesh.label, target.mesh.label, parameters))
-    accuracy = None
-    if truth is not None:
-        errors = Evaluator(target.mesh).errors(final.correspondence, truth, cap=0.25)
-        accuracy = summarize(errors)["accuracy_at_0"]
+    summary = summarize(Evaluator(target.mesh).errors(final.correspondence, truth)) if truth is not None else {}
     return {"seconds": round(time.perf_counter() - started, 3),
             "peak_memory_mb": round(_peak_memory_mb() or 0, 1) if measured else None,
-            "landmarks": final.n_landmarks, "accuracy_at_0": accuracy,
+            "landmarks": final.n_landmarks, "accuracy_at_0": summary.get("accuracy_at_0"),
+            "mean_error": summary.get("mean_error"), "n_evaluated": summary.get("n_evaluated"),
             "filled": int(np.count_nonzero(final.filled)), "notes": notes}
 
 

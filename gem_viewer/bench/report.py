@@ -114,26 +114,32 @@ def _percent(value: float | None) -> str:
     return "—" if value is None else f"{100 * value:.1f}"
 
 
+def _error(value: float | None) -> str:
+    """A mean geodesic error as the field quotes it: x100."""
+    return "—" if value is None else f"{100 * value:.2f}"
+
+
 def markdown(results: dict) -> str:
     sections = [results["datasets"][name] for name in DATASETS if name in results["datasets"]]
     lines = ["# gem-bench results", "",
              "Accuracy: % of source vertices matched to exactly the right vertex (geodesic error 0), "
-             "averaged over the pairs a method ran on. Mean error: geodesic distance to the true vertex "
-             "/ sqrt(target area). Seconds: mean per pair. Peak memory: largest per pair.", "",
-             "| dataset | method | pairs | accuracy at 0 (%) | paper (%) | target (%) | mean error | seconds | "
+             "averaged over the pairs a method ran on. Mean error: geodesic distance on the target from the "
+             "found to the true vertex / sqrt(target area), x100 (the field's convention), averaged over the "
+             "ground-truth points (remeshed shapes: the .vts points; multi-resolution FAUST: the 6890 shared "
+             "vertices) and the pairs. Seconds: mean per pair. Peak memory: largest per pair.", "",
+             "| dataset | method | pairs | accuracy at 0 (%) | paper (%) | target (%) | mean error (x100) | seconds | "
              "peak memory (MB) |",
              "|---|---|---|---|---|---|---|---|---|"]
     for section in sections:
         n_pairs = len(section["pairs"])
         for method in section["methods"]:
             row = section["averages"][method]
-            error = "—" if row["mean_error"] is None else f"{row['mean_error']:.4f}"
             seconds = "—" if row["seconds"] is None else f"{row['seconds']:.1f}"
             memory = "—" if row["peak_memory_mb"] is None else f"{row['peak_memory_mb']:.0f}"
             lines.append(f"| {DATASETS[section['dataset']].folder} | {method} | {row['n_pairs']}/{n_pairs} | "
                          f"{_percent(row['accuracy_at_0'])} | {PAPER.get((section['dataset'], method), '—')} | "
                          f"{TARGETS.get((section['dataset'], method, section.get('default_pairs', True)), '—')} | "
-                         f"{error} | {seconds} | {memory} |")
+                         f"{_error(row['mean_error'])} | {seconds} | {memory} |")
     common = [(section, *_common_pairs(section)) for section in sections]
     if any(methods_ for _, methods_, records in common if records):
         lines += ["", "On the pairs where every method ran (the fair comparison when some skipped pairs):", "",
@@ -161,6 +167,7 @@ def markdown(results: dict) -> str:
                   + (f" Every target's vertices and faces shuffled (seed {section['shuffle_target']})."
                      if section.get("shuffle_target") is not None else ""),
                   "", f"![accuracy curves](curves_{section['dataset']}.png)", "",
+                  "Per pair: accuracy at 0 (%) / mean error (x100).", "",
                   "| pair | vertices | " + " | ".join(section["methods"]) + " |",
                   "|---|---|" + "---|" * len(section["methods"])]
         notes = []
@@ -168,7 +175,8 @@ def markdown(results: dict) -> str:
             cells = []
             for method in section["methods"]:
                 entry = record["methods"][method]
-                cells.append(_percent(entry.get("accuracy_at_0")) if entry["status"] == "ok" else entry["status"])
+                cells.append(f"{_percent(entry.get('accuracy_at_0'))} / {_error(entry.get('mean_error'))}"
+                             if entry["status"] == "ok" else entry["status"])
                 if entry["status"] != "ok":
                     notes.append(f"- {method} on {record['source']} -> {record['target']}: {entry['status']}, "
                                  f"{entry['reason']}")
@@ -210,7 +218,7 @@ def plot_curves(path: Path, section: dict) -> None:
             # Styles vary as well as colours: curves at 100% lie on top of each other.
             axes.plot(thresholds, [100 * value for value in row["curve"]], marker=".",
                       linestyle=("-", "--", "-.", ":")[index % 4], linewidth=2.5 - 0.3 * index,
-                      label=f"{method} ({_count(row['n_pairs'], 'pair')})")
+                      label=f"{method} ({_count(row['n_pairs'], 'pair')}, mean error {_error(row['mean_error'])})")
     axes.set_xlabel("geodesic error / sqrt(area)")
     axes.set_ylabel("% correspondences within the error")
     axes.set_xlim(0, thresholds[-1])

@@ -21,8 +21,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser = ErrorRaisingParser(prog="gem-batch", description="Match every pair of a CSV with 2D-GEM on a Dask "
                                 "cluster. Writes DIR/<source stem>__<target stem>.txt per pair and DIR/summary.csv; "
                                 "run it again to skip the pairs already done with the same meshes and parameters.")
-    parser.add_argument("pairs", help="CSV with a header source,target[,gt][,gt_refs]; paths relative to its folder; "
-                                      "gt: 'identity' or a correspondence file; gt_refs: TOPKIDS reference files")
+    parser.add_argument("pairs", help="CSV with a header source,target[,gt][,gt_refs][,gt_vts]; paths relative to its "
+                                      "folder; gt: 'identity' or a correspondence file; gt_refs: TOPKIDS reference "
+                                      "files; gt_vts: two .vts files (remeshed FAUST / TOSCA)")
     parser.add_argument("--out-dir", required=True, help="folder of the maps and summary.csv (created if needed)")
     where = parser.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, help="local worker processes (default: one per core)")

@@ -14,13 +14,12 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 
 from .. import __version__
 from ..engine.atomic import atomic_open, check_distinct_outputs
 from ..engine.correspondence import (CORRESPONDENCE_EXTENSIONS, provenance_header, read_correspondence,
                                      write_correspondence)
-from ..engine.evaluate import Evaluator, ground_truth_files, load_ground_truth, summarize
+from ..engine.evaluate import Evaluator, describe_mean_error, ground_truth_files, load_ground_truth, summarize
 from ..engine.gem import IterationState, StageEvent, run_gem
 from ..engine.mesh import load_mesh
 from ..engine.samples import SAMPLE_PAIRS, sample_pair
@@ -45,6 +44,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--gt-refs", nargs="+", metavar="REF",
                         help="SHREC'16 TOPKIDS reference files: SRC_REF (source -> null shape) "
                              "[TGT_REF] (target -> null shape)")
+    parser.add_argument("--gt-vts", nargs=2, metavar=("SRC_VTS", "TGT_VTS"),
+                        help="remeshed FAUST / TOSCA ground truth: two .vts files of 1-based vertex ids, "
+                             "line i of each the same surface point")
     parser.add_argument("--start-map", help="start from this correspondence file instead of the SHOT map")
     parser.add_argument("--one-based", action="store_true", help="write 1-based indices (.txt and .csv)")
     parser.add_argument("--report", help="write a JSON report (parameters, timings, memory, accuracy)")
@@ -64,7 +66,7 @@ def _run(args: argparse.Namespace) -> int:
             raise UsageError("--demo takes no SOURCE or TARGET")
         pair = sample_pair(args.demo)
         source_path, target_path = pair.source, pair.target
-        if not (args.gt or args.gt_refs):
+        if not (args.gt or args.gt_refs or args.gt_vts):
             args.gt = str(pair.ground_truth)
         preset = pair.preset
     else:
@@ -73,7 +75,7 @@ def _run(args: argparse.Namespace) -> int:
         source_path, target_path, preset = Path(args.source), Path(args.target), "rigid-landmarks"
     params = parameters_from_arguments(args, preset)
     output = Path(args.output)
-    inputs = [source_path, target_path, *ground_truth_files(args.gt, args.gt_refs), args.start_map, args.params]
+    inputs = [source_path, target_path, *ground_truth_files(args.gt, args.gt_refs, args.gt_vts), args.start_map, args.params]
     check_output_path(output, CORRESPONDENCE_EXTENSIONS, inputs)
     if args.report:
         check_output_path(Path(args.report), (".json",), inputs)
@@ -88,7 +90,7 @@ def _run(args: argparse.Namespace) -> int:
     for mesh in (source_mesh, target_mesh):
         for text in mesh.notes:
             note(f"{mesh.label}: {text}")
-    truth = load_ground_truth(args.gt, args.gt_refs, source_mesh.n_vertices, target_mesh.n_vertices)
+    truth = load_ground_truth(args.gt, args.gt_refs, source_mesh.n_vertices, target_mesh.n_vertices, args.gt_vts)
     identity = truth is not None and truth.description == "identity"
     start_map = (read_correspondence(args.start_map, n_source=source_mesh.n_vertices, n_target=target_mesh.n_vertices)
                  if args.start_map else None)
@@ -109,10 +111,7 @@ def _run(args: argparse.Namespace) -> int:
                 preprocess_seconds = event.elapsed
         else:
             final = event
-            accuracy = None
-            if truth is not None:
-                known = truth.targets >= 0
-                accuracy = float(np.mean(event.correspondence[known] == truth.targets[known]))
+            accuracy = truth.exact_fraction(event.correspondence) if truth is not None else None
             history.append({"iteration": event.iteration, "landmarks": event.n_landmarks,
                             "threshold": event.threshold, "accuracy_at_0": accuracy,
                             "seconds": round(sum(event.timings.values()), 4)})
@@ -129,9 +128,10 @@ def _run(args: argparse.Namespace) -> int:
 
     evaluation = None
     if truth is not None:
-        evaluation = summarize(evaluator.errors(final.correspondence, truth, cap=0.25))
-        say(f"accuracy at geodesic error 0: {evaluation['accuracy_at_0'] * 100:.2f}% "
-            f"({truth.n_known} vertices with ground truth, {truth.description})")
+        evaluation = summarize(evaluator.errors(final.correspondence, truth))
+        say(f"accuracy at geodesic error 0: {evaluation['accuracy_at_0'] * 100:.2f}%, "
+            f"{describe_mean_error(evaluation['mean_error'])} ({truth.n_known} points with ground truth, "
+            f"{truth.description})")
     if args.report:
         report = {
             "gem_viewer": __version__,

@@ -5,7 +5,16 @@ vertex of source vertex i, divided by sqrt(target area) (as the authors' code do
 Accuracy at error 0 (exactly the right vertex) needs no geodesics; for the curve the
 distances come from Dijkstra on the edge graph augmented with the straight segment
 across every pair of adjacent triangles (unfolded into the plane), which cuts the
-edge graph's overestimate several-fold (see tests/engine/test_evaluate.py).
+edge graph's overestimate several-fold (see tests/engine/test_evaluate.py), run from
+each distinct true target vertex of a wrong match. The mean error needs them uncapped:
+a first pass searches every source only as far as the curve reaches (0.25), a second
+one searches further only from the sources with a match beyond it.
+
+Ground truth is a list of points: source vertex -> true target vertex. From a map file,
+the identity or TOPKIDS references it has at most one point per source vertex; from a pair
+of `.vts` files (remeshed FAUST / TOSCA: `A.vts[i]` on the source and `B.vts[i]` on the
+target are the same surface point) a source vertex can carry several points, and every
+metric counts each point once, as the field does.
 """
 
 from __future__ import annotations
@@ -13,13 +22,15 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
-from .correspondence import read_correspondence
-from .errors import GemError
+from .atomic import input_problem
+from .correspondence import MAX_INDEX, read_correspondence
+from .errors import CorrespondenceFileError, GemError
 from .geodesics import shortest_edge_graph
 from .mesh import Mesh
 
@@ -33,14 +44,44 @@ class GroundTruthError(GemError, ValueError):
 
 @dataclass(frozen=True, eq=False)
 class GroundTruth:
-    """True target vertex of each source vertex, -1 where unknown; `description` says where it came from."""
+    """True target vertex of each source vertex, -1 where unknown; `description` says where it came from.
+
+    `points` (source vertices, target vertices), when given, are the ground-truth points
+    themselves (a source vertex may appear more than once); `targets` then holds the
+    first point of each source vertex (what the viewer marks as its true match)."""
 
     targets: np.ndarray
     description: str
+    points: tuple[np.ndarray, np.ndarray] | None = None
+
+    @property
+    def pairs(self) -> tuple[np.ndarray, np.ndarray]:
+        """(source vertex, true target vertex) of every ground-truth point."""
+        if self.points is not None:
+            return self.points
+        known = np.flatnonzero(self.targets >= 0)
+        return known, self.targets[known]
 
     @property
     def n_known(self) -> int:
-        return int((self.targets >= 0).sum())
+        return len(self.pairs[0])
+
+    def exact_fraction(self, correspondence: np.ndarray) -> float:
+        """Accuracy at error 0: the fraction of the points whose source vertex the map sends to the true target."""
+        sources, targets = self.pairs
+        return float(np.mean(np.asarray(correspondence)[sources] == targets)) if len(sources) else float("nan")
+
+    def per_vertex(self, values: np.ndarray) -> np.ndarray:
+        """Values per point (e.g. errors) -> per source vertex: the mean of its points, nan where it has none."""
+        sources = self.pairs[0]
+        if self.points is None:
+            result = np.full(len(self.targets), np.nan)
+            result[sources] = values
+            return result
+        counts = np.bincount(sources, minlength=len(self.targets))
+        with np.errstate(invalid="ignore"):  # inf + inf is inf; a vertex without points is 0 / 0
+            sums = np.bincount(sources, weights=values, minlength=len(self.targets))
+            return np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
 
 
 def identity_ground_truth(n_source: int, n_target: int) -> GroundTruth:
@@ -60,6 +101,54 @@ def ground_truth_from_file(path: str | os.PathLike, n_source: int, n_target: int
         raise GroundTruthError(f"{path}: covers source vertices 0..{len(targets) - 1}, the source mesh has "
                                f"{n_source} (another mesh's ground truth, or a truncated file?)")
     return GroundTruth(targets, f"file {path}")
+
+
+def read_vertex_ids(path: str | os.PathLike, n_vertices: int) -> np.ndarray:
+    """A `.vts` file: one 1-based vertex id per line (remeshed FAUST / TOSCA) -> 0-based ids."""
+    path = Path(path)
+    problem = input_problem(path)
+    if problem is not None:
+        raise CorrespondenceFileError(path, problem)
+    try:
+        lines = path.read_bytes().decode("utf-8", errors="replace").split()
+    except OSError as error:
+        raise CorrespondenceFileError(path, f"cannot read: {error.strerror or error}") from error
+    for number, field in enumerate(lines, start=1):
+        if not field.isdigit() or len(field) > len(str(MAX_INDEX)):
+            raise CorrespondenceFileError(path, f"entry {number} is not a vertex id (a positive integer): "
+                                                f"{field[:40]!r}")
+    if not lines:
+        raise CorrespondenceFileError(path, "holds no vertex ids")
+    ids = np.array(lines, dtype=np.int64)
+    if ids.min() == 0:
+        raise CorrespondenceFileError(path, "holds vertex id 0: .vts ids are 1-based (is it a 0-based file?)")
+    if ids.max() > n_vertices:
+        raise CorrespondenceFileError(path, f"refers to vertex {int(ids.max())}, the mesh has only 1..{n_vertices} "
+                                            f"(another mesh's file?)")
+    return ids - 1
+
+
+def ground_truth_from_vts(source_vts: str | os.PathLike, target_vts: str | os.PathLike,
+                          n_source: int, n_target: int) -> GroundTruth:
+    """`.vts` ground truth: entry i of the source's file and entry i of the target's are the same point."""
+    sources = read_vertex_ids(source_vts, n_source)
+    targets = read_vertex_ids(target_vts, n_target)
+    if len(sources) != len(targets):
+        raise CorrespondenceFileError(target_vts, f"has {len(targets)} vertex ids, {Path(source_vts).name} has "
+                                                  f"{len(sources)} (the two files must list the same points)")
+    first = np.full(n_source, -1, dtype=np.int64)
+    first[sources[::-1]] = targets[::-1]  # reversed: the first point of a source vertex is written last and wins
+    return GroundTruth(first, f"points {Path(source_vts).name} -> {Path(target_vts).name}", (sources, targets))
+
+
+def shared_prefix_ground_truth(n_shared: int, n_source: int, n_target: int) -> GroundTruth:
+    """Vertex i <-> i for i < n_shared only (multi-resolution FAUST keeps the registration's vertices first)."""
+    if n_shared > min(n_source, n_target):
+        raise GroundTruthError(f"the first {n_shared} vertices are shared, but the meshes have "
+                               f"{n_source} and {n_target}")
+    targets = np.full(n_source, -1, dtype=np.int64)
+    targets[:n_shared] = np.arange(n_shared)
+    return GroundTruth(targets, f"identity on the first {n_shared} vertices")
 
 
 def read_reference_file(path: str | os.PathLike, n_vertices: int) -> np.ndarray:
@@ -139,18 +228,21 @@ class Evaluator:
         return self._graph
 
     def errors(self, correspondence: np.ndarray, truth: GroundTruth, cap: float | None = None) -> np.ndarray:
-        """Normalised geodesic error per source vertex (nan where the truth is unknown,
-        inf where it exceeds `cap` when a cap is given)."""
+        """Normalised geodesic error per ground-truth point (in `truth.pairs` order; `truth.per_vertex`
+        gives them per source vertex): inf where it exceeds `cap` when a cap is given, and where the
+        map leaves the point's source vertex unmapped (-1)."""
         correspondence = np.asarray(correspondence)
         if len(correspondence) != len(truth.targets):
             raise GroundTruthError(f"ground truth covers {len(truth.targets)} source vertices, "
                                    f"the map {len(correspondence)}")
-        known = truth.targets >= 0
-        result = np.full(len(correspondence), np.nan)
-        result[known & (correspondence == truth.targets)] = 0.0
-        wrong = np.flatnonzero(known & (correspondence != truth.targets))
+        sources, targets = truth.pairs
+        found = correspondence[sources]
+        result = np.where(found == targets, 0.0, np.inf)
+        wrong = np.flatnonzero((found != targets) & (found >= 0))
         if len(wrong):
-            result[wrong] = self._pair_distances(truth.targets[wrong], correspondence[wrong], cap) / self.scale
+            if cap is None:  # most wrong matches lie within the curve's reach: a short search finds them
+                self._pair_distances(targets[wrong], found[wrong], float(CURVE_THRESHOLDS[-1]))
+            result[wrong] = self._pair_distances(targets[wrong], found[wrong], cap) / self.scale
         return result
 
     def _pair_distances(self, sources: np.ndarray, targets: np.ndarray, cap: float | None) -> np.ndarray:
@@ -175,7 +267,7 @@ class Evaluator:
 
 
 def accuracy_curve(errors: np.ndarray, thresholds: np.ndarray = CURVE_THRESHOLDS) -> np.ndarray:
-    """Fraction of the source vertices with known truth whose error is <= each threshold."""
+    """Fraction of the ground-truth points (nan: none) whose error is <= each threshold."""
     known = errors[~np.isnan(errors)]
     if len(known) == 0:
         return np.full(len(thresholds), np.nan)
@@ -195,15 +287,30 @@ def summarize(errors: np.ndarray, thresholds: np.ndarray = CURVE_THRESHOLDS) -> 
     }
 
 
-def ground_truth_files(spec: str | None, references: list[str] | tuple[str, ...] | None) -> list[str]:
+def describe_mean_error(mean_error: float | None) -> str:
+    """The mean error as the field quotes it: x100 (of sqrt(target area))."""
+    if mean_error is None:
+        return "mean geodesic error unknown (some source vertices unmapped)"
+    return f"mean geodesic error {100 * mean_error:.2f} (x100, of sqrt(target area))"
+
+
+def ground_truth_files(spec: str | None, references: Sequence[str] | None,
+                       vts: Sequence[str] | None = None) -> list[str]:
     """The files a ground truth named as for `load_ground_truth` reads (none for "identity")."""
-    return [*([spec] if spec and spec != "identity" else []), *(references or ())]
+    return [*([spec] if spec and spec != "identity" else []), *(references or ()), *(vts or ())]
 
 
-def load_ground_truth(spec: str | None, references: list[str] | None, n_source: int, n_target: int) -> GroundTruth | None:
-    """The ground truth named on a command line: "identity", a map file, or TOPKIDS reference files."""
-    if spec and references:
-        raise GroundTruthError("give either a ground truth (--gt) or reference files (--gt-refs), not both")
+def load_ground_truth(spec: str | None, references: Sequence[str] | None, n_source: int, n_target: int,
+                      vts: Sequence[str] | None = None) -> GroundTruth | None:
+    """The ground truth named on a command line: "identity", a map file (--gt), TOPKIDS reference
+    files (--gt-refs) or a pair of .vts files (--gt-vts)."""
+    given = [flag for flag, value in (("--gt", spec), ("--gt-refs", references), ("--gt-vts", vts)) if value]
+    if len(given) > 1:
+        raise GroundTruthError(f"give one ground truth: {' or '.join(given)}, not both")
+    if vts:
+        if len(vts) != 2:
+            raise GroundTruthError(f"--gt-vts takes two files (SRC.vts TGT.vts), got {len(vts)}")
+        return ground_truth_from_vts(vts[0], vts[1], n_source, n_target)
     if references:
         if len(references) > 2:
             raise GroundTruthError("--gt-refs takes one file (source -> null shape) or two (source, target)")

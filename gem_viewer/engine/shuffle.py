@@ -32,4 +32,5 @@ def shuffled_mesh(mesh: Mesh, seed: int) -> tuple[Mesh, np.ndarray]:
 def shuffled_truth(truth: GroundTruth, new_index: np.ndarray, seed: int) -> GroundTruth:
     """Ground truth into a target shuffled by `shuffled_mesh` (unknown entries stay -1)."""
     targets = np.where(truth.targets >= 0, new_index[np.maximum(truth.targets, 0)], -1)
-    return GroundTruth(targets, f"{truth.description}, target shuffled (seed {seed})")
+    points = None if truth.points is None else (truth.points[0], new_index[truth.points[1]])
+    return GroundTruth(targets, f"{truth.description}, target shuffled (seed {seed})", points)
