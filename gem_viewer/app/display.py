@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..engine.evaluate import describe_mean_error
 from . import colors
 from .session import Session
 
@@ -57,7 +58,7 @@ def surface_colors(session: Session, key: str) -> tuple[np.ndarray, np.ndarray]:
         return np.broadcast_to(colors.SURFACE, (pair.source.n_vertices, 3)), target
     if key == "error" and pair.truth is not None:
         errors = session.errors.get(session.shown)
-        return (colors.error_colors(errors) if errors is not None
+        return (colors.error_colors(pair.truth.per_vertex(errors)) if errors is not None
                 else colors.exactness_colors(state.correspondence, pair.truth.targets)), target
     if key == "distortion":
         distortion = session.distortion.get(session.shown)
@@ -117,14 +118,17 @@ def landmark_points(session: Session) -> LandmarkPoints | None:
                           np.concatenate([correspondence[gained], lost_images]), changed_colors)
 
 
-def _gradient(cap: float, what: str) -> str:
+def _gradient(cap: float, what: str, unknown: str = "not known yet") -> str:
     stops = "".join(SWATCH(*rgb, "") for rgb in colors.HEAT_TABLE[[0, 64, 128, 192, 255]])
-    return f"{what}: {stops} 0 … ≥ {cap:g}; {SWATCH(*colors.UNKNOWN, 'not known yet')}"
+    return f"{what}: {stops} 0 … ≥ {cap:g}; {SWATCH(*colors.UNKNOWN, unknown)}"
 
 
 def legend(session: Session, key: str, with_points: bool) -> str:
     if key == "error":
-        text = _gradient(colors.ERROR_CAP, "geodesic error of each source vertex")
+        truth = session.pair.truth if session.pair is not None else None
+        partial = truth is not None and len(np.unique(truth.pairs[0])) < len(truth.targets)
+        text = _gradient(colors.ERROR_CAP, "geodesic error of each source vertex",
+                         "no ground truth or not known yet" if partial else "not known yet")
     elif key == "distortion":
         state = session.state()
         threshold = f" (this iteration's threshold {state.threshold:g})" if state and state.threshold else ""
@@ -171,6 +175,15 @@ def iteration_text(session: Session) -> str:
             f"<b>{state.n_landmarks:,} landmarks</b> ({kept:,} kept, +{gained:,} gained, −{lost:,} lost){accuracy}")
 
 
+def mean_error_text(session: Session) -> str:
+    """The shown map's mean geodesic error for the accuracy plot's title ("" without ground truth or map)."""
+    if session.pair is None or session.pair.truth is None or session.state() is None:
+        return ""
+    if session.shown not in session.complete_errors:
+        return "mean geodesic error: computing…" if not session.busy else "mean geodesic error: after the run"
+    return describe_mean_error(session.mean_error(session.shown))
+
+
 @dataclass(frozen=True)
 class Pick:
     source_markers: list[int]
@@ -212,12 +225,14 @@ def describe_pick(session: Session) -> Pick | None:
         lines.append(f"<span style='color:#00bfff'>●</span> true target vertex {true_vertex}")
         if state is not None:
             errors = session.errors.get(session.shown)
-            if state.correspondence[vertex] == true_vertex:
-                lines.append("geodesic error 0 (exact)")
-            elif errors is None:
+            error = None if errors is None else truth.per_vertex(errors)[vertex]
+            several = "mean over its ground-truth points " if int(np.sum(truth.pairs[0] == vertex)) > 1 else ""
+            if error is None:
                 lines.append("geodesic error: computing…")
-            elif np.isinf(errors[vertex]):
-                lines.append(f"geodesic error > {colors.ERROR_CAP} (beyond the accuracy curve)")
+            elif error == 0:
+                lines.append(f"geodesic error {several}0 (exact)")
+            elif np.isinf(error):
+                lines.append(f"geodesic error {several}> {colors.ERROR_CAP} (beyond the accuracy curve)")
             else:
-                lines.append(f"geodesic error {errors[vertex]:.4f} (of sqrt(target area))")
+                lines.append(f"geodesic error {several}{error:.4f} (of sqrt(target area))")
     return Pick([vertex], target_markers, target_colors, "<br>".join(lines))

@@ -32,7 +32,7 @@ from ..engine.gem import _lmd_scale, local_mapping_distortion  # the run's own L
 from ..engine.mesh import Mesh
 from ..engine.params import GemParameters
 from ..engine.shape import Shape
-from .jobs import ERROR_CAP, compute_spectrum, run_pair
+from .jobs import compute_spectrum, run_pair
 
 POLL_SECONDS = 0.05  # how often the relay passes a cancel on while it waits for the child
 # The engine at gem-match's priority: at nice 5 any other busy process took the CPU from it (a SCAPE
@@ -79,15 +79,14 @@ class ThreadEngine:
         source_shape, target_shape, _ = self._shapes_for(source, target)
         yield from compute_spectrum(source_shape, target_shape, k, cancel)
 
-    def errors(self, target: Mesh, correspondence: np.ndarray, truth: GroundTruth,
+    def errors(self, target: Mesh, correspondence: np.ndarray, truth: GroundTruth, cap: float | None,
                cancel: Callable[[], bool]) -> Iterator[np.ndarray]:
-        """Geodesic errors of a map (one item); the evaluator keeps its distances for the next map."""
+        """Geodesic errors of a map per ground-truth point, searched as far as `cap` (None: all the way,
+        for the mean error), as one item; unmapped vertices count as wrong (inf). The evaluator keeps
+        its distances for the next map."""
         if target.content_hash not in self._evaluators:
             self._evaluators = {target.content_hash: Evaluator(target)}
-        mapped = correspondence >= 0  # a map from a file may leave vertices out: those count as wrong
-        errors = self._evaluators[target.content_hash].errors(np.where(mapped, correspondence, 0), truth,
-                                                              cap=ERROR_CAP)
-        yield np.where(mapped | np.isnan(errors), errors, np.inf)
+        yield self._evaluators[target.content_hash].errors(correspondence, truth, cap=cap)
 
     def distortion(self, source: Mesh, target: Mesh, correspondence: np.ndarray, params: GemParameters,
                    cancel: Callable[[], bool]) -> Iterator[np.ndarray]:
@@ -133,9 +132,9 @@ class ProcessEngine:
     def spectrum(self, source: Mesh, target: Mesh, k: int, cancel: Callable[[], bool]) -> Iterator:
         return self._request(("spectrum", source, target, k), cancel)
 
-    def errors(self, target: Mesh, correspondence: np.ndarray, truth: GroundTruth,
+    def errors(self, target: Mesh, correspondence: np.ndarray, truth: GroundTruth, cap: float | None,
                cancel: Callable[[], bool]) -> Iterator[np.ndarray]:
-        return self._request(("errors", target, correspondence, truth), cancel)
+        return self._request(("errors", target, correspondence, truth, cap), cancel)
 
     def distortion(self, source: Mesh, target: Mesh, correspondence: np.ndarray, params: GemParameters,
                    cancel: Callable[[], bool]) -> Iterator[np.ndarray]:

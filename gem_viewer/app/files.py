@@ -5,6 +5,7 @@ line in a script) and leaves what is shown as it was; every write is atomic.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -13,7 +14,6 @@ from PyQt5 import QtCore, QtGui, QtWidgets
 from ..engine.atomic import atomic_open, check_output
 from ..engine.correspondence import CORRESPONDENCE_EXTENSIONS, provenance_header, write_correspondence
 from ..engine.errors import GemError
-from ..engine.evaluate import ground_truth_files
 from ..engine.mesh import MESH_EXTENSIONS
 from ..engine.params import parameters_from_file
 from .jobs import PairSpec
@@ -25,6 +25,7 @@ IMAGE_FORMATS = {".png": "PNG", ".jpg": "JPG", ".jpeg": "JPG"}
 MESH_FILTER = "Meshes ({})".format(" ".join(f"*{ext}" for ext in MESH_EXTENSIONS))
 MAP_FILTERS = {".txt": "Text (*.txt)", ".csv": "CSV (*.csv)", ".npy": "NumPy (*.npy)", ".mat": "MATLAB (*.mat)"}
 MAP_FILES = "Correspondences (*.txt *.csv *.npy *.mat);;All files (*)"
+TRUTH_FILES = "Ground truth (*.txt *.csv *.npy *.mat *.vts);;All files (*)"
 
 
 class FileActions:
@@ -47,20 +48,32 @@ class FileActions:
             return
         spec = self.window.session.pair.spec
         source, target = (path, spec.target) if side == "source" else (spec.source, path)
-        self.window.open_pair(PairSpec(source, target, spec.ground_truth, spec.references, truth_optional=True))
+        self.window.open_pair(replace(spec, source=source, target=target, preset=None, truth_optional=True))
 
     def load_ground_truth_dialog(self) -> None:
         paths, _ = QtWidgets.QFileDialog.getOpenFileNames(
-            self.window, "Ground truth: a map file (source → target), or TOPKIDS reference files (source ref, "
-                         "then target ref)", "", MAP_FILES)
-        if not paths:
-            return
-        if all(Path(path).name.endswith("_ref.txt") for path in paths):
-            self.window.set_ground_truth(None, sorted(paths))
-        elif len(paths) == 1:
-            self.window.set_ground_truth(paths[0])
-        else:
-            self.window.report_error("Ground truth", "choose one map file, or one or two TOPKIDS *_ref.txt files", 2)
+            self.window, "Ground truth: a map file (source → target), TOPKIDS reference files (source ref, "
+                         "then target ref), or the two meshes' .vts files", "", TRUTH_FILES)
+        if paths:
+            self.set_ground_truth_files([Path(path) for path in paths])
+
+    def set_ground_truth_files(self, paths: list[Path]) -> bool:
+        """Chosen or dropped ground-truth files: one map file, one or two TOPKIDS *_ref.txt files, or two .vts files."""
+        if all(path.suffix.lower() == ".vts" for path in paths) and len(paths) == 2:
+            return self.window.set_ground_truth(None, None, [str(path) for path in self._source_first(paths)])
+        if all(path.name.endswith("_ref.txt") for path in paths):
+            return self.window.set_ground_truth(None, sorted(str(path) for path in paths))
+        if len(paths) == 1 and paths[0].suffix.lower() != ".vts":
+            return self.window.set_ground_truth(str(paths[0]))
+        self.window.report_error("Ground truth", "choose one map file, one or two TOPKIDS *_ref.txt files, or two "
+                                                 ".vts files (one per mesh)", 2)
+        return False
+
+    def _source_first(self, paths: list[Path]) -> list[Path]:
+        """Two .vts files, the source mesh's first: the one named as the source mesh (corres/NAME.vts),
+        else the first by name."""
+        source_name = Path(self.window.session.pair.spec.source).stem
+        return sorted(paths, key=lambda path: (path.stem != source_name, path.name))
 
     def open_map_dialog(self) -> None:
         path, _ = QtWidgets.QFileDialog.getOpenFileName(self.window, "Open a correspondence (source → target)", "",
@@ -86,7 +99,7 @@ class FileActions:
                                    **made_by)
         spec = session.pair.spec
         try:  # never over one of the pair's own files
-            check_output(path, [spec.source, spec.target, *ground_truth_files(spec.ground_truth, spec.references)])
+            check_output(path, [spec.source, spec.target, *spec.truth_files])
             write_correspondence(path, state.correspondence, header=header)
         except GemError as error:
             self.window.report_error("Export failed", str(error), 2)
@@ -183,7 +196,7 @@ class FileActions:
     def drop(self, event: QtGui.QDropEvent) -> None:
         paths = [Path(url.toLocalFile()) for url in event.mimeData().urls() if url.isLocalFile()]
         meshes = [path for path in paths if path.suffix.lower() in MESH_EXTENSIONS]
-        maps = [path for path in paths if path.suffix.lower() in CORRESPONDENCE_EXTENSIONS]
+        maps = [path for path in paths if path.suffix.lower() in (*CORRESPONDENCE_EXTENSIONS, ".vts")]
         event.acceptProposedAction()
         if len(meshes) >= 2:
             self.window.open_pair(PairSpec(meshes[0], meshes[1]))
@@ -191,9 +204,8 @@ class FileActions:
             position = self.window.views.mapFrom(self.window, event.pos())
             self.open_one_side(meshes[0], "source" if position.x() < self.window.views.width() / 2 else "target")
         elif maps and self.window.session.pair is not None:
-            references = [str(path) for path in maps if path.name.endswith("_ref.txt")]
-            if references and len(references) == len(maps):
-                self.window.set_ground_truth(None, references)
+            if all(path.name.endswith("_ref.txt") or path.suffix.lower() == ".vts" for path in maps):
+                self.set_ground_truth_files(maps)
             # A dropped map is looked at (File > Load ground truth makes one the truth); a second is compared.
             elif self.window.open_map(maps[0]) and len(maps) > 1:
                 self.window.open_comparison(maps[1])

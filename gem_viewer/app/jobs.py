@@ -14,7 +14,7 @@ from typing import Callable, Iterator
 import numpy as np
 
 from ..engine.errors import Cancelled, GemError
-from ..engine.evaluate import CURVE_THRESHOLDS, GroundTruth, load_ground_truth
+from ..engine.evaluate import CURVE_THRESHOLDS, GroundTruth, ground_truth_files, load_ground_truth
 from ..engine.gem import IterationState, StageEvent, run_gem
 from ..engine.mesh import Mesh, load_mesh
 from ..engine.params import GemParameters
@@ -26,7 +26,8 @@ ERROR_CAP = float(CURVE_THRESHOLDS[-1])  # geodesic errors are searched this far
 
 @dataclass(frozen=True)
 class PairSpec:
-    """Two mesh files and where their ground truth comes from ("identity", a map file, TOPKIDS references)."""
+    """Two mesh files and where their ground truth comes from ("identity", a map file, TOPKIDS
+    references, or two .vts files)."""
 
     source: Path
     target: Path
@@ -34,6 +35,15 @@ class PairSpec:
     references: tuple[str, ...] | None = None
     preset: str | None = None  # set the parameters to this preset once loaded (the sample pairs)
     truth_optional: bool = False  # open the meshes without ground truth if it does not fit them
+    vts: tuple[str, ...] | None = None
+
+    @property
+    def truth_files(self) -> list[str]:
+        return ground_truth_files(self.ground_truth, self.references, self.vts)
+
+    def load_truth(self, n_source: int, n_target: int) -> GroundTruth | None:
+        return load_ground_truth(self.ground_truth, list(self.references) if self.references else None,
+                                 n_source, n_target, self.vts)
 
 
 @dataclass(frozen=True)
@@ -65,8 +75,7 @@ def load_pair(spec: PairSpec, cancel: Callable[[], bool]) -> Iterator[StageEvent
         meshes.append(mesh)
     source, target = meshes
     try:
-        truth = load_ground_truth(spec.ground_truth, list(spec.references) if spec.references else None,
-                                  source.n_vertices, target.n_vertices)
+        truth = spec.load_truth(source.n_vertices, target.n_vertices)
     except GemError:
         if not spec.truth_optional:
             raise

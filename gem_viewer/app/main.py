@@ -19,7 +19,6 @@ from ..arguments import (ErrorRaisingParser, UsageError, add_parameter_arguments
 from ..engine.atomic import check_distinct_outputs
 from ..engine.correspondence import CORRESPONDENCE_EXTENSIONS
 from ..engine.errors import GemError
-from ..engine.evaluate import ground_truth_files
 from ..engine.params import GemParameters
 from ..engine.samples import sample_pair
 from .display import DISPLAYS
@@ -39,6 +38,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--gt", help="ground truth: 'identity' or a correspondence file (source -> target)")
     parser.add_argument("--gt-refs", nargs="+", metavar="REF",
                         help="SHREC'16 TOPKIDS reference files: SRC_REF [TGT_REF]")
+    parser.add_argument("--gt-vts", nargs=2, metavar=("SRC_VTS", "TGT_VTS"),
+                        help="remeshed FAUST / TOSCA ground truth: two .vts files, line i of each the same point")
     add_parameter_arguments(parser)
     parser.add_argument("--map", metavar="FILE", help="show this correspondence (source -> target; "
                         f"{', '.join(CORRESPONDENCE_EXTENSIONS)}); with --run, 2D-GEM starts from it")
@@ -65,15 +66,17 @@ def plan(args: argparse.Namespace) -> tuple[PairSpec, GemParameters, ScriptOptio
     if bool(args.source) != bool(args.target):
         raise UsageError("give both SOURCE and TARGET meshes, or neither (the sample pair)")
     if args.source:
-        spec = PairSpec(Path(args.source), Path(args.target), args.gt, tuple(args.gt_refs) if args.gt_refs else None)
+        source, target, truth = Path(args.source), Path(args.target), args.gt
         default_preset = "rigid-landmarks"
     else:
         sample = sample_pair("creature")
-        truth = args.gt if (args.gt or args.gt_refs) else str(sample.ground_truth)
-        spec = PairSpec(sample.source, sample.target, truth, tuple(args.gt_refs) if args.gt_refs else None)
+        source, target = sample.source, sample.target
+        truth = args.gt if (args.gt or args.gt_refs or args.gt_vts) else str(sample.ground_truth)
         default_preset = sample.preset
+    spec = PairSpec(source, target, truth, tuple(args.gt_refs) if args.gt_refs else None,
+                    vts=tuple(args.gt_vts) if args.gt_vts else None)
     params = parameters_from_arguments(args, default_preset)
-    inputs = [spec.source, spec.target, *ground_truth_files(spec.ground_truth, spec.references), args.params]
+    inputs = [spec.source, spec.target, *spec.truth_files, args.params]
     if args.export:
         if not (args.run or args.map):
             raise UsageError("--export writes the map of a run: add --run (or --map)")

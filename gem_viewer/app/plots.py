@@ -226,9 +226,10 @@ class AccuracyPlot(QtWidgets.QWidget):
 
     def show_accuracy(self, exact_by_iteration: list[float], shown: int, shown_curve: list[float] | None,
                       initial_curve: list[float] | None, compared: tuple[str, list[float]] | None = None,
-                      name: str | None = None) -> None:
+                      name: str | None = None, mean_error: str = "") -> None:
         """Fractions in [0, 1]; a curve is None while its geodesic errors are being computed;
-        `compared`: the second map's label and curve; `name`: the shown map's (default: its iteration)."""
+        `compared`: the second map's label and curve; `name`: the shown map's (default: its iteration);
+        `mean_error`: what to say of its mean geodesic error."""
         name = name or f"iteration {shown}"
         percent = 100 * np.asarray(exact_by_iteration, dtype=float)
         curves = []
@@ -248,7 +249,8 @@ class AccuracyPlot(QtWidgets.QWidget):
              Series(np.array([shown]), percent[[shown]], "#d62728", 2.5, markers=True)],
             xlim=(-0.5, max(1, len(percent) - 1) + 0.5))
         pending = "" if shown_curve is not None else " (curve: computing geodesic errors…)"
-        self.title.setText(f"Accuracy of {name}: {percent[shown]:.1f}% of the vertices exact{pending}")
+        mean = f" · {mean_error}" if mean_error else ""
+        self.title.setText(f"Accuracy of {name}: {percent[shown]:.1f}% of the vertices exact{mean}{pending}")
 
 
 def _viridis_table() -> np.ndarray:

@@ -19,12 +19,12 @@ import numpy as np
 
 from ..engine.correspondence import read_correspondence
 from ..engine.errors import GemError
-from ..engine.evaluate import GroundTruth, load_ground_truth
+from ..engine.evaluate import GroundTruth, summarize
 from ..engine.gem import IterationState
 from ..engine.mesh import Mesh
 from ..engine.params import GemParameters
 from . import colors
-from .jobs import LoadedMeshes, PairSpec
+from .jobs import ERROR_CAP, LoadedMeshes, PairSpec
 
 
 class Change(enum.Enum):
@@ -99,8 +99,11 @@ class Session:
         self.follow_latest = True
         self.comparison: Comparison | None = None
         # Measures of the shown history by iteration, and of the comparison (key "comparison");
-        # a generation number tells late answers for a replaced map or truth apart.
+        # a generation number tells late answers for a replaced map or truth apart. Errors are per
+        # ground-truth point (pair.truth.per_vertex gives them per source vertex), searched as far as
+        # the curve reaches; the shown map's, once no job runs, all the way (`complete_errors`), for its mean.
         self.errors: dict[int | str, np.ndarray] = {}
+        self.complete_errors: set[int | str] = set()
         self.distortion: dict[int, np.ndarray] = {}
         self.generation = 0
         self.mesh_notes: list[str] = []
@@ -134,12 +137,14 @@ class Session:
         self._changed(Change.PAIR)
         return same
 
-    def set_ground_truth(self, spec: str | None, references: list[str] | None = None) -> None:
+    def set_ground_truth(self, spec: str | None, references: list[str] | None = None,
+                         vts: list[str] | None = None) -> None:
         """Replace the ground truth; raises GemError (and keeps the previous one) if it does not fit."""
         pair = self.pair
-        truth = load_ground_truth(spec, references, pair.source.n_vertices, pair.target.n_vertices)
-        pair.truth = truth
-        pair.spec = replace(pair.spec, ground_truth=spec, references=tuple(references) if references else None)
+        new_spec = replace(pair.spec, ground_truth=spec, references=tuple(references) if references else None,
+                           vts=tuple(vts) if vts else None)
+        pair.truth = new_spec.load_truth(pair.source.n_vertices, pair.target.n_vertices)
+        pair.spec = new_spec
         self._forget_measures(errors_only=True)
         self.exact = [self.exact_fraction(state.correspondence) for state in self.history]
         self._changed(Change.TRUTH)
@@ -171,6 +176,7 @@ class Session:
     def _set_comparison(self, comparison: Comparison | None) -> None:
         self.comparison = comparison
         self.errors.pop("comparison", None)
+        self.complete_errors.discard("comparison")
         # Answers still on their way (the old comparison's errors among them) are refused; the
         # window asks again for what is missing.
         self.generation += 1
@@ -240,31 +246,44 @@ class Session:
     def exact_fraction(self, correspondence: np.ndarray) -> float:
         if self.pair is None or self.pair.truth is None:
             return float("nan")
-        targets = self.pair.truth.targets
-        known = targets >= 0
-        return float(np.mean(correspondence[known] == targets[known])) if known.any() else float("nan")
+        return self.pair.truth.exact_fraction(correspondence)
 
-    def missing_errors(self) -> list[tuple[int | str, np.ndarray]]:
-        """The maps whose geodesic errors the display needs and does not have: (key, map)."""
+    def missing_errors(self) -> list[tuple[int | str, np.ndarray, float | None]]:
+        """The maps whose geodesic errors the display needs and does not have: (key, map, how far
+        to search them: the curve's reach, or None for all the way)."""
         if self.pair is None or self.pair.truth is None or not self.history:
             return []
-        wanted = [(self.shown, self.state().correspondence)]
+        # The shown map's mean error, once no run needs the CPU: a bad map's uncapped errors cost
+        # a full Dijkstra per wrong point (seconds at 5-12k vertices), the capped ones a fraction.
+        complete = not self.busy
+        wanted = [(self.shown, self.state().correspondence, None if complete else ERROR_CAP)]
         if self.shown != 0:
-            wanted.append((0, self.history[0].correspondence))  # the reference curve
+            wanted.append((0, self.history[0].correspondence, ERROR_CAP))  # the reference curve
         if self.comparison is not None:
-            wanted.append(("comparison", self.comparison.correspondence))
-        return [(key, mapping) for key, mapping in wanted if key not in self.errors]
+            wanted.append(("comparison", self.comparison.correspondence, ERROR_CAP))
+        return [(key, mapping, cap) for key, mapping, cap in wanted
+                if key not in self.errors or (cap is None and key not in self.complete_errors)]
 
-    def set_measure(self, kind: str, generation: int, key, values: np.ndarray) -> bool:
-        """Store an answer ("errors" or "distortion"); False if it belongs to a map no longer shown."""
+    def set_measure(self, kind: str, generation: int, key, values: np.ndarray, complete: bool = False) -> bool:
+        """Store an answer ("errors" or "distortion"; `complete`: errors searched all the way);
+        False if it belongs to a map no longer shown."""
         if generation != self.generation:
             return False
         (self.errors if kind == "errors" else self.distortion)[key] = values
+        if kind == "errors" and complete:
+            self.complete_errors.add(key)
         self._changed(Change.MEASURES)
         return True
 
+    def mean_error(self, key: int | str) -> float | None:
+        """The mean geodesic error of a map whose errors were searched all the way, else None."""
+        if key not in self.complete_errors or key not in self.errors:
+            return None
+        return summarize(self.errors[key])["mean_error"]
+
     def _forget_measures(self, errors_only: bool = False) -> None:
         self.errors = {}
+        self.complete_errors = set()
         if not errors_only:
             self.distortion = {}
         self.generation += 1

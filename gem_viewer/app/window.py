@@ -26,7 +26,8 @@ from ..engine.gem import IterationState, StageEvent, check_run
 from ..engine.params import GemParameters
 from ..engine.samples import SAMPLE_PAIRS
 from .controls import ParameterPanel
-from .display import DISPLAYS, PICKED, describe_pick, landmark_points, legend, iteration_text, surface_colors
+from .display import (DISPLAYS, PICKED, describe_pick, iteration_text, landmark_points, legend, mean_error_text,
+                      surface_colors)
 from .engine_host import OperatorsReused, ProcessEngine, ThreadEngine
 from .files import FileActions
 from .jobs import LoadedMeshes, PairSpec, Spectrum, load_pair
@@ -445,10 +446,11 @@ class MainWindow(QtWidgets.QMainWindow):
         self._redraw()
         self.pair_loaded.emit()
 
-    def set_ground_truth(self, spec: str | None, references: list[str] | None = None) -> bool:
+    def set_ground_truth(self, spec: str | None, references: list[str] | None = None,
+                         vts: list[str] | None = None) -> bool:
         """Replace the pair's ground truth; on failure the previous one stays (and a message says why)."""
         try:
-            self.session.set_ground_truth(spec, references)
+            self.session.set_ground_truth(spec, references, vts)
         except GemError as error:
             self.report_error("Ground truth not loaded", str(error), 2)
             return False
@@ -538,11 +540,11 @@ class MainWindow(QtWidgets.QMainWindow):
         self._start_job(Job.EIGENVALUES, lambda cancel: self.engine.spectrum(pair.source, pair.target, k, cancel))
 
     # ================================================================== measures (errors, distortion)
-    def _wanted_measures(self) -> list[tuple[str, object, np.ndarray]]:
+    def _wanted_measures(self) -> list[tuple[str, object, np.ndarray, float | None]]:
         session = self.session
-        wanted = [("errors", key, mapping) for key, mapping in session.missing_errors()]
+        wanted = [("errors", key, mapping, cap) for key, mapping, cap in session.missing_errors()]
         if (self.display_key == "distortion" and session.history and session.shown not in session.distortion):
-            wanted.append(("distortion", session.shown, session.state().correspondence))
+            wanted.append(("distortion", session.shown, session.state().correspondence, None))
         return wanted
 
     def measures_ready(self) -> bool:
@@ -554,25 +556,26 @@ class MainWindow(QtWidgets.QMainWindow):
         when the run ends (the initial map's took 3 s of a core after a SCAPE run)."""
         session = self.session
         pair = session.pair
-        for kind, key, mapping in self._wanted_measures():
+        for kind, key, mapping, cap in self._wanted_measures():
             slot = (kind, "comparison" if key == "comparison" else "shown" if key == session.shown else "other")
             if kind == "errors":
-                self.measures.request(slot, kind, (session.generation, key), pair.target, mapping, pair.truth)
+                self.measures.request(slot, kind, (session.generation, key, cap is None), pair.target, mapping,
+                                      pair.truth, cap)
             else:
                 try:
                     params = self.parameters.parameters()
                 except GemError:
                     params = GemParameters()
-                self.measures.request(slot, kind, (session.generation, key), pair.source, pair.target, mapping,
-                                      params)
+                self.measures.request(slot, kind, (session.generation, key, False), pair.source, pair.target,
+                                      mapping, params)
 
     def _on_measure(self, kind: str, key, values) -> None:
-        generation, index = key
+        generation, index, complete = key
         if isinstance(values, BaseException):
             if generation == self.session.generation:
                 self.report_error(f"{kind.capitalize()} not computed", describe_error(values)[0], 2)
             return
-        self.session.set_measure(kind, generation, index, values)
+        self.session.set_measure(kind, generation, index, values, complete)
 
     # ================================================================== drawing
     def _slider_moved(self, value: int) -> None:
@@ -654,7 +657,8 @@ class MainWindow(QtWidgets.QMainWindow):
         name = None if session.history_params is not None else session.map_label
         self.accuracy_plot.show_accuracy(
             session.exact, session.shown, curve(session.shown), curve(0),
-            (session.comparison.label, compared) if compared is not None else None, name)
+            (session.comparison.label, compared) if compared is not None else None, name,
+            mean_error_text(session))
 
     def _parameters_changed(self) -> None:
         self._update_actions()

@@ -290,8 +290,8 @@ def summarize(errors: np.ndarray, thresholds: np.ndarray = CURVE_THRESHOLDS) -> 
 def describe_mean_error(mean_error: float | None) -> str:
     """The mean error as the field quotes it: x100 (of sqrt(target area))."""
     if mean_error is None:
-        return "mean geodesic error unknown (some source vertices unmapped)"
-    return f"mean geodesic error {100 * mean_error:.2f} (x100, of sqrt(target area))"
+        return "mean geodesic error unknown (source vertices unmapped)"
+    return f"mean geodesic error {100 * mean_error:.2f} (x100)"
 
 
 def ground_truth_files(spec: str | None, references: Sequence[str] | None,

@@ -145,7 +145,7 @@ def test_a_partial_map_leaves_unmapped_vertices_grey_and_counts_them_wrong(sessi
     session.open_map(_saved(mapping, tmp_path))
     source, _ = surface_colors(session, "colour")
     assert np.array_equal(source[0], colors.UNKNOWN) and not np.array_equal(source[1], colors.UNKNOWN)
-    errors = next(ThreadEngine().errors(loaded.target, mapping, session.pair.truth, lambda: False))
+    errors = next(ThreadEngine().errors(loaded.target, mapping, session.pair.truth, colors.ERROR_CAP, lambda: False))
     assert np.isinf(errors[::3]).all() and (errors[1::3] == 0).all()
     assert "mapped" in iteration_text(session) and session.exact[0] == pytest.approx(np.mean(mapping >= 0))
 
@@ -166,8 +166,10 @@ def test_two_maps_are_compared_where_they_disagree(session, run_states, tmp_path
     source, _ = surface_colors(session, "disagreement")
     assert np.array_equal(source[disagree], np.broadcast_to(colors.DISAGREE, (disagree.sum(), 3)))
     assert f"{disagree.sum():,} vertices mapped elsewhere by initial.npy" in legend(session, "disagreement", False)
-    wanted = dict(session.missing_errors())
-    assert set(wanted) == {0, "comparison"} and np.array_equal(wanted["comparison"], initial)
+    wanted = {key: (mapping, cap) for key, mapping, cap in session.missing_errors()}
+    assert set(wanted) == {0, "comparison"} and np.array_equal(wanted["comparison"][0], initial)
+    # The shown map's errors are searched all the way (its mean error), the comparison's as far as the curve.
+    assert wanted[0][1] is None and wanted["comparison"][1] == colors.ERROR_CAP
     session.compare_with_shown()
     assert not session.disagreement().any()
 
@@ -269,7 +271,7 @@ def test_errors_cross_the_process_pipe_with_their_type(loaded):
             list(engine.run(loaded.source, loaded.target, QUICK, True, bad_start, lambda: False))
         truth = identity_ground_truth(10, 10)
         with pytest.raises(GemError) as raised:
-            list(engine.errors(loaded.target, np.arange(loaded.source.n_vertices), truth, lambda: False))
+            list(engine.errors(loaded.target, np.arange(loaded.source.n_vertices), truth, None, lambda: False))
         assert type(raised.value).__name__ == "GroundTruthError"
     finally:
         engine.close()

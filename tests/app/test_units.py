@@ -72,7 +72,7 @@ def test_the_errors_service_gives_the_evaluators_errors(sample_shapes):
     truth = identity_ground_truth(n, n)
     service = ProcessEngine()
     try:
-        served = next(iter(service.errors(target, correspondence, truth, lambda: False)))
+        served = next(iter(service.errors(target, correspondence, truth, colors.ERROR_CAP, lambda: False)))
     finally:
         service.close()
     whole = Evaluator(target).errors(correspondence, truth, cap=colors.ERROR_CAP)
