@@ -191,7 +191,10 @@ def evaluate_jointly(target_mesh, truth: GroundTruth, correspondences: list[np.n
     """
     if not correspondences:
         return []
-    stacked = GroundTruth(np.tile(truth.targets, len(correspondences)), truth.description)
+    n, count = len(truth.targets), len(correspondences)
+    sources, targets = truth.pairs
+    stacked = GroundTruth(np.tile(truth.targets, count), truth.description,
+                          (np.concatenate([sources + n * i for i in range(count)]), np.tile(targets, count)))
     errors = Evaluator(target_mesh).errors(np.concatenate(correspondences), stacked)
     return [summarize(part) for part in np.split(errors, len(correspondences))]
 

@@ -160,6 +160,8 @@ def test_bad_rows_fail_alone_with_one_line_each(folder, capsys):
     ("source,target\nx.off,\n", "line 2: needs both a source and a target"),
     ("source,target\n", "no pairs (only a header)"),
     ("source,target\na/x.off,y.off\nb/x.off,y.off\n", "lines 2 and 3 would both write x__y.txt"),
+    ("source,target,gt_vts\nx.off,y.off,x.vts\n", "line 2: gt_vts takes two .vts files"),
+    ("source,target,gt,gt_vts\nx.off,y.off,identity,x.vts y.vts\n", "line 2: give one of gt, gt_vts, not several"),
 ])
 def test_a_bad_pairs_file_is_refused_with_one_line(tmp_path, capsys, content, message):
     if content is not None:
@@ -167,6 +169,30 @@ def test_a_bad_pairs_file_is_refused_with_one_line(tmp_path, capsys, content, me
     assert main([str(tmp_path / "pairs.csv"), "--out-dir", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and message in err and err.count("\n") == 1, err
+
+
+def test_vts_ground_truth_gives_the_mean_error_in_the_summary(client, folder):
+    """A gt_vts row (two .vts files, relative to the CSV): summary.csv's accuracy and mean error are
+    over the listed points, as the evaluator gives them for the written map."""
+    from gem_viewer.engine.evaluate import Evaluator, ground_truth_from_vts, summarize
+    from gem_viewer.engine.mesh import load_mesh
+
+    ids = "".join(f"{i}\n" for i in [*range(1, 3299, 5), 7])  # vertex 7 listed twice
+    for name in ("a.vts", "b.vts"):
+        (folder / "meshes" / name).write_text(ids)
+    (folder / "pairs.csv").write_text("source,target,gt_vts\n"
+                                      "meshes/creature_a.off,meshes/creature_b.off,meshes/a.vts meshes/b.vts\n")
+    out = folder / "out"
+    out.mkdir()
+    (row,) = run_batch(read_pairs(folder / "pairs.csv"), FAST, out, client=client)
+    target = load_mesh(folder / "meshes" / "creature_b.off")
+    truth = ground_truth_from_vts(folder / "meshes" / "a.vts", folder / "meshes" / "b.vts", 3298, 3298)
+    expected = summarize(Evaluator(target).errors(read_correspondence(out / row["map"]), truth))
+    assert row["n_evaluated"] == truth.n_known == 661
+    assert row["mean_error"] == pytest.approx(expected["mean_error"]) and row["mean_error"] is not None
+    assert row["accuracy_at_0"] == pytest.approx(expected["accuracy_at_0"])
+    (written,) = summary(out)
+    assert float(written["mean_error"]) == pytest.approx(row["mean_error"]) and written["n_evaluated"] == "661"
 
 
 def test_ctrl_c_keeps_every_finished_map(folder):

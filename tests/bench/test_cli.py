@@ -172,3 +172,37 @@ def test_a_new_method_joins_earlier_results_and_shuffled_targets_score_the_same(
     before = section["pairs"][0]["methods"]["gem-rigid"]["accuracy_at_0"]
     assert abs(entry["gem-rigid"]["accuracy_at_0"] - before) < 0.02 and before > 0.9
     assert "shuffled (seed 5)" in (shuffled / "results.md").read_text()
+
+
+def test_a_remeshed_dataset_scores_its_vts_points_with_the_mean_error(small_root, tmp_path):
+    """FAUST_r's layout (corres/NAME.vts, dev_pairs.csv) on the small pair, target shuffled: the
+    metrics count the .vts points (one source vertex listed twice), and the table gives the mean error."""
+    from gem_viewer.engine.evaluate import Evaluator, ground_truth_from_vts, summarize
+    from gem_viewer.engine.mesh import load_mesh
+    from gem_viewer.engine.shuffle import shuffled_mesh, shuffled_truth
+
+    remeshed = small_root / "FAUST_r"
+    (small_root / "FAUST").rename(remeshed)
+    (remeshed / "corres").mkdir()
+    ids = [*range(1, 643, 3), 4]  # every third vertex, and vertex 4 (1-based) twice
+    for name in ("tr_reg_000", "tr_reg_001"):
+        (remeshed / "corres" / f"{name}.vts").write_text("".join(f"{i}\n" for i in ids))
+    (remeshed / "dev_pairs.csv").write_text("tr_reg_000,tr_reg_001\n")
+    out = tmp_path / "out"
+    assert main(["--root", str(small_root), "--dataset", "faust_r", "--out", str(out), "--quiet",
+                 "--methods", "shot,gem-rigid", "--shuffle-target", "2"]) == 0
+    (pair,) = json.loads((out / "results.json").read_text())["datasets"]["faust_r"]["pairs"]
+    assert pair["n_evaluated"] == len(ids) and "tr_reg_000.vts -> tr_reg_001.vts" in pair["ground_truth"]
+    source, target = load_mesh(remeshed / "tr_reg_000.off"), load_mesh(remeshed / "tr_reg_001.off")
+    shuffled, new_index = shuffled_mesh(target, 2)
+    truth = shuffled_truth(ground_truth_from_vts(*(remeshed / "corres" / f"{name}.vts" for name in
+                                                   ("tr_reg_000", "tr_reg_001")), 642, 642), new_index, 2)
+    table = (out / "results.md").read_text()
+    assert "mean error (x100)" in table
+    for method in ("shot", "gem-rigid"):
+        entry = pair["methods"][method]
+        expected = summarize(Evaluator(shuffled).errors(read_correspondence(out / entry["map"]), truth))
+        assert entry["mean_error"] == pytest.approx(expected["mean_error"])
+        assert entry["accuracy_at_0"] == pytest.approx(expected["accuracy_at_0"])
+        assert f"{100 * entry['accuracy_at_0']:.1f} / {100 * entry['mean_error']:.2f}" in table
+    assert pair["methods"]["gem-rigid"]["mean_error"] < pair["methods"]["shot"]["mean_error"]  # shot: wrong somewhere

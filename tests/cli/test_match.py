@@ -157,3 +157,45 @@ def test_sigterm_ends_with_one_line_no_temporary_files_and_the_earlier_map(tmp_p
     assert err.strip().splitlines()[-1] == "error: terminated (SIGTERM)" and "Traceback" not in err
     assert output.read_text() == "the earlier map\n"
     assert not [path for path in tmp_path.rglob("*.part")]
+
+
+@pytest.mark.dataset
+def test_a_remeshed_faust_pair_with_vts_ground_truth_end_to_end(tmp_path, capsys):
+    """A FAUST_r pair as a user runs it: --gt-vts, the mean error on the line and in the report,
+    as the evaluator gives it for the written map (a short non-isometric run keeps it to seconds)."""
+    from gem_viewer.engine.evaluate import Evaluator, ground_truth_from_vts
+    from gem_viewer.engine.mesh import load_mesh
+    from tests.conftest import dataset
+
+    source, target = dataset("FAUST_r", "tr_reg_000.off"), dataset("FAUST_r", "tr_reg_001.off")
+    vts = [dataset("FAUST_r", "corres", f"{mesh.stem}.vts") for mesh in (source, target)]
+    output, report = tmp_path / "map.txt", tmp_path / "report.json"
+    assert main([str(source), str(target), "-o", str(output), "--report", str(report), "--gt-vts", *map(str, vts),
+                 "--preset", "non-isometric", "--iterations", "1", "--two-hop-rounds", "1"]) == 0
+    evaluation = json.loads(report.read_text())["evaluation"]
+    source_mesh, target_mesh = load_mesh(source), load_mesh(target)
+    truth = ground_truth_from_vts(*vts, source_mesh.n_vertices, target_mesh.n_vertices)
+    errors = Evaluator(target_mesh).errors(read_correspondence(output), truth)
+    assert evaluation["n_evaluated"] == 5000 and evaluation["mean_error"] == pytest.approx(errors.mean())
+    assert 0 < evaluation["mean_error"] < 0.5 and 0 < evaluation["accuracy_at_0"] < 1
+    assert evaluation["curve"][-1] == pytest.approx(np.mean(errors <= 0.25))
+    err = capsys.readouterr().err
+    assert f"mean geodesic error {100 * errors.mean():.2f} (x100)" in err and "5000 points with ground truth" in err
+
+
+@pytest.mark.parametrize("content, problem", [
+    ("1\n2\n", "has 2 vertex ids, good.vts has 3"),
+    ("0\n1\n2\n", "vertex id 0: .vts ids are 1-based"),
+    ("1\n2\n999999\n", "refers to vertex 999999, the mesh has only 1..3298"),
+    ("1\nx\n3\n", "entry 2 is not a vertex id"),
+])
+def test_a_bad_vts_file_exits_2_with_one_line_naming_it(tmp_path, capsys, content, problem):
+    source, target = creature()
+    good, bad = tmp_path / "good.vts", tmp_path / "bad.vts"
+    good.write_text("1\n2\n3\n")
+    bad.write_text(content)
+    output = tmp_path / "map.txt"
+    code = main([str(source), str(target), "-o", str(output), "--quiet", "--gt-vts", str(good), str(bad)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith(f"error: {bad}: ")
+    assert err.count("\n") == 1 and problem in err and not output.exists()
