@@ -99,3 +99,16 @@ def test_the_screenshot_and_the_export_cannot_be_one_file(tmp_path, capsys):
     shot.symlink_to(export.name)
     assert main(["--run", "--export", str(export), "--screenshot", str(shot)]) == 2
     assert capsys.readouterr().err == f"error: {shot}: is given as two different outputs of this run\n"
+
+
+def test_gt_vts_shows_the_error_display_of_a_map(display, tmp_path):
+    pair = sample_pair("creature")
+    for name in ("a.vts", "b.vts"):
+        (tmp_path / name).write_text("".join(f"{i}\n" for i in range(1, 3299, 2)))
+    np.save(tmp_path / "map.npy", np.roll(np.arange(3298), 5))
+    shot = tmp_path / "error.png"
+    result = _viewer(str(pair.source), str(pair.target), "--gt-vts", str(tmp_path / "a.vts"), str(tmp_path / "b.vts"),
+                     "--map", str(tmp_path / "map.npy"), "--display", "error", "--screenshot", str(shot))
+    assert result.returncode == 0, result.stderr
+    image = QtGui.QImage(str(shot))
+    assert not image.isNull() and image.width() > 800

@@ -676,3 +676,43 @@ def test_the_panel_names_the_preset_the_parameters_come_nearest(qapp, params, sh
     assert panel.preset_state.text() == ("" if params == GemParameters.preset(shown) else "(modified)")
     panel.k.setValue(params.k + 1)  # an edit keeps the preset it started from
     assert panel.preset.currentText() == shown and panel.preset_state.text() == "(modified)"
+
+
+def test_vts_ground_truth_colours_its_points_and_shows_the_mean_error(qtbot, any_window, tmp_path):
+    """Two .vts files chosen in either order (the source mesh's by name first); the error display
+    colours the source vertices with points, the rest grey; the title gives the mean error."""
+    from gem_viewer.engine.evaluate import Evaluator, describe_mean_error, summarize
+
+    window = any_window
+    _ensure_sample_pair(qtbot, window)
+    qtbot.waitUntil(lambda: not window.busy)
+    n = window.pair.source.n_vertices
+    neighbour = int(window.pair.target.faces[np.flatnonzero((window.pair.target.faces == 1).any(axis=1))[0]].max())
+    sources, targets = [*range(0, n, 4), 1, 1], [*range(0, n, 4), 1, neighbour]  # vertex 1: two points
+    for name, ids in (("creature_a.vts", sources), ("creature_b.vts", targets)):
+        (tmp_path / name).write_text("".join(f"{i + 1}\n" for i in ids))
+    assert window.files.set_ground_truth_files([tmp_path / "creature_b.vts", tmp_path / "creature_a.vts"])
+    truth = window.pair.truth
+    assert truth.description == "points creature_a.vts -> creature_b.vts" and truth.n_known == len(sources)
+    mapping = np.arange(n)
+    mapping[::8] = np.roll(mapping[::8], 3)  # every other point wrong, some far
+    np.save(tmp_path / "map.npy", mapping)
+    assert window.open_map(tmp_path / "map.npy")
+    window.set_display("error")
+    qtbot.waitUntil(lambda: window.session.shown in window.session.complete_errors, timeout=30000)
+    _flush(window)
+    expected = Evaluator(window.pair.target).errors(mapping, truth)
+    summary = summarize(expected)
+    rgb = np.asarray(window.views.source.surface.point_data["rgb"])
+    covered = np.zeros(n, dtype=bool)
+    covered[sources] = True
+    assert (rgb[~covered] == colors.UNKNOWN).all() and not (rgb[covered] == colors.UNKNOWN).all(axis=1).any()
+    assert np.array_equal(rgb, colors.error_colors(truth.per_vertex(expected)))
+    assert describe_mean_error(summary["mean_error"]) in window.accuracy_plot.title.text()
+    assert summary["mean_error"] > 0.01 and np.isfinite(expected).all()
+    assert window.accuracy_plot.curve.series[-1].y[0] == pytest.approx(100 * summary["accuracy_at_0"])
+    assert "no ground truth" in window.legend.text()
+    window.pick(1)
+    _flush(window)
+    assert "geodesic error mean over its ground-truth points" in window.pick_label.text()
+    assert window.set_ground_truth("identity")
