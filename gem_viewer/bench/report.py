@@ -218,7 +218,7 @@ def plot_curves(path: Path, section: dict) -> None:
             # Styles vary as well as colours: curves at 100% lie on top of each other.
             axes.plot(thresholds, [100 * value for value in row["curve"]], marker=".",
                       linestyle=("-", "--", "-.", ":")[index % 4], linewidth=2.5 - 0.3 * index,
-                      label=f"{method} ({_count(row['n_pairs'], 'pair')}, mean error {_error(row['mean_error'])})")
+                      label=f"{method} ({_count(row['n_pairs'], 'pair')}, mean error x100 {_error(row['mean_error'])})")
     axes.set_xlabel("geodesic error / sqrt(area)")
     axes.set_ylabel("% correspondences within the error")
     axes.set_xlim(0, thresholds[-1])
