@@ -29,6 +29,7 @@ import numpy as np
 from ..engine.errors import Cancelled, GemError
 from ..engine.evaluate import Evaluator, GroundTruth
 from ..engine.gem import _lmd_scale, local_mapping_distortion  # the run's own LMD and its size correction
+from ..engine.memory import use_small_pages
 from ..engine.mesh import Mesh
 from ..engine.params import GemParameters
 from ..engine.shape import Shape
@@ -198,6 +199,7 @@ class ProcessEngine:
 def _serve(connection, cancel, niceness: int) -> None:
     """The child's loop: one request at a time, events sent back as they come."""
     _lower_priority(niceness)
+    use_small_pages()
     engine = ThreadEngine()
     parent = os.getppid()
 

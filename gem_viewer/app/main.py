@@ -20,6 +20,7 @@ from ..engine.atomic import check_distinct_outputs
 from ..engine.correspondence import CORRESPONDENCE_EXTENSIONS
 from ..engine.errors import GemError
 from ..engine.evaluate import ground_truth_files
+from ..engine.memory import use_small_pages
 from ..engine.params import GemParameters
 from ..engine.samples import sample_pair
 from .display import DISPLAYS
@@ -103,6 +104,7 @@ def display_problem() -> str | None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    use_small_pages()  # the viewer's process, where the thread engine runs: see memory.use_small_pages
     try:
         args = build_parser().parse_args(argv)
         spec, params, script = plan(args)

@@ -18,6 +18,7 @@ from ..engine.correspondence import provenance_header, write_correspondence
 from ..engine.errors import describe_error
 from ..engine.evaluate import Evaluator, load_ground_truth, summarize
 from ..engine.gem import IterationState, StageEvent, run_gem
+from ..engine.memory import use_small_pages
 from ..engine.mesh import load_mesh
 from ..engine.params import GemParameters
 from ..engine.shape import Shape
@@ -47,6 +48,7 @@ def prepare_shape(path: Path, params: dict, roles: tuple[str, ...]) -> Shape:
     an operator missed here is computed by the pair itself, which costs time, not correctness."""
     p = GemParameters.from_dict(params)
     test_on = p.thresholds is not None
+    use_small_pages()  # a worker process is the batch's: see memory.use_small_pages
     with threadpool_limits(limits=1, user_api="blas"):
         shape = Shape(load_mesh(path))
         shape.descriptors(p.shot_radius, p.shot_bins, p.shot_min_neighbors)
@@ -82,6 +84,7 @@ def _match(pair: BatchPair, source: Shape, target: Shape, params: dict, out_dir:
                               source.n_vertices, target.n_vertices)
     identity = truth is not None and truth.description == "identity"
     notes, final = [], None
+    use_small_pages()
     with threadpool_limits(limits=1, user_api="blas"):
         for event in run_gem(source, target, parameters, identity_ground_truth=identity):
             if isinstance(event, StageEvent):

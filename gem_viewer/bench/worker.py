@@ -17,6 +17,7 @@ import numpy as np
 
 from ..engine.atomic import atomic_open
 from ..engine.errors import describe_error
+from ..engine.memory import use_small_pages
 from ..engine.mesh import load_mesh
 from ..engine.params import GemParameters
 from ..engine.shape import Shape
@@ -53,6 +54,7 @@ def run_job(job: dict) -> dict[str, methods.Output]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    use_small_pages()  # a process of its own for one job
     job_path = Path((argv if argv is not None else sys.argv[1:])[0])
     try:
         outputs = run_job(json.loads(job_path.read_text()))

@@ -10,6 +10,7 @@ import threading
 from typing import Callable
 
 from ..engine.errors import describe_error
+from ..engine.memory import use_small_pages
 
 
 def run_command(build_parser: Callable[[], argparse.ArgumentParser],
@@ -18,6 +19,7 @@ def run_command(build_parser: Callable[[], argparse.ArgumentParser],
     1 with one line for an internal failure, 130 when interrupted (Ctrl-C), 143 when
     terminated (SIGTERM: a closed terminal, a batch system). Never a traceback; an
     interruption unwinds like an error, so temporary files go and earlier outputs stay."""
+    use_small_pages()  # the command's own process: see memory.use_small_pages
     previous = _raise_on_sigterm()
     try:
         return run(build_parser().parse_args(argv))

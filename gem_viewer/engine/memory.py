@@ -4,6 +4,8 @@ size numpy asks Linux for."""
 from __future__ import annotations
 
 import os
+from contextlib import contextmanager
+from typing import Callable, Iterator
 
 from .errors import MemoryLimitError
 
@@ -11,6 +13,8 @@ from .errors import MemoryLimitError
 def use_small_pages() -> bool:
     """Turn numpy's transparent-huge-page advice off for this process, unless the user set
     NUMPY_MADVISE_HUGEPAGE (numpy's own switch, read at its import). Returns whether it is off.
+    The programs (gem-match, gem-bench, gem-batch, the viewer and the engine's processes) call
+    it; the library leaves its host's setting alone except inside `small_pages`.
 
     numpy asks Linux for 2 MB pages for every array of 4 MB or more. On a virtual machine
     whose host has taken the guest's free memory back (this project's 2-core VM), the first
@@ -19,17 +23,41 @@ def use_small_pages() -> bool:
     new pages over its course (847k small-page faults for a peak of 0.8 GB). The maps are
     the same either way.
     """
-    if "NUMPY_MADVISE_HUGEPAGE" in os.environ:
+    switch = _advice_switch()
+    if switch is None:
         return False
+    switch(False)
+    return True
+
+
+@contextmanager
+def small_pages() -> Iterator[None]:
+    """numpy's huge-page advice off while the block runs, then as it was: how a library call
+    (gem_viewer.match) gets small pages without changing its host's setting."""
+    switch = _advice_switch()
+    if switch is None:
+        yield
+        return
+    previous = switch(False)
+    try:
+        yield
+    finally:
+        switch(previous)
+
+
+def _advice_switch() -> Callable[[bool], bool] | None:
+    """numpy's setter of the advice (it returns the previous value), or None where the user
+    chose with NUMPY_MADVISE_HUGEPAGE or the numpy has no such switch."""
+    if "NUMPY_MADVISE_HUGEPAGE" in os.environ:
+        return None
     try:
         from numpy._core.multiarray import _set_madvise_hugepage
     except ImportError:  # numpy < 2
         try:
             from numpy.core.multiarray import _set_madvise_hugepage
-        except ImportError:  # a numpy without the switch: nothing to turn off
-            return False
-    _set_madvise_hugepage(False)
-    return True
+        except ImportError:
+            return None
+    return _set_madvise_hugepage
 
 
 def available_bytes() -> int | None:

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import input_problem
-from .errors import MeshError
+from .errors import MeshError, ParameterError
 
 MESH_EXTENSIONS = (".off", ".ply", ".obj", ".stl")
 # Bounds on what can be meant: 2D-GEM's largest benchmark meshes have ~50k vertices.
@@ -153,6 +153,37 @@ def mesh_from_arrays(vertices, faces, name: str = "mesh", path: str | None = Non
     vertices.setflags(write=False)
     faces.setflags(write=False)
     return Mesh(vertices, faces, name=name, path=path, notes=tuple(notes))
+
+
+def as_mesh(mesh, name: str | None = None) -> Mesh:
+    """A Mesh from what Python users hold a mesh in: a Mesh, a trimesh.Trimesh, a
+    pyvista.PolyData of triangles or a (vertices, faces) pair of arrays, validated as
+    `mesh_from_arrays` validates (vertex order kept). `name` labels it in messages (default:
+    its type). Raises MeshError or ParameterError."""
+    if isinstance(mesh, Mesh):
+        return mesh
+    kind = f"{type(mesh).__module__.split('.')[0]}.{type(mesh).__name__}"
+    if isinstance(mesh, (tuple, list)) and len(mesh) == 2:
+        vertices, faces = mesh
+        kind = "(vertices, faces)"
+    elif kind == "trimesh.Trimesh":
+        vertices, faces = mesh.vertices, mesh.faces
+    elif kind == "pyvista.PolyData":
+        vertices, faces = mesh.points, _polydata_triangles(np.asarray(mesh.faces), name or kind)
+    else:
+        raise ParameterError(f"a mesh must be a Mesh (load_mesh(path)), a trimesh.Trimesh, a pyvista.PolyData "
+                             f"or a (vertices, faces) pair of arrays, got {type(mesh).__name__}")
+    return require_area(mesh_from_arrays(vertices, faces, name=name or kind))
+
+
+def _polydata_triangles(cells: np.ndarray, name: str) -> np.ndarray:
+    """pyvista's flat face list `3 a b c 3 d e f ...` as an (f, 3) array; a polygon refused."""
+    if cells.size == 0:
+        return np.empty((0, 3), dtype=np.int64)
+    # Every row of four starting with 3 means every face, read in turn, is a triangle.
+    if cells.size % 4 or np.any(cells.reshape(-1, 4)[:, 0] != 3):
+        raise MeshError(name, "a pyvista.PolyData with faces that are not triangles: call .triangulate() first")
+    return cells.reshape(-1, 4)[:, 1:]
 
 
 def _repair_faces(faces: np.ndarray) -> tuple[np.ndarray, list[str]]:

@@ -23,7 +23,7 @@ from . import operators
 from .atomic import atomic_open, input_problem
 from .errors import ParameterError
 from .geodesics import LocalGeodesics, local_geodesics
-from .mesh import Mesh
+from .mesh import as_mesh
 
 EIGEN_CACHE_VERSION = 4  # bump when the eigensolver's output or the entry's layout changes (4: checksum, COLAMD from 40k)
 # In memory, per operator, the results of this many parameter values (the current and the
@@ -44,11 +44,10 @@ def default_cache_dir() -> Path | None:
 class Shape:
     """Operators of one mesh for 2D-GEM; safe to share between runs with other parameters."""
 
-    def __init__(self, mesh: Mesh, cache_dir: Path | None | str = "default"):
-        if not isinstance(mesh, Mesh):
-            raise ParameterError(f"Shape needs a Mesh (load_mesh(path) or mesh_from_arrays(vertices, faces)), "
-                                 f"got {type(mesh).__name__}")
-        self.mesh = mesh
+    def __init__(self, mesh, cache_dir: Path | None | str = "default"):
+        """`mesh`: a Mesh (load_mesh(path)), a trimesh.Trimesh, a pyvista.PolyData of triangles
+        or a (vertices, faces) pair of arrays (see mesh.as_mesh)."""
+        self.mesh = as_mesh(mesh)
         self.cache_dir = default_cache_dir() if cache_dir == "default" else (Path(cache_dir) if cache_dir else None)
         self._eigen = _Recent()
         self._descriptors = _Recent()

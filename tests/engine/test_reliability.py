@@ -129,5 +129,5 @@ def test_run_gem_says_what_it_expected(sample_shapes, source, target, params, me
 
 
 def test_a_shape_needs_a_mesh():
-    with pytest.raises(errors.ParameterError, match="Shape needs a Mesh .* got NoneType"):
+    with pytest.raises(errors.ParameterError, match="a mesh must be a Mesh .* got NoneType"):
         Shape(None)
