@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Iterable
 
 from .engine.atomic import check_output
+from .engine.correspondence import MapReading
 from .engine.errors import GemError, ParameterError
 from .engine.params import LANDMARK_TESTS, PRESETS, PROTOCOLS, TWO_HOP_TIES, GemParameters, parameters_from_file
 
@@ -50,6 +51,23 @@ def add_parameter_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--rigid-ball", type=int, help="geodesic neighbours in which the rigid fits find anchors")
     group.add_argument("--protocol", choices=PROTOCOLS,
                        help="'released-code' reproduces the authors' ground-truth use in the LMD (needs --gt identity)")
+
+
+def add_map_reading_arguments(parser: argparse.ArgumentParser, files: str) -> None:
+    """How map files from other tools are read (`files`: the options they apply to), shared
+    with gem-viewer and gem-batch."""
+    group = parser.add_argument_group(f"reading map files ({files})")
+    group.add_argument("--index-base", type=int, choices=(0, 1),
+                       help="the files' first vertex index; default: what a .txt header says, else 0 for "
+                            ".txt/.csv/.npy, 1 for .mat/.map (a gem-match --one-based .csv needs 1)")
+    group.add_argument("--map-var", metavar="NAME",
+                       help="the .mat variable holding the map (default: 'map', else the file's only numeric "
+                            "vector or two-column matrix)")
+
+
+def map_reading(args: argparse.Namespace) -> MapReading:
+    """How the map-reading flags say to read map files."""
+    return MapReading(args.index_base, args.map_var)
 
 
 def parameters_from_arguments(args: argparse.Namespace, default_preset: str = "rigid-landmarks") -> GemParameters:

@@ -11,7 +11,8 @@ from typing import TYPE_CHECKING
 from PyQt5 import QtCore, QtGui, QtWidgets
 
 from ..engine.atomic import atomic_open, check_output
-from ..engine.correspondence import CORRESPONDENCE_EXTENSIONS, provenance_header, write_correspondence
+from ..engine.correspondence import (CORRESPONDENCE_EXTENSIONS, READ_EXTENSIONS, provenance_header,
+                                     write_correspondence)
 from ..engine.errors import GemError
 from ..engine.evaluate import ground_truth_files
 from ..engine.mesh import MESH_EXTENSIONS
@@ -24,7 +25,7 @@ if TYPE_CHECKING:
 IMAGE_FORMATS = {".png": "PNG", ".jpg": "JPG", ".jpeg": "JPG"}
 MESH_FILTER = "Meshes ({})".format(" ".join(f"*{ext}" for ext in MESH_EXTENSIONS))
 MAP_FILTERS = {".txt": "Text (*.txt)", ".csv": "CSV (*.csv)", ".npy": "NumPy (*.npy)", ".mat": "MATLAB (*.mat)"}
-MAP_FILES = "Correspondences (*.txt *.csv *.npy *.mat);;All files (*)"
+MAP_FILES = "Correspondences (*.txt *.csv *.npy *.mat *.map);;All files (*)"
 
 
 class FileActions:
@@ -176,14 +177,14 @@ class FileActions:
         return True
 
     def drag_enter(self, event: QtGui.QDragEnterEvent) -> None:
-        if any(Path(url.toLocalFile()).suffix.lower() in MESH_EXTENSIONS + CORRESPONDENCE_EXTENSIONS
+        if any(Path(url.toLocalFile()).suffix.lower() in MESH_EXTENSIONS + READ_EXTENSIONS
                for url in event.mimeData().urls()):
             event.acceptProposedAction()
 
     def drop(self, event: QtGui.QDropEvent) -> None:
         paths = [Path(url.toLocalFile()) for url in event.mimeData().urls() if url.isLocalFile()]
         meshes = [path for path in paths if path.suffix.lower() in MESH_EXTENSIONS]
-        maps = [path for path in paths if path.suffix.lower() in CORRESPONDENCE_EXTENSIONS]
+        maps = [path for path in paths if path.suffix.lower() in READ_EXTENSIONS]
         event.acceptProposedAction()
         if len(meshes) >= 2:
             self.window.open_pair(PairSpec(meshes[0], meshes[1]))

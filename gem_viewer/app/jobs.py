@@ -13,6 +13,7 @@ from typing import Callable, Iterator
 
 import numpy as np
 
+from ..engine.correspondence import MapReading
 from ..engine.errors import Cancelled, GemError
 from ..engine.evaluate import CURVE_THRESHOLDS, GroundTruth, load_ground_truth
 from ..engine.gem import IterationState, StageEvent, run_gem
@@ -34,6 +35,7 @@ class PairSpec:
     references: tuple[str, ...] | None = None
     preset: str | None = None  # set the parameters to this preset once loaded (the sample pairs)
     truth_optional: bool = False  # open the meshes without ground truth if it does not fit them
+    map_reading: MapReading = MapReading()  # how a ground-truth file is read
 
 
 @dataclass(frozen=True)
@@ -66,7 +68,7 @@ def load_pair(spec: PairSpec, cancel: Callable[[], bool]) -> Iterator[StageEvent
     source, target = meshes
     try:
         truth = load_ground_truth(spec.ground_truth, list(spec.references) if spec.references else None,
-                                  source.n_vertices, target.n_vertices)
+                                  source.n_vertices, target.n_vertices, **spec.map_reading.keywords())
     except GemError:
         if not spec.truth_optional:
             raise

@@ -14,8 +14,8 @@ import traceback
 from pathlib import Path
 
 from .. import __version__
-from ..arguments import (ErrorRaisingParser, UsageError, add_parameter_arguments, check_output_path,
-                         parameters_from_arguments)
+from ..arguments import (ErrorRaisingParser, UsageError, add_map_reading_arguments, add_parameter_arguments,
+                         check_output_path, map_reading, parameters_from_arguments)
 from ..engine.atomic import check_distinct_outputs
 from ..engine.correspondence import CORRESPONDENCE_EXTENSIONS
 from ..engine.errors import GemError
@@ -44,6 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--map", metavar="FILE", help="show this correspondence (source -> target; "
                         f"{', '.join(CORRESPONDENCE_EXTENSIONS)}); with --run, 2D-GEM starts from it")
     parser.add_argument("--compare", metavar="FILE", help="a second map, drawn beside the shown one")
+    add_map_reading_arguments(parser, "--gt, --map, --compare; later: File > Map index base")
     parser.add_argument("--display", choices=sorted(DISPLAYS), help="what the surfaces show (default colour)")
     scripted = parser.add_argument_group("scripted runs (figures, tests)")
     scripted.add_argument("--run", action="store_true", help="start matching as soon as the pair is loaded")
@@ -66,12 +67,14 @@ def plan(args: argparse.Namespace) -> tuple[PairSpec, GemParameters, ScriptOptio
     if bool(args.source) != bool(args.target):
         raise UsageError("give both SOURCE and TARGET meshes, or neither (the sample pair)")
     if args.source:
-        spec = PairSpec(Path(args.source), Path(args.target), args.gt, tuple(args.gt_refs) if args.gt_refs else None)
+        spec = PairSpec(Path(args.source), Path(args.target), args.gt, tuple(args.gt_refs) if args.gt_refs else None,
+                        map_reading=map_reading(args))
         default_preset = "rigid-landmarks"
     else:
         sample = sample_pair("creature")
         truth = args.gt if (args.gt or args.gt_refs) else str(sample.ground_truth)
-        spec = PairSpec(sample.source, sample.target, truth, tuple(args.gt_refs) if args.gt_refs else None)
+        spec = PairSpec(sample.source, sample.target, truth, tuple(args.gt_refs) if args.gt_refs else None,
+                        map_reading=map_reading(args))
         default_preset = sample.preset
     params = parameters_from_arguments(args, default_preset)
     inputs = [spec.source, spec.target, *ground_truth_files(spec.ground_truth, spec.references), args.params]
@@ -131,6 +134,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         window.resize(*WINDOW_SIZE)
         window.parameters.set_parameters(params)
+        window.set_map_reading(spec.map_reading)  # for --map and --compare, and the dialogs after
         window.show()
         window.open_pair(spec)
         app.exec_()

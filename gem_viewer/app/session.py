@@ -17,7 +17,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..engine.correspondence import read_correspondence
+from ..engine.correspondence import MapReading, read_correspondence
 from ..engine.errors import GemError
 from ..engine.evaluate import GroundTruth, load_ground_truth
 from ..engine.gem import IterationState
@@ -98,6 +98,7 @@ class Session:
         self.picked: int | None = None
         self.follow_latest = True
         self.comparison: Comparison | None = None
+        self.map_reading = MapReading()  # how map and ground-truth files are read (File > Map index base)
         # Measures of the shown history by iteration, and of the comparison (key "comparison");
         # a generation number tells late answers for a replaced map or truth apart.
         self.errors: dict[int | str, np.ndarray] = {}
@@ -134,10 +135,13 @@ class Session:
         self._changed(Change.PAIR)
         return same
 
-    def set_ground_truth(self, spec: str | None, references: list[str] | None = None) -> None:
-        """Replace the ground truth; raises GemError (and keeps the previous one) if it does not fit."""
+    def set_ground_truth(self, spec: str | None, references: list[str] | None = None,
+                         variable: str | None = None) -> None:
+        """Replace the ground truth (a .mat's `variable` if given); raises GemError (and keeps the
+        previous one) if it does not fit."""
         pair = self.pair
-        truth = load_ground_truth(spec, references, pair.source.n_vertices, pair.target.n_vertices)
+        truth = load_ground_truth(spec, references, pair.source.n_vertices, pair.target.n_vertices,
+                                  **self._reading(variable).keywords())
         pair.truth = truth
         pair.spec = replace(pair.spec, ground_truth=spec, references=tuple(references) if references else None)
         self._forget_measures(errors_only=True)
@@ -145,18 +149,18 @@ class Session:
         self._changed(Change.TRUTH)
 
     # ---------------------------------------------------------------- maps
-    def open_map(self, path: str | Path) -> None:
+    def open_map(self, path: str | Path, variable: str | None = None) -> None:
         """Show a map read from a file; raises GemError (and keeps what is shown) if it does not fit the pair."""
-        mapping = self._read_map(path)
+        mapping = self._read_map(path, variable)
         self._clear_history()
         self.history = [opened_map_state(mapping)]
         self.exact = [self.exact_fraction(mapping)]
         self.map_label = Path(path).name
         self._changed(Change.MAP)
 
-    def compare_with_file(self, path: str | Path) -> None:
+    def compare_with_file(self, path: str | Path, variable: str | None = None) -> None:
         """The second map from a file; raises GemError (and keeps the previous one) if it does not fit."""
-        self._set_comparison(Comparison(Path(path).name, self._read_map(path)))
+        self._set_comparison(Comparison(Path(path).name, self._read_map(path, variable)))
 
     def compare_with_shown(self) -> None:
         """Keep the shown map as the second one (to compare the next run or file with)."""
@@ -176,10 +180,14 @@ class Session:
         self.generation += 1
         self._changed(Change.COMPARISON)
 
-    def _read_map(self, path: str | Path) -> np.ndarray:
+    def _read_map(self, path: str | Path, variable: str | None) -> np.ndarray:
         if self.pair is None:
             raise GemError("open a pair of meshes first")
-        return read_correspondence(path, n_source=self.pair.source.n_vertices, n_target=self.pair.target.n_vertices)
+        return read_correspondence(path, n_source=self.pair.source.n_vertices, n_target=self.pair.target.n_vertices,
+                                   **self._reading(variable).keywords())
+
+    def _reading(self, variable: str | None) -> MapReading:
+        return replace(self.map_reading, variable=variable) if variable else self.map_reading
 
     def disagreement(self) -> np.ndarray | None:
         """True where the shown map and the comparison send a source vertex to different targets."""

@@ -15,11 +15,13 @@ files.py; the scripted mode is script.py.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 from PyQt5 import QtCore, QtGui, QtWidgets
 
+from ..engine.correspondence import MapReading, MapVariableError
 from ..engine.errors import GemError, describe_error
 from ..engine.evaluate import summarize
 from ..engine.gem import IterationState, StageEvent, check_run
@@ -249,6 +251,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.compare_action = menu.addAction("Compare &with map…", lambda: do.open_comparison_dialog())
         self.keep_action = menu.addAction("&Keep shown map as comparison", lambda: self._compare_with_shown())
         self.clear_comparison_action = menu.addAction("Clear comparison", lambda: self.session.clear_comparison())
+        self._build_index_base_menu(menu.addMenu("Map &index base"))
         self.export_action = menu.addAction("&Export correspondence…", lambda: do.export_dialog(), "Ctrl+E")
         self.screenshot_action = menu.addAction("Save scree&nshot…", lambda: do.screenshot_dialog(), "Ctrl+Shift+S")
         menu.addSeparator()
@@ -256,6 +259,27 @@ class MainWindow(QtWidgets.QMainWindow):
         menu.addAction("Save parameters…", lambda: do.save_parameters())
         menu.addSeparator()
         menu.addAction("&Quit", self.close, QtGui.QKeySequence.Quit)
+
+    def _build_index_base_menu(self, menu: QtWidgets.QMenu) -> None:
+        """How map and ground-truth files are read (gem-match's --index-base): a 1-based file from
+        Matlab or gem-match --one-based's CSV needs 1-based."""
+        group = QtWidgets.QActionGroup(self)
+        self.index_base_actions = {}
+        for base, text in ((None, "As the file says (.txt header; else 0, .mat and .map 1)"), (0, "0-based"),
+                           (1, "1-based")):
+            action = menu.addAction(text, lambda base=base: self._set_index_base(base))
+            action.setCheckable(True)
+            group.addAction(action)
+            self.index_base_actions[base] = action
+        self.index_base_actions[None].setChecked(True)
+
+    def _set_index_base(self, base: int | None) -> None:
+        self.set_map_reading(replace(self.session.map_reading, index_base=base))
+
+    def set_map_reading(self, reading: MapReading) -> None:
+        """How the next map, comparison and ground-truth files are read (--index-base, --map-var)."""
+        self.session.map_reading = reading
+        self.index_base_actions[reading.index_base].setChecked(True)
 
     # ================================================================== jobs
     def _start_job(self, job: Job, work) -> None:
@@ -425,6 +449,7 @@ class MainWindow(QtWidgets.QMainWindow):
     # ================================================================== loading
     def open_pair(self, spec: PairSpec) -> None:
         """Load two meshes (in the background); the current pair stays until they are read."""
+        spec = replace(spec, map_reading=self.session.map_reading)
         self._when_idle(lambda: self._start_job(Job.LOADING, lambda cancel: load_pair(spec, cancel)))
 
     def _set_pair(self, loaded: LoadedMeshes) -> None:
@@ -448,19 +473,20 @@ class MainWindow(QtWidgets.QMainWindow):
     def set_ground_truth(self, spec: str | None, references: list[str] | None = None) -> bool:
         """Replace the pair's ground truth; on failure the previous one stays (and a message says why)."""
         try:
-            self.session.set_ground_truth(spec, references)
+            return self._with_map_variable("Ground truth not loaded", lambda variable=None:
+                                           self.session.set_ground_truth(spec, references, variable))
         except GemError as error:
             self.report_error("Ground truth not loaded", str(error), 2)
             return False
-        return True
 
     def open_map(self, path: str | Path) -> bool:
         """Show a map from a file (as a run's result); on failure what was shown stays."""
-        return self._try("Correspondence not opened", lambda: self.session.open_map(path))
+        return self._try("Correspondence not opened", lambda variable=None: self.session.open_map(path, variable))
 
     def open_comparison(self, path: str | Path) -> bool:
         """A second map, drawn on the accuracy plot and in the disagreement display."""
-        return self._try("Comparison not opened", lambda: self.session.compare_with_file(path))
+        return self._try("Comparison not opened",
+                         lambda variable=None: self.session.compare_with_file(path, variable))
 
     def _compare_with_shown(self) -> None:
         self.session.compare_with_shown()
@@ -472,10 +498,26 @@ class MainWindow(QtWidgets.QMainWindow):
                               else "wait for the running job (or cancel it)", 2)
             return False
         try:
-            action()
+            return self._with_map_variable(title, action)
         except GemError as error:
             self.report_error(title, str(error), 2)
             return False
+
+    def _with_map_variable(self, title: str, read) -> bool:
+        """`read()`, a map file's reading; when the file is a .mat with several variables that could be
+        the map, `read(variable)` with the one the user picks (False if cancelled). A script has
+        --map-var instead: there the error stands."""
+        try:
+            read()
+        except MapVariableError as error:
+            if self.script is not None and self.script.reports_errors:
+                raise
+            name, chosen = QtWidgets.QInputDialog.getItem(
+                self, title, f"{Path(error.path).name} holds several variables that could be the map.\n"
+                             "Which one holds the target vertex of each source vertex?", error.candidates, 0, False)
+            if not chosen:
+                return False
+            read(name)
         return True
 
     # ================================================================== running

@@ -15,6 +15,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..engine.correspondence import MapReading
 from ..engine.errors import GemError
 from ..engine.params import GemParameters
 
@@ -34,6 +35,7 @@ class BatchPair:
     gt: str | None = None  # "identity" or a resolved path
     gt_refs: tuple[Path, ...] = ()
     row: int = 0
+    gt_reading: MapReading = MapReading()  # how the gt file is read (gem-batch --index-base, --map-var)
 
     @property
     def name(self) -> str:
@@ -45,8 +47,9 @@ class BatchPair:
         return ((Path(self.gt),) if self.gt and self.gt != "identity" else ()) + self.gt_refs
 
 
-def read_pairs(path: str | os.PathLike) -> list[BatchPair]:
-    """The pairs of a PAIRS.csv; BatchError names the file, the line and the problem."""
+def read_pairs(path: str | os.PathLike, gt_reading: MapReading = MapReading()) -> list[BatchPair]:
+    """The pairs of a PAIRS.csv, their gt files to be read as `gt_reading` says; BatchError names
+    the file, the line and the problem."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8-sig")
@@ -77,7 +80,7 @@ def read_pairs(path: str | os.PathLike) -> list[BatchPair]:
         if len(refs) > 2:
             raise BatchError(f"{path}: line {line}: gt_refs takes one or two reference files")
         pair = BatchPair(folder / row["source"], folder / row["target"],
-                         gt if gt in (None, "identity") else str(folder / gt), refs, line)
+                         gt if gt in (None, "identity") else str(folder / gt), refs, line, gt_reading)
         if pair.name in names:
             raise BatchError(f"{path}: lines {names[pair.name]} and {line} would both write {pair.name}")
         names[pair.name] = line
@@ -104,9 +107,11 @@ def parameters_hash(params: GemParameters) -> str:
 
 
 def inputs_key(pair: BatchPair, hashes: dict[Path, str | None], params_hash: str) -> str | None:
-    """What a finished map depends on: both meshes' and the ground truth's bytes, and the parameters.
-    None when a file cannot be read (such a pair is never taken as done)."""
+    """What a finished map depends on: both meshes' and the ground truth's bytes (and how it is read),
+    and the parameters. None when a file cannot be read (such a pair is never taken as done)."""
     parts = [hashes[pair.source], hashes[pair.target], *(hashes[path] for path in pair.ground_truth_files)]
     if any(part is None for part in parts):
         return None
-    return hashlib.sha256("|".join([*parts, pair.gt or "", params_hash]).encode()).hexdigest()
+    # The default reading adds nothing, so that the keys of earlier batches still hold.
+    reading = [repr(pair.gt_reading)] if pair.gt_reading != MapReading() and pair.ground_truth_files else []
+    return hashlib.sha256("|".join([*parts, pair.gt or "", params_hash, *reading]).encode()).hexdigest()

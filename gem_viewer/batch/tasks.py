@@ -81,7 +81,7 @@ def _match(pair: BatchPair, source: Shape, target: Shape, params: dict, out_dir:
     measured = _reset_peak_memory()
     parameters = GemParameters.from_dict(params)
     truth = load_ground_truth(pair.gt, [str(path) for path in pair.gt_refs] or None,
-                              source.n_vertices, target.n_vertices)
+                              source.n_vertices, target.n_vertices, **pair.gt_reading.keywords())
     identity = truth is not None and truth.description == "identity"
     notes, final = [], None
     use_small_pages()

@@ -13,7 +13,8 @@ from pathlib import Path
 
 from .. import __version__
 from ..batch import read_pairs, run_batch
-from ..arguments import ErrorRaisingParser, add_parameter_arguments, output_folder, parameters_from_arguments
+from ..arguments import (ErrorRaisingParser, add_map_reading_arguments, add_parameter_arguments, map_reading,
+                         output_folder, parameters_from_arguments)
 from .common import run_command
 
 
@@ -29,6 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     where.add_argument("--scheduler", metavar="ADDRESS",
                        help="a running Dask scheduler, e.g. tcp://host:8786 (see README, Batch)")
     add_parameter_arguments(parser)
+    add_map_reading_arguments(parser, "the CSV's gt files")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
     parser.add_argument("--version", action="version", version=f"gem-batch {__version__}")
     return parser
@@ -40,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     params = parameters_from_arguments(args)
-    pairs = read_pairs(args.pairs)
+    pairs = read_pairs(args.pairs, map_reading(args))
     out = output_folder(Path(args.out_dir))
     say = None if args.quiet else (lambda text: print(text, file=sys.stderr, flush=True))
     rows = run_batch(pairs, params, out, workers=args.workers, scheduler=args.scheduler, say=say)

@@ -25,8 +25,8 @@ from ..engine.gem import IterationState, StageEvent, run_gem
 from ..engine.mesh import load_mesh
 from ..engine.samples import SAMPLE_PAIRS, sample_pair
 from ..engine.shape import Shape
-from ..arguments import (ErrorRaisingParser, UsageError, add_parameter_arguments, check_output_path,
-                         parameters_from_arguments)
+from ..arguments import (ErrorRaisingParser, UsageError, add_map_reading_arguments, add_parameter_arguments,
+                         check_output_path, map_reading, parameters_from_arguments)
 from .common import run_command
 from .progress import ProgressBar
 
@@ -46,6 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="SHREC'16 TOPKIDS reference files: SRC_REF (source -> null shape) "
                              "[TGT_REF] (target -> null shape)")
     parser.add_argument("--start-map", help="start from this correspondence file instead of the SHOT map")
+    add_map_reading_arguments(parser, "--gt, --start-map")
     parser.add_argument("--one-based", action="store_true", help="write 1-based indices (.txt and .csv)")
     parser.add_argument("--report", help="write a JSON report (parameters, timings, memory, accuracy)")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -88,10 +89,11 @@ def _run(args: argparse.Namespace) -> int:
     for mesh in (source_mesh, target_mesh):
         for text in mesh.notes:
             note(f"{mesh.label}: {text}")
-    truth = load_ground_truth(args.gt, args.gt_refs, source_mesh.n_vertices, target_mesh.n_vertices)
+    truth = load_ground_truth(args.gt, args.gt_refs, source_mesh.n_vertices, target_mesh.n_vertices,
+                              **map_reading(args).keywords())
     identity = truth is not None and truth.description == "identity"
-    start_map = (read_correspondence(args.start_map, n_source=source_mesh.n_vertices, n_target=target_mesh.n_vertices)
-                 if args.start_map else None)
+    start_map = (read_correspondence(args.start_map, n_source=source_mesh.n_vertices, n_target=target_mesh.n_vertices,
+                                     **map_reading(args).keywords()) if args.start_map else None)
     evaluator = Evaluator(target_mesh) if truth is not None else None
     progress = None if args.quiet else ProgressBar()
 

@@ -50,12 +50,14 @@ def identity_ground_truth(n_source: int, n_target: int) -> GroundTruth:
     return GroundTruth(np.arange(n_source), "identity")
 
 
-def ground_truth_from_file(path: str | os.PathLike, n_source: int, n_target: int) -> GroundTruth:
-    """A correspondence file (any format `read_correspondence` reads) from source to target.
+def ground_truth_from_file(path: str | os.PathLike, n_source: int, n_target: int, *,
+                           index_base: int | None = None, variable: str | None = None) -> GroundTruth:
+    """A correspondence file (any format `read_correspondence` reads, with its `index_base`
+    and `variable`) from source to target.
 
     It must reach the source's last vertex (a pair file may leave vertices out before it):
     a shorter one is another mesh's, or truncated."""
-    targets = read_correspondence(path, n_target=n_target)
+    targets = read_correspondence(path, n_target=n_target, index_base=index_base, variable=variable)
     if len(targets) != n_source:
         raise GroundTruthError(f"{path}: covers source vertices 0..{len(targets) - 1}, the source mesh has "
                                f"{n_source} (another mesh's ground truth, or a truncated file?)")
@@ -64,7 +66,7 @@ def ground_truth_from_file(path: str | os.PathLike, n_source: int, n_target: int
 
 def read_reference_file(path: str | os.PathLike, n_vertices: int) -> np.ndarray:
     """A SHREC'16 TOPKIDS `kidNN_ref.txt`: 1-based `kid_vertex null_vertex` rows -> (n,) null vertex, -1 unknown."""
-    return read_correspondence(path, n_source=n_vertices, one_based=True)
+    return read_correspondence(path, n_source=n_vertices, index_base=1)
 
 
 def ground_truth_from_references(source_ref: str | os.PathLike, n_source: int, n_target: int,
@@ -200,8 +202,10 @@ def ground_truth_files(spec: str | None, references: list[str] | tuple[str, ...]
     return [*([spec] if spec and spec != "identity" else []), *(references or ())]
 
 
-def load_ground_truth(spec: str | None, references: list[str] | None, n_source: int, n_target: int) -> GroundTruth | None:
-    """The ground truth named on a command line: "identity", a map file, or TOPKIDS reference files."""
+def load_ground_truth(spec: str | None, references: list[str] | None, n_source: int, n_target: int, *,
+                      index_base: int | None = None, variable: str | None = None) -> GroundTruth | None:
+    """The ground truth named on a command line: "identity", a map file (read with `index_base`
+    and `variable`, see read_correspondence), or TOPKIDS reference files."""
     if spec and references:
         raise GroundTruthError("give either a ground truth (--gt) or reference files (--gt-refs), not both")
     if references:
@@ -213,4 +217,4 @@ def load_ground_truth(spec: str | None, references: list[str] | None, n_source: 
         return None
     if spec == "identity":
         return identity_ground_truth(n_source, n_target)
-    return ground_truth_from_file(spec, n_source, n_target)
+    return ground_truth_from_file(spec, n_source, n_target, index_base=index_base, variable=variable)

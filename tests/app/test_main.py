@@ -9,7 +9,7 @@ from PyQt5 import QtGui
 
 from gem_viewer.app.main import main
 from gem_viewer.cli.match import main as gem_match
-from gem_viewer.engine.correspondence import read_correspondence
+from gem_viewer.engine.correspondence import read_correspondence, write_correspondence
 from gem_viewer.engine.samples import sample_pair
 from tests.catalogue import OUTPUT_CASES, case_ids, run_inputs
 
@@ -99,3 +99,23 @@ def test_the_screenshot_and_the_export_cannot_be_one_file(tmp_path, capsys):
     shot.symlink_to(export.name)
     assert main(["--run", "--export", str(export), "--screenshot", str(shot)]) == 2
     assert capsys.readouterr().err == f"error: {shot}: is given as two different outputs of this run\n"
+
+
+def test_index_base_and_map_var_read_the_maps_given_on_the_command_line(display, tmp_path):
+    """A 1-based Matlab map and a --one-based CSV shown and compared as gem-match would read them."""
+    from scipy.io import savemat
+
+    pair = sample_pair("creature")
+    mapping = np.roll(np.arange(3298), 3)
+    savemat(tmp_path / "maps.mat", {"T": mapping[:, None] + 1.0, "X": np.ones((3298, 1))})
+    exported = tmp_path / "out.npy"
+    result = _viewer(str(pair.source), str(pair.target), "--map", str(tmp_path / "maps.mat"), "--map-var", "T",
+                     "--export", str(exported))
+    assert result.returncode == 0, result.stderr
+    assert np.array_equal(np.load(exported), mapping)
+    gem_match_csv = tmp_path / "one.csv"
+    write_correspondence(gem_match_csv, mapping, one_based=True)
+    result = _viewer(str(pair.source), str(pair.target), "--map", str(gem_match_csv), "--index-base", "1",
+                     "--export", str(exported))
+    assert result.returncode == 0, result.stderr
+    assert np.array_equal(np.load(exported), mapping)

@@ -676,3 +676,35 @@ def test_the_panel_names_the_preset_the_parameters_come_nearest(qapp, params, sh
     assert panel.preset_state.text() == ("" if params == GemParameters.preset(shown) else "(modified)")
     panel.k.setValue(params.k + 1)  # an edit keeps the preset it started from
     assert panel.preset.currentText() == shown and panel.preset_state.text() == "(modified)"
+
+
+def test_one_based_files_and_a_matlab_map_open_through_the_menus(qtbot, window, tmp_path, monkeypatch):
+    """File > Map index base reads gem-match's --one-based CSV; a .mat of several vectors asks which."""
+    from scipy.io import savemat
+
+    mapping = np.roll(np.arange(3298), 5)
+    csv = tmp_path / "one.csv"
+    write_correspondence(csv, mapping, one_based=True)
+    assert not window.open_map(csv)  # read 0-based: one past the target's last vertex
+    assert "--index-base 1" in window.message_box.text()
+    window.message_box.close()
+    window.index_base_actions[1].trigger()
+    assert window.session.map_reading.index_base == 1
+    assert window.open_map(csv) and np.array_equal(window.history[-1].correspondence, mapping)
+    window.index_base_actions[None].trigger()
+
+    matlab = tmp_path / "maps.mat"
+    savemat(matlab, {"T": np.arange(3298)[:, None] + 1.0, "p2p": mapping[:, None] + 1.0})
+    asked = []
+
+    def pick(parent, title, label, items, current, editable):
+        asked.append(list(items))
+        return "p2p", True
+
+    monkeypatch.setattr(QtWidgets.QInputDialog, "getItem", pick)
+    assert window.open_comparison(matlab)
+    assert asked == [["T", "p2p"]] and np.array_equal(window.session.comparison.correspondence, mapping)
+    monkeypatch.setattr(QtWidgets.QInputDialog, "getItem", lambda *args: ("", False))
+    assert not window.set_ground_truth(str(matlab))  # cancelled: the truth stays
+    assert window.pair.truth.description == "identity"
+    window.session.clear_comparison()

@@ -190,3 +190,22 @@ def test_ctrl_c_keeps_every_finished_map(folder):
     # A pair may have finished on its worker after the client stopped collecting: its map is
     # whole (written atomically) but has no row yet, so the next run redoes it.
     assert not list(out.glob(".*.part")) and {r["map"] for r in rows} <= {p.name for p in out.glob("*.txt")}
+
+
+def test_a_one_based_ground_truth_is_read_with_the_batchs_index_base(client, folder):
+    """gt written 1-based by Matlab (dlmwrite, no header): refused as off by one, read with index base 1;
+    the reading is part of what a finished pair depends on."""
+    from gem_viewer.engine.correspondence import MapReading
+
+    truth = read_correspondence(folder / "meshes" / "creature_glued_to_a.txt")
+    (folder / "meshes" / "T.txt").write_text("".join(f"{value}\n" for value in truth + 1))
+    (folder / "one.csv").write_text("source,target,gt\nmeshes/creature_glued.off,meshes/creature_a.off,meshes/T.txt\n")
+    out = folder / "out"
+    out.mkdir()
+    refused = run_batch(read_pairs(folder / "one.csv"), FAST, out, client=client)
+    assert refused[0]["status"] == "failed" and "--index-base 1" in refused[0]["error"]
+    done = run_batch(read_pairs(folder / "one.csv", MapReading(index_base=1)), FAST, out, client=client)
+    mapping = read_correspondence(out / "creature_glued__creature_a.txt")
+    assert done[0]["status"] == "done" and done[0]["accuracy_at_0"] == pytest.approx(np.mean(mapping == truth))
+    again = run_batch(read_pairs(folder / "one.csv", MapReading(index_base=1)), FAST, out, scheduler="tcp://127.0.0.1:9")
+    assert again[0]["status"] == "skipped"

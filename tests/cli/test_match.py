@@ -157,3 +157,29 @@ def test_sigterm_ends_with_one_line_no_temporary_files_and_the_earlier_map(tmp_p
     assert err.strip().splitlines()[-1] == "error: terminated (SIGTERM)" and "Traceback" not in err
     assert output.read_text() == "the earlier map\n"
     assert not [path for path in tmp_path.rglob("*.part")]
+
+
+def test_a_one_based_csv_and_matlab_files_are_read_with_their_index_base(tmp_path, capsys):
+    """gem-match --one-based writes a CSV that --gt reads back with --index-base 1 (the off-by-one
+    error says so); a Matlab .mat of several vectors is read with --map-var."""
+    from scipy.io import savemat
+
+    pair = sample_pair("creature-glued")
+    fast = ["--preset", "non-isometric", "--iterations", "2", "--quiet"]
+    written = tmp_path / "map.csv"
+    assert main([str(pair.source), str(pair.target), "-o", str(written), "--one-based", *fast]) == 0
+    again = tmp_path / "again.txt"
+    assert main([str(pair.source), str(pair.target), "-o", str(again), "--gt", str(written), *fast]) == 2
+    assert "(a 1-based file? read it with index base 1: --index-base 1)" in capsys.readouterr().err
+    report = tmp_path / "report.json"
+    assert main([str(pair.source), str(pair.target), "-o", str(again), "--gt", str(written), "--index-base", "1",
+                 "--report", str(report), *fast]) == 0
+    assert json.loads(report.read_text())["evaluation"]["accuracy_at_0"] == 1.0  # the same run, compared with itself
+    truth = read_correspondence(pair.ground_truth)
+    matlab = tmp_path / "T.mat"
+    savemat(matlab, {"T": truth[:, None] + 1.0, "S": np.ones((len(truth), 1))})
+    assert main([str(pair.source), str(pair.target), "-o", str(again), "--gt", str(matlab), *fast]) == 2
+    assert "name one with --map-var NAME" in capsys.readouterr().err
+    assert main([str(pair.source), str(pair.target), "-o", str(again), "--start-map", str(matlab), "--map-var", "T",
+                 "--iterations", "0", "--preset", "non-isometric", "--quiet"]) == 0
+    assert np.array_equal(read_correspondence(again), truth)  # no iteration: the start map itself

@@ -14,8 +14,8 @@ MAPPING = np.array([4, 0, -1, 2, 3], dtype=np.int64)
 def test_round_trip(tmp_path, suffix, one_based):
     path = tmp_path / f"map{suffix}"
     write_correspondence(path, MAPPING, one_based=one_based, header={"source": "a.off"})
-    read_one_based = one_based if suffix == ".csv" else None
-    assert np.array_equal(read_correspondence(path, n_source=5, one_based=read_one_based), MAPPING)
+    index_base = int(one_based) if suffix == ".csv" else None  # a .txt header says it, .npy/.mat have their own
+    assert np.array_equal(read_correspondence(path, n_source=5, index_base=index_base), MAPPING)
 
 
 def test_text_layout(tmp_path):
@@ -46,7 +46,9 @@ def test_failed_write_keeps_the_previous_file(tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("content, message", [
     ("0 1\n0 2\n", "appears more than once"),
-    ("0 1\nfoo bar\n", "line 2 is not two integer indices"),
+    ("0 1\nfoo bar\n", "line 2 is not integer indices"),
+    ("0 1\n2\n", "line 2 is not 2 indices as line 1 of the data"),
+    ("0 1.5\n", "line 1 holds 1.5, not an integer index"),
     ("", "holds no correspondence pairs"),
     ("0 1 2\n", "line 1"),
     ("# indexing: 1-based\n0 1\n", "below the first"),
