@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import colors
+from .colorbar import ColourScale
 from .session import Session
 
 PICKED = np.array([230, 20, 20], dtype=np.uint8)   # the clicked source vertex and its match
@@ -18,6 +19,7 @@ TRUE = np.array([0, 190, 255], dtype=np.uint8)     # where the ground truth says
 # most vertices are landmarks, and in software OpenGL each point drawn costs about half a
 # microsecond per frame (40 ms for the two views of a 50k-vertex pair); a few thousand show as much.
 MAX_POINTS = 3000
+MAX_MATCH_LINES = 500  # more lines than this hide the shapes
 SPREAD = 2654435761  # Knuth's multiplicative hash: consecutive indices land far apart in its order
 
 
@@ -117,18 +119,42 @@ def landmark_points(session: Session) -> LandmarkPoints | None:
                           np.concatenate([correspondence[gained], lost_images]), changed_colors)
 
 
-def _gradient(cap: float, what: str) -> str:
-    stops = "".join(SWATCH(*rgb, "") for rgb in colors.HEAT_TABLE[[0, 64, 128, 192, 255]])
-    return f"{what}: {stops} 0 … ≥ {cap:g}; {SWATCH(*colors.UNKNOWN, 'not known yet')}"
+def colour_scale(key: str) -> ColourScale | None:
+    """The colour bar of a heat display (None for the others)."""
+    if key == "error":
+        return ColourScale(colors.ERROR_CAP, 0.05)
+    if key == "distortion":
+        return ColourScale(colors.DISTORTION_CAP, 0.1)
+    return None
+
+
+def match_line_pairs(session: Session, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """(source, target) pairs to join by lines, with the target's position colour each: `count`
+    mapped source vertices spread over the mesh, and the picked vertex (in red) when lines are on."""
+    state = session.state()
+    if state is None or count <= 0:
+        return np.empty((0, 2), dtype=np.int64), np.empty((0, 3), dtype=np.uint8)
+    mapped = np.flatnonzero(state.correspondence >= 0)
+    sources = thinned(mapped, count)
+    line_colors = session.pair.target_colors[state.correspondence[sources]]
+    if session.picked is not None and state.correspondence[session.picked] >= 0:
+        sources = np.append(sources, session.picked)
+        line_colors = np.vstack([line_colors, PICKED])
+    return np.column_stack([sources, state.correspondence[sources]]), line_colors
+
+
+def _gradient(what: str) -> str:
+    return f"{what} (the colour bar); {SWATCH(*colors.UNKNOWN, 'not known yet')}"
 
 
 def legend(session: Session, key: str, with_points: bool) -> str:
     if key == "error":
-        text = _gradient(colors.ERROR_CAP, "geodesic error of each source vertex")
+        text = _gradient("geodesic error of each source vertex, in units of √(target area)")
     elif key == "distortion":
         state = session.state()
         threshold = f" (this iteration's threshold {state.threshold:g})" if state and state.threshold else ""
-        text = _gradient(colors.DISTORTION_CAP, f"distortion (LMD) of each source vertex{threshold}")
+        text = _gradient(f"distortion (LMD, a ratio of geodesic distances: 0 for an isometry) of each source "
+                         f"vertex{threshold}")
     elif key == "landmarks":
         text = " ".join([SWATCH(*colors.KEPT, "kept landmark"), SWATCH(*colors.GAINED, "gained"),
                          SWATCH(*colors.LOST, "lost"), SWATCH(*colors.SURFACE, "not a landmark")])

@@ -5,9 +5,11 @@ line in a script) and leaves what is shown as it was; every write is atomic.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
 from PyQt5 import QtCore, QtGui, QtWidgets
 
 from ..engine.atomic import atomic_open, check_output
@@ -18,6 +20,8 @@ from ..engine.evaluate import ground_truth_files
 from ..engine.mesh import MESH_EXTENSIONS
 from ..engine.params import parameters_from_file
 from .jobs import PairSpec
+from .camera import camera_from_file
+from .script import FIGURE_SIZE
 
 if TYPE_CHECKING:
     from .window import MainWindow
@@ -121,21 +125,71 @@ class FileActions:
             self.window.views.set_anti_aliasing(False)
 
     def save_screenshot(self, path: str | Path) -> bool:
+        """The whole window (see save_figure for the views alone)."""
+        return self._save_image(path, self.grab_window().toImage(), "Screenshot")
+
+    def save_figure(self, path: str | Path, size: tuple[int, int] = FIGURE_SIZE, transparent: bool = False) -> bool:
+        """The two views alone, `size` (width, height) pixels, on white or transparent: for papers."""
+        if self.window.session.pair is None:
+            self.window.report_error("Figure", "open a pair first", 2)
+            return False
+        self.window.redraw_timer.stop()
+        self.window._redraw()  # the shown map's colours, points and lines, not the last drawn ones
+        pixels = np.ascontiguousarray(self.window.views.figure(size, transparent), dtype=np.uint8)
+        image = QtGui.QImage(pixels.data, pixels.shape[1], pixels.shape[0], 4 * pixels.shape[1],
+                             QtGui.QImage.Format_RGBA8888).copy()  # a copy: Qt does not own numpy's buffer
+        return self._save_image(path, image, "Figure")
+
+    def _save_image(self, path: str | Path, image: QtGui.QImage, title: str) -> bool:
         """Encode in memory, then write atomically (a failed save leaves an earlier file whole)."""
         image_format = IMAGE_FORMATS.get(Path(path).suffix.lower())
         encoded = QtCore.QByteArray()
         buffer = QtCore.QBuffer(encoded)
         buffer.open(QtCore.QIODevice.WriteOnly)
-        if image_format is None or not self.grab_window().save(buffer, image_format):
-            self.window.report_error("Screenshot", f"{path}: cannot save an image of this type (use .png or .jpg)", 2)
+        if image_format is None or not image.save(buffer, image_format):
+            self.window.report_error(title, f"{path}: cannot save an image of this type (use .png or .jpg)", 2)
             return False
         try:
             with atomic_open(path, "wb") as stream:
                 stream.write(bytes(encoded))
         except OSError as error:
-            self.window.report_error("Screenshot", f"{path}: cannot write ({error.strerror})", 2)
+            self.window.report_error(title, f"{path}: cannot write ({error.strerror})", 2)
             return False
         self.window.statusBar().showMessage(f"saved {path}")
+        return True
+
+    def figure_dialog(self) -> None:
+        path, _ = QtWidgets.QFileDialog.getSaveFileName(self.window, "Save the two views as a figure", "figure.png",
+                                                        "PNG (*.png);;JPEG (*.jpg)")
+        if path:
+            self.save_figure(path if Path(path).suffix else path + ".png")
+
+    def save_camera(self, path: str | Path | None = None) -> bool:
+        """The source view's camera as JSON, for gem-viewer --camera FILE.json."""
+        if self.window.session.pair is None:
+            return False
+        if path is None:
+            path, _ = QtWidgets.QFileDialog.getSaveFileName(self.window, "Save camera", "camera.json", "JSON (*.json)")
+            if not path:
+                return False
+        try:
+            with atomic_open(path, "w") as stream:
+                stream.write(json.dumps(self.window.views.camera_state(), indent=2) + "\n")
+        except OSError as error:
+            self.window.report_error("Camera not saved", f"{path}: cannot write ({error.strerror})", 2)
+            return False
+        return True
+
+    def load_camera(self, path: str | Path | None = None) -> bool:
+        if path is None:
+            path, _ = QtWidgets.QFileDialog.getOpenFileName(self.window, "Load camera", "", "JSON (*.json)")
+            if not path:
+                return False
+        try:
+            self.window.set_view(camera_from_file(path))
+        except GemError as error:
+            self.window.report_error("Camera not loaded", str(error), 2)
+            return False
         return True
 
     def screenshot_dialog(self) -> None:

@@ -11,6 +11,7 @@ import os
 import signal
 import sys
 import traceback
+from dataclasses import dataclass
 from pathlib import Path
 
 from .. import __version__
@@ -25,10 +26,13 @@ from ..engine.params import GemParameters
 from ..engine.samples import sample_pair
 from .display import DISPLAYS
 from .jobs import PairSpec
-from .script import ScriptOptions
+from .camera import CAMERAS, camera_from_file
+from .display import MAX_MATCH_LINES
+from .script import FIGURE_SIZE, ScriptOptions
 
 SCREENSHOT_EXTENSIONS = (".png", ".jpg", ".jpeg")
 WINDOW_SIZE = (1600, 960)
+MAX_PIXELS = 8192  # a side of a window or figure (an OpenGL framebuffer's usual limit)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -50,11 +54,25 @@ def build_parser() -> argparse.ArgumentParser:
     scripted.add_argument("--run", action="store_true", help="start matching as soon as the pair is loaded")
     scripted.add_argument("--screenshot", metavar="PNG",
                           help="save the window once the map (--map or the run's) is shown, then quit")
+    scripted.add_argument("--figure", metavar="PNG",
+                          help="save the two views alone (no panel, plots or labels) once the map is shown, then quit")
+    scripted.add_argument("--size", metavar="WxH", default=f"{FIGURE_SIZE[0]}x{FIGURE_SIZE[1]}",
+                          help="the figure's size in pixels (default %(default)s: two square views)")
+    scripted.add_argument("--background", choices=("white", "transparent"), default="white",
+                          help="the figure's background (transparent: PNG only)")
     scripted.add_argument("--export", metavar="OUT",
                           help=f"write the shown map ({', '.join(CORRESPONDENCE_EXTENSIONS)}) as gem-match does, "
                                "then quit")
     scripted.add_argument("--exit-after-run", action="store_true",
                           help="quit when done; errors go to stderr (exit 2) instead of a message box")
+    looks = parser.add_argument_group("views")
+    looks.add_argument("--window-size", metavar="WxH", default=f"{WINDOW_SIZE[0]}x{WINDOW_SIZE[1]}",
+                       help="the window's size in pixels (default %(default)s)")
+    looks.add_argument("--camera", metavar="SIDE|FILE.json",
+                       help=f"both views from {', '.join(CAMERAS)} (the meshes' axes, y up) or a camera saved by "
+                            "File > Save camera (default: along the shapes' thinnest axis)")
+    looks.add_argument("--lines", type=int, default=0, metavar="N",
+                       help="lines from N source vertices spread over the mesh to their matches (default 0: none)")
     parser.add_argument("--engine", choices=("process", "thread"), default="process",
                         help="where the engine runs: a child process (default; keeps the window responsive) or "
                              "the worker thread")
@@ -82,17 +100,47 @@ def plan(args: argparse.Namespace) -> tuple[PairSpec, GemParameters, ScriptOptio
         if not (args.run or args.map):
             raise UsageError("--export writes the map of a run: add --run (or --map)")
         check_output_path(Path(args.export), CORRESPONDENCE_EXTENSIONS, inputs)
-    if args.screenshot:
-        check_output_path(Path(args.screenshot), SCREENSHOT_EXTENSIONS, inputs)
-    check_distinct_outputs([args.export, args.screenshot])
+    for image in (args.screenshot, args.figure):
+        if image:
+            check_output_path(Path(image), SCREENSHOT_EXTENSIONS, inputs)
+    if args.background == "transparent" and args.figure and Path(args.figure).suffix.lower() != ".png":
+        raise UsageError(f"{args.figure}: a transparent background needs a .png figure")
+    check_distinct_outputs([args.export, args.screenshot, args.figure])
+    if not 0 <= args.lines <= MAX_MATCH_LINES:
+        raise UsageError(f"--lines must be 0 to {MAX_MATCH_LINES}, got {args.lines}")
+    camera = args.camera
+    if camera is not None and camera not in CAMERAS:
+        camera = camera_from_file(camera) if camera.lower().endswith(".json") else None
+        if camera is None:
+            raise UsageError(f"--camera must be one of {', '.join(CAMERAS)} or a .json file, got {args.camera!r}")
+    view = ViewOptions(pixel_size(args.window_size, "--window-size"), camera, args.lines)
     path = lambda text: Path(text) if text else None  # noqa: E731
-    scripted = args.run or args.map or args.compare or args.display or args.screenshot or args.export \
-        or args.exit_after_run
+    ends = args.screenshot or args.figure or args.export
+    scripted = args.run or args.map or args.compare or args.display or ends or args.exit_after_run
     script = ScriptOptions(run=args.run, map=path(args.map), compare=path(args.compare), display=args.display,
-                           screenshot=path(args.screenshot), export=path(args.export),
-                           exit_when_done=bool(args.exit_after_run or args.screenshot or args.export)
-                           ) if scripted else None
-    return spec, params, script
+                           screenshot=path(args.screenshot), figure=path(args.figure),
+                           figure_size=pixel_size(args.size, "--size"),
+                           transparent=args.background == "transparent", export=path(args.export),
+                           exit_when_done=bool(args.exit_after_run or ends)) if scripted else None
+    return spec, params, script, view
+
+
+@dataclass(frozen=True)
+class ViewOptions:
+    window_size: tuple[int, int]
+    camera: str | dict | None   # a views.CAMERAS name or a saved camera
+    lines: int
+
+
+def pixel_size(text: str, flag: str) -> tuple[int, int]:
+    """'1600x800' -> (1600, 800); UsageError for anything else or a side outside 64..8192 pixels."""
+    parts = text.lower().split("x")
+    if len(parts) != 2 or not all(part.strip().isdigit() for part in parts):
+        raise UsageError(f"{flag} must be WIDTHxHEIGHT in pixels, e.g. 1600x800; got {text!r}")
+    width, height = (int(part) for part in parts)
+    if not (64 <= width <= MAX_PIXELS and 64 <= height <= MAX_PIXELS):
+        raise UsageError(f"{flag}: each side must be 64 to {MAX_PIXELS} pixels, got {text}")
+    return width, height
 
 
 def display_problem() -> str | None:
@@ -110,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     use_small_pages()  # the viewer's process, where the thread engine runs: see memory.use_small_pages
     try:
         args = build_parser().parse_args(argv)
-        spec, params, script = plan(args)
+        spec, params, script, view = plan(args)
     except GemError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
@@ -132,7 +180,9 @@ def main(argv: list[str] | None = None) -> int:
     previous_hook = sys.excepthook
     sys.excepthook = _uncaught_error_reporter(window)
     try:
-        window.resize(*WINDOW_SIZE)
+        window.resize(*view.window_size)
+        window.set_view(view.camera)
+        window.line_count.setValue(view.lines)
         window.parameters.set_parameters(params)
         window.set_map_reading(spec.map_reading)  # for --map and --compare, and the dialogs after
         window.show()

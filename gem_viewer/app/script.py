@@ -19,6 +19,9 @@ if TYPE_CHECKING:
     from .window import MainWindow
 
 
+FIGURE_SIZE = (1600, 800)  # --figure: the two views side by side, each square
+
+
 @dataclass(frozen=True)
 class ScriptOptions:
     run: bool = False
@@ -26,6 +29,9 @@ class ScriptOptions:
     compare: Path | None = None      # the second map
     display: str | None = None       # a DISPLAYS key
     screenshot: Path | None = None
+    figure: Path | None = None       # the two views alone, figure_size pixels
+    figure_size: tuple[int, int] = FIGURE_SIZE
+    transparent: bool = False        # the figure's background
     export: Path | None = None
     exit_when_done: bool = False
 
@@ -86,6 +92,9 @@ class Script:
         self._done = True
         options = self.options
         if options.screenshot is not None and not window.files.save_screenshot(options.screenshot):
+            return
+        if options.figure is not None and not window.files.save_figure(options.figure, options.figure_size,
+                                                                       options.transparent):
             return
         if options.export is not None and not window.files.export_correspondence(options.export):
             return

@@ -19,8 +19,9 @@ from scipy.sparse.csgraph import connected_components
 from vtkmodules.vtkRenderingCore import vtkCellPicker
 
 from ..engine.mesh import Mesh
+from .camera import CAMERAS, fitted_camera
 
-FIT_MARGIN = 1.08  # room around the shapes when a view is reset
+LINE_WIDTH = 1.5
 KEPT_POINT_SIZE = 2.5
 CLICK_SLOP = 4  # pixels the mouse may move between press and release for a click (not a rotation)
 BACKGROUND = "white"
@@ -122,6 +123,86 @@ class _Side:
         return True
 
 
+class _MatchLines:
+    """Straight lines across the two views from source vertices to their matches, on an overlay
+    over the whole render window; their ends are projected again at each render, so that they
+    follow the cameras. A vertex facing away from its view's camera gets no line (it is hidden)."""
+
+    def __init__(self, render_window, source: "_Side", target: "_Side"):
+        from vtkmodules.vtkRenderingCore import vtkActor2D, vtkPolyDataMapper2D, vtkRenderer
+
+        self.source, self.target = source, target
+        self.pairs = np.empty((0, 2), dtype=np.int64)
+        self.colors = np.empty((0, 3), dtype=np.uint8)
+        self.lines = pv.PolyData()
+        self.overlay = vtkRenderer()
+        self.overlay.SetLayer(1)
+        self.overlay.SetInteractive(False)
+        self.overlay.SetViewport(0, 0, 1, 1)
+        mapper = vtkPolyDataMapper2D()
+        mapper.SetInputData(self.lines)
+        mapper.SetColorModeToDirectScalars()
+        mapper.SetScalarModeToUseCellData()
+        self.actor = vtkActor2D()
+        self.actor.SetMapper(mapper)
+        self.actor.GetProperty().SetLineWidth(LINE_WIDTH)
+        self.overlay.AddActor(self.actor)
+        render_window.SetNumberOfLayers(2)
+        render_window.AddRenderer(self.overlay)
+        self.window = render_window
+        self._observer = render_window.AddObserver("StartEvent", lambda *_: self._project())
+
+    def set(self, pairs: np.ndarray, colors: np.ndarray) -> bool:
+        """Lines for these (source, target) vertex pairs, one colour each; False if they are drawn already."""
+        pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+        if np.array_equal(pairs, self.pairs) and np.array_equal(colors, self.colors):
+            return False
+        self.pairs, self.colors = pairs, np.asarray(colors, dtype=np.uint8).reshape(-1, 3)
+        return True
+
+    @property
+    def shown(self) -> bool:
+        return len(self.pairs) > 0
+
+    def _project(self) -> None:
+        ends, keep = [], np.ones(len(self.pairs), dtype=bool)
+        for side, vertices in ((self.source, self.pairs[:, 0]), (self.target, self.pairs[:, 1])):
+            points = side.points[vertices]
+            camera = np.asarray(side.renderer.camera.position)
+            normals = np.asarray(side.surface.point_data.active_normals)[vertices]
+            keep &= np.einsum("ij,ij->i", normals, camera - points) > 0
+            ends.append(np.array([_to_display(side.renderer, point) for point in points]).reshape(-1, 2))
+        kept = np.flatnonzero(keep)
+        points = np.zeros((2 * len(kept), 3))
+        if len(kept):
+            points[0::2, :2], points[1::2, :2] = ends[0][kept], ends[1][kept]
+        cells = np.column_stack([np.full(len(kept), 2), np.arange(0, 2 * len(kept), 2),
+                                 np.arange(1, 2 * len(kept), 2)]).ravel()
+        lines = pv.PolyData(points, lines=cells) if len(kept) else pv.PolyData()
+        if len(kept):
+            lines.cell_data["rgb"] = self.colors[kept]
+        self.lines.shallow_copy(lines)
+        self.actor.SetVisibility(bool(len(kept)))
+
+    def remove(self) -> None:
+        self.window.RemoveObserver(self._observer)
+        self.window.RemoveRenderer(self.overlay)
+
+
+def _to_display(renderer, point) -> tuple[float, float]:
+    renderer.SetWorldPoint(*point, 1.0)
+    renderer.WorldToDisplay()
+    x, y, _ = renderer.GetDisplayPoint()
+    return x, y
+
+
+class _FigureSide:
+    """A view of a figure, with what _MatchLines needs of a _Side."""
+
+    def __init__(self, renderer, surface: pv.PolyData):
+        self.renderer, self.surface, self.points = renderer, surface, surface.points
+
+
 class _Interactor(QtInteractor):
     """A QtInteractor whose paints show VTK's last frame unless the widget was resized or its GL
     context made anew.
@@ -185,6 +266,8 @@ class PairView(QtWidgets.QWidget):
         self._picker.SetTolerance(0.0005)
         self.source: _Side | None = None
         self.target: _Side | None = None
+        self.match_lines: _MatchLines | None = None
+        self.view: str | dict | None = None  # None: along the shapes' thinnest axis; a CAMERAS name; a saved camera
         self.stale: list[_Side] = []  # views whose content changed since they were last rendered
         self._render_timer = QtCore.QTimer(self, singleShot=True, interval=0)
         self._render_timer.timeout.connect(self._render_next)
@@ -200,6 +283,9 @@ class PairView(QtWidgets.QWidget):
         point_size = 4.5 if max(source.n_vertices, target.n_vertices) < 20000 else 3.5
         self.source = _Side(self.plotter, 0, source, point_size)
         self.target = _Side(self.plotter, 1, target, point_size)
+        if self.match_lines is not None:
+            self.match_lines.remove()
+        self.match_lines = _MatchLines(self.plotter.ren_win, self.source, self.target)
         self._picker.InitializePickList()
         self._picker.AddPickList(self.source.surface_actor)
         self._picker.PickFromListOn()
@@ -207,25 +293,47 @@ class PairView(QtWidgets.QWidget):
         self.reset_cameras()
 
     def reset_cameras(self) -> None:
-        """Look along the shapes' thinnest axis, from just far enough for both to fill their views."""
-        extents = np.maximum(np.ptp(self.source.points, axis=0), np.ptp(self.target.points, axis=0))
-        along = int(np.argmin(extents))
-        up = min((axis for axis in range(3) if axis != along), key=lambda axis: extents[axis])
-        across = 3 - along - up
+        """Fit both shapes in their views, seen from the chosen side (`view`), else along their
+        thinnest axis; a saved camera is put back as it was."""
+        camera = self.source.renderer.camera
         width, height = self.source.renderer.GetSize()
         aspect = width / height if width > 0 and height > 0 else 1.0
-        camera = self.source.renderer.camera
-        half = extents / 2
-        spread = max(half[up], half[across] / aspect) / np.tan(np.radians(camera.view_angle / 2))
-        direction = np.eye(3)[along]
-        camera.focal_point = (0.0, 0.0, 0.0)
-        camera.position = tuple(direction * (half[along] + FIT_MARGIN * spread))
-        camera.up = tuple(np.eye(3)[up])
-        self._camera_fitted = True
+        self._place(camera, aspect)
+        self._camera_fitted = not isinstance(self.view, dict)
         self.set_linked(self._linked)
+        if not self._linked:
+            self._place(self.target.renderer.camera, aspect)
         for renderer in self.plotter.renderers:
             renderer.ResetCameraClippingRange()
         self.request_render(self.source, self.target)
+
+    def _place(self, camera, aspect: float) -> None:
+        if isinstance(self.view, dict):
+            camera.position, camera.focal_point = self.view["position"], self.view["focal_point"]
+            camera.up, camera.view_angle = self.view["up"], self.view["view_angle"]
+            return
+        extents = np.maximum(np.ptp(self.source.points, axis=0), np.ptp(self.target.points, axis=0))
+        if self.view is None:
+            along = int(np.argmin(extents))
+            up = min((axis for axis in range(3) if axis != along), key=lambda axis: extents[axis])
+            direction, up = np.eye(3)[along], np.eye(3)[up]
+        else:
+            direction, up = CAMERAS[self.view]
+        camera.position, camera.focal_point, camera.up = fitted_camera(extents, direction, up, aspect,
+                                                                       camera.view_angle)
+
+    def set_view(self, view: str | dict | None) -> None:
+        """See the shapes from a side (a CAMERAS name), through a saved camera (camera_from_file), or
+        along their thinnest axis (None): both views, now and at every Reset view."""
+        self.view = view
+        if self.source is not None:
+            self.reset_cameras()
+
+    def camera_state(self) -> dict:
+        """The source view's camera, as File > Save camera writes it and --camera FILE.json reads it."""
+        camera = self.source.renderer.camera
+        return {"position": list(camera.position), "focal_point": list(camera.focal_point), "up": list(camera.up),
+                "view_angle": camera.view_angle}
 
     def set_linked(self, linked: bool) -> None:
         self._linked = linked
@@ -260,6 +368,11 @@ class PairView(QtWidgets.QWidget):
                                     np.asarray(colors, dtype=np.uint8).reshape(-1, 3)):
                 self.request_render(side)
 
+    def set_match_lines(self, pairs: np.ndarray, colors: np.ndarray) -> None:
+        """Lines from source vertices to target vertices (an (m, 2) array of pairs), one colour each."""
+        if self.match_lines.set(pairs, colors):
+            self.request_render(self.source, self.target)
+
     def set_anti_aliasing(self, on: bool) -> None:
         if on:
             self.plotter.enable_anti_aliasing("fxaa")
@@ -289,6 +402,8 @@ class PairView(QtWidgets.QWidget):
             self._render(self.stale)
 
     def _render(self, sides: list[_Side]) -> None:
+        if self.match_lines.shown:
+            sides = [self.source, self.target]  # the lines cross both views
         # A renderer left out keeps its pixels of the last frame (VTK draws into a framebuffer of its own).
         for side in (self.source, self.target):
             side.renderer.SetDraw(side in sides)
@@ -343,11 +458,56 @@ class PairView(QtWidgets.QWidget):
 
     def display_position_of_source_vertex(self, vertex: int) -> tuple[int, int]:
         """Display pixel of a source vertex (used by tests to click it)."""
-        renderer = self.source.renderer
-        renderer.SetWorldPoint(*self.source.points[vertex], 1.0)
-        renderer.WorldToDisplay()
-        x, y, _ = renderer.GetDisplayPoint()
+        x, y = _to_display(self.source.renderer, self.source.points[vertex])
         return int(round(x)), int(round(y))
+
+    # ------------------------------------------------------------------ figures
+    def figure(self, size: tuple[int, int], transparent: bool) -> np.ndarray:
+        """The two views alone as an (height, width, 4) RGBA image of `size` (width, height), drawn
+        off screen as they are now (colours, points, markers, lines), the cameras fitted again to the
+        figure's shape unless they were moved by hand or loaded from a file."""
+        plotter = pv.Plotter(off_screen=True, shape=(1, 2), border=False, window_size=list(size), lighting="none")
+        try:
+            scale = size[1] / max(1, self.plotter.height())  # points keep their size relative to the view
+            sides = []
+            for column, side in enumerate((self.source, self.target)):
+                plotter.subplot(0, column)
+                plotter.renderer.add_light(pv.Light(light_type="headlight"))
+                actor = plotter.add_mesh(side.surface.copy(), scalars="rgb", rgb=True, show_scalar_bar=False,
+                                         reset_camera=False)
+                actor.prop.interpolation = "gouraud"
+                actor.GetProperty().SetBackfaceCulling(side.surface_actor.GetProperty().GetBackfaceCulling())
+                for points, spheres in ((side.kept, False), (side.changed, False), (side.markers, True)):
+                    if points.actor.GetVisibility():
+                        plotter.add_mesh(points.cloud.copy(), scalars="rgb", rgb=True, show_scalar_bar=False,
+                                         render_points_as_spheres=spheres, reset_camera=False,
+                                         point_size=points.actor.prop.point_size * scale)
+                camera = plotter.renderer.camera
+                shown = side.renderer.camera
+                camera.position, camera.focal_point = shown.position, shown.focal_point
+                camera.up, camera.view_angle = shown.up, shown.view_angle
+                sides.append(_FigureSide(plotter.renderer, side.surface))
+            if self._camera_fitted:
+                extents = np.maximum(np.ptp(self.source.points, axis=0), np.ptp(self.target.points, axis=0))
+                for figure_side in sides:
+                    camera = figure_side.renderer.camera
+                    direction = np.subtract(camera.position, camera.focal_point)
+                    camera.position, camera.focal_point, camera.up = fitted_camera(
+                        extents, direction, camera.up, size[0] / 2 / size[1], camera.view_angle)
+            for figure_side in sides:
+                figure_side.renderer.ResetCameraClippingRange()
+            if self.match_lines.shown:
+                lines = _MatchLines(plotter.ren_win, *sides)
+                lines.set(self.match_lines.pairs, self.match_lines.colors)
+                lines.actor.GetProperty().SetLineWidth(LINE_WIDTH * scale)
+            plotter.set_background(BACKGROUND)
+            plotter.enable_anti_aliasing("ssaa")
+            image = plotter.screenshot(transparent_background=transparent, return_img=True)
+            if image.shape[2] == 3:  # opaque: VTK reads RGB
+                image = np.dstack([image, np.full(image.shape[:2], 255, dtype=np.uint8)])
+            return image
+        finally:
+            plotter.close()
 
     def close(self) -> None:
         self._render_timer.stop()

@@ -28,7 +28,10 @@ from ..engine.gem import IterationState, StageEvent, check_run
 from ..engine.params import GemParameters
 from ..engine.samples import SAMPLE_PAIRS
 from .controls import ParameterPanel
-from .display import DISPLAYS, PICKED, describe_pick, landmark_points, legend, iteration_text, surface_colors
+from .colorbar import ColourBar
+from .camera import CAMERAS
+from .display import (DISPLAYS, MAX_MATCH_LINES, PICKED, colour_scale, describe_pick, landmark_points, legend, iteration_text,
+                      match_line_pairs, surface_colors)
 from .engine_host import OperatorsReused, ProcessEngine, ThreadEngine
 from .files import FileActions
 from .jobs import LoadedMeshes, PairSpec, Spectrum, load_pair
@@ -142,7 +145,12 @@ class MainWindow(QtWidgets.QMainWindow):
         layout.setContentsMargins(4, 4, 4, 4)
         layout.addLayout(titles)
         layout.addWidget(self.views, 1)
-        layout.addWidget(self.legend)
+        legend_row = QtWidgets.QHBoxLayout()
+        legend_row.addWidget(self.legend, 1)
+        self.colour_bar = ColourBar()
+        self.colour_bar.setFixedHeight(self.legend.height())
+        legend_row.addWidget(self.colour_bar)
+        layout.addLayout(legend_row)
         layout.addLayout(history)
         layout.addWidget(self.iteration_label)
         layout.addWidget(plot_row)
@@ -213,8 +221,27 @@ class MainWindow(QtWidgets.QMainWindow):
         row.addWidget(self.show_points)
         row.addWidget(self.link_cameras)
         row.addWidget(reset_view)
+        self.view_from = QtWidgets.QComboBox()
+        self.view_from.addItem("along the thinnest axis", None)
+        for name in CAMERAS:
+            self.view_from.addItem(name, name)
+        self.view_from.setToolTip("Where both views look from, in the meshes' axes (y up); File > Load camera "
+                                  "puts back a saved one.")
+        self.view_from.activated.connect(lambda _: self.views.set_view(self.view_from.currentData()))
+        self.line_count = QtWidgets.QSpinBox()
+        self.line_count.setRange(0, MAX_MATCH_LINES)
+        self.line_count.setSpecialValueText("none")
+        self.line_count.setToolTip("Lines from source vertices spread over the mesh to their matches (and from the "
+                                   "clicked vertex, in red); vertices facing away get none.")
+        self.line_count.valueChanged.connect(self._schedule_redraw)
+        camera_row = QtWidgets.QHBoxLayout()
+        camera_row.addWidget(QtWidgets.QLabel("View from"))
+        camera_row.addWidget(self.view_from, 1)
+        camera_row.addWidget(QtWidgets.QLabel("Match lines"))
+        camera_row.addWidget(self.line_count)
         form.addWidget(self.coloring)
         form.addLayout(row)
+        form.addLayout(camera_row)
         self.pick_label = QtWidgets.QLabel("Click a source vertex to inspect its match.")
         self.pick_label.setWordWrap(True)
         self.pick_label.setAlignment(QtCore.Qt.AlignTop | QtCore.Qt.AlignLeft)
@@ -254,11 +281,19 @@ class MainWindow(QtWidgets.QMainWindow):
         self._build_index_base_menu(menu.addMenu("Map &index base"))
         self.export_action = menu.addAction("&Export correspondence…", lambda: do.export_dialog(), "Ctrl+E")
         self.screenshot_action = menu.addAction("Save scree&nshot…", lambda: do.screenshot_dialog(), "Ctrl+Shift+S")
+        self.figure_action = menu.addAction("Save &figure (the two views)…", lambda: do.figure_dialog())
+        menu.addAction("Save camera…", lambda: do.save_camera())
+        menu.addAction("Load camera…", lambda: do.load_camera())
         menu.addSeparator()
         menu.addAction("Load parameters…", lambda: do.load_parameters())
         menu.addAction("Save parameters…", lambda: do.save_parameters())
         menu.addSeparator()
         menu.addAction("&Quit", self.close, QtGui.QKeySequence.Quit)
+
+    def set_view(self, view: str | dict | None) -> None:
+        """Both views from a side (a views.CAMERAS name), a saved camera, or along the thinnest axis (None)."""
+        self.view_from.setCurrentIndex(-1 if isinstance(view, dict) else self.view_from.findData(view))
+        self.views.set_view(view)
 
     def _build_index_base_menu(self, menu: QtWidgets.QMenu) -> None:
         """How map and ground-truth files are read (gem-match's --index-base): a 1-based file from
@@ -669,7 +704,9 @@ class MainWindow(QtWidgets.QMainWindow):
         else:
             self.views.set_markers(pick.source_markers, [PICKED], pick.target_markers, pick.target_colors)
             self.pick_label.setText(pick.text)
+        self.views.set_match_lines(*match_line_pairs(session, self.line_count.value()))
         self.legend.setText(legend(session, self.display_key, self.show_points.isChecked()))
+        self.colour_bar.set_scale(colour_scale(self.display_key))
         self.iteration_label.setText(iteration_text(session))
         self._update_accuracy_plot()
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from gem_viewer.app import colors, display
-from gem_viewer.app.display import (DISPLAYS, describe_pick, iteration_text, landmark_points, legend,
+from gem_viewer.app.display import (DISPLAYS, colour_scale, describe_pick, iteration_text, landmark_points, legend,
                                     surface_colors, thinned)
 from gem_viewer.app.engine_host import ProcessEngine, ThreadEngine
 from gem_viewer.app.jobs import PairSpec, load_pair
@@ -240,7 +240,11 @@ def test_the_distortion_display_has_its_scale(session, run_states, tmp_path):
     session.set_measure("distortion", session.generation, 0, values)
     source, _ = surface_colors(session, "distortion")
     assert np.array_equal(source[0], colors.HEAT_TABLE[0]) and np.array_equal(source[-1], colors.HEAT_TABLE[-1])
-    assert f"≥ {colors.DISTORTION_CAP:g}" in legend(session, "distortion", False)
+    assert "colour bar" in legend(session, "distortion", False)
+    ticks = colour_scale("distortion").ticks()
+    assert ticks[0] == (0.0, "0") and ticks[-1] == (colors.DISTORTION_CAP, f"≥ {colors.DISTORTION_CAP:g}")
+    assert [text for _, text in colour_scale("error").ticks()] == ["0", "0.05", "0.1", "0.15", "0.2", "≥ 0.25"]
+    assert colour_scale("colour") is None
 
 
 def test_the_texture_is_carried_through_the_map(session, run_states, tmp_path):

@@ -610,8 +610,15 @@ def test_the_distortion_display_shows_the_lmd_of_the_shown_map(qtbot, finished_r
     # The run's last iteration computed the same honest LMD with the same balls.
     assert np.allclose(distortion, window.history[-1].lmd, equal_nan=True)
     assert np.array_equal(_source_colors(window), colors.error_colors(distortion, cap=colors.DISTORTION_CAP))
-    assert "distortion (LMD)" in window.legend.text() and "0.6" in window.legend.text()
+    assert "distortion (LMD" in window.legend.text() and window.colour_bar.isVisible()
+    assert window.colour_bar.scale.cap == colors.DISTORTION_CAP
+    bar = window.colour_bar.grab().toImage()  # the table's ends drawn left and right
+    middle = bar.height() // 4
+    assert QtGui.QColor(bar.pixel(bar.width() // 8, middle)).getRgb()[:3] != \
+        QtGui.QColor(bar.pixel(7 * bar.width() // 8, middle)).getRgb()[:3]
     window.set_display("colour")
+    _flush(window)
+    assert not window.colour_bar.isVisible()
 
 
 VIEWER_FILE_CASES = [case for case in FILE_CASES if case.kind in ("gt", "params")]
