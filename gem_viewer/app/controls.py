@@ -228,6 +228,7 @@ class ParameterPanel(QtWidgets.QWidget):
         form.addRow("", self.spectral)
         form.addRow("Protocol", self.protocol)
         form.addRow(self.problem)
+        self._spectral_rows = [(form.labelForField(widget), widget, widget.toolTip()) for widget in (self.k, self.e)]
 
         self.preset.activated.connect(lambda index: self.set_parameters(GemParameters.preset(PRESETS[index])))
         for widget in (self.k, self.e, self.iterations):
@@ -263,6 +264,15 @@ class ParameterPanel(QtWidgets.QWidget):
                        rigid_ball=self.rigid_ball.value(), spectral=self.spectral.isChecked(),
                        two_hop_ties=self.two_hop_ties.currentText(),
                        face_propagation=float(self.face_propagation.value()))
+
+    def unused_spectral_reason(self) -> str | None:
+        """Why k and e (and the eigenvalues) do nothing with these parameters, or None if they are used."""
+        if self.lmd_mode.currentText() == OFF:
+            return "unused: with the LMD off every pair is a landmark, so the spectral update never runs"
+        if not self.spectral.isChecked():
+            return "unused: these parameters have no spectral step (spectral update off; rigid-landmarks " \
+                   "re-places the other vertices by rigid fits)"
+        return None
 
     def problem_text(self) -> str:
         """Empty when the parameters are valid (for the loaded pair too, see `pair_check`),
@@ -329,6 +339,12 @@ class ParameterPanel(QtWidgets.QWidget):
             return
         if self.lmd_mode.currentText() == SCHEDULE:
             self.threshold_list.setText(format_thresholds(self.thresholds()))
+        reason = self.unused_spectral_reason()
+        for label, widget, tooltip in self._spectral_rows:
+            for part in (label, widget):
+                part.setEnabled(reason is None)
+            for part in (widget, widget.spin, widget.slider):
+                part.setToolTip(tooltip if reason is None else f"{reason}. {tooltip}")
         problem = self.problem_text()
         self.problem.setText(problem)
         self.problem.setVisible(bool(problem))

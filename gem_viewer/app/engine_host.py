@@ -28,7 +28,7 @@ import numpy as np
 
 from ..engine.errors import Cancelled, GemError
 from ..engine.evaluate import Evaluator, GroundTruth
-from ..engine.gem import _lmd_scale, local_mapping_distortion  # the run's own LMD and its size correction
+from ..engine.distortion import map_distortion
 from ..engine.memory import use_small_pages
 from ..engine.mesh import Mesh
 from ..engine.params import GemParameters
@@ -95,13 +95,8 @@ class ThreadEngine:
         """The honest LMD of every source vertex's pair (one item): how much the map changes the
         geodesic distances to its `source_ball` neighbours, 0 for an isometry; nan where unmapped."""
         source_shape, target_shape, _ = self._shapes_for(source, target)
-        balls_source = source_shape.geodesic_balls(params.source_ball, cancel=cancel)
-        balls_target = target_shape.geodesic_balls(params.target_ball, cancel=cancel)
-        mapped = correspondence >= 0
-        lmd = local_mapping_distortion(balls_source, balls_target, source_shape.vertex_areas,
-                                       np.where(mapped, correspondence, 0),
-                                       target_scale=_lmd_scale(source_shape, target_shape))
-        yield np.where(mapped, lmd, np.nan)
+        yield map_distortion(source_shape, target_shape, correspondence, params.source_ball, params.target_ball,
+                             cancel=cancel)
 
     def close(self) -> None:
         self._shapes.clear()

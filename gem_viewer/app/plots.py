@@ -363,6 +363,13 @@ class FilterPlot(QtWidgets.QWidget):
                              "update does too).")
         self.compute_button.setVisible(k is not None)
 
+    def show_unused(self, reason: str) -> None:
+        """No spectral step: the filter plays no part (the window greys the button, with the reason)."""
+        self.heatmap.set_values(None)
+        self.title.setText("2D filter")
+        self.caption.setText(f"The 2D filter w(l_i, m_j) is {reason}.")
+        self.compute_button.setVisible(True)
+
     def show_filter(self, source_values: np.ndarray, target_values: np.ndarray, e: float) -> None:
         with np.errstate(invalid="ignore"):  # undefined entries are shown, and explained in the caption
             self.heatmap.set_values(source_by_target_filter(source_values, target_values, e))

@@ -17,7 +17,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..engine.correspondence import MapReading, read_correspondence
+from ..engine.correspondence import MapReading, header_parameters, read_correspondence
 from ..engine.errors import GemError
 from ..engine.evaluate import GroundTruth, load_ground_truth
 from ..engine.gem import IterationState
@@ -93,6 +93,7 @@ class Session:
         self.history: list[IterationState] = []
         self.history_params: GemParameters | None = None  # None for a map opened from a file
         self.map_label = ""        # "2D-GEM" or the file a map came from
+        self.map_params: GemParameters | None = None  # what a map file's header says made it
         self.exact: list[float] = []  # accuracy at error 0 per iteration (nan without ground truth)
         self.shown = 0
         self.picked: int | None = None
@@ -153,6 +154,7 @@ class Session:
         """Show a map read from a file; raises GemError (and keeps what is shown) if it does not fit the pair."""
         mapping = self._read_map(path, variable)
         self._clear_history()
+        self.map_params = header_parameters(path)
         self.history = [opened_map_state(mapping)]
         self.exact = [self.exact_fraction(mapping)]
         self.map_label = Path(path).name

@@ -456,7 +456,10 @@ class MainWindow(QtWidgets.QMainWindow):
         self.clear_comparison_action.setEnabled(session.comparison is not None)
         for action in (self.truth_action, self.open_map_action, self.compare_action):
             action.setEnabled(session.pair is not None and not session.busy)
-        self.filter_plot.compute_button.setEnabled(can_start)
+        unused = self.parameters.unused_spectral_reason()
+        self.filter_plot.compute_button.setEnabled(can_start and unused is None)
+        self.filter_plot.compute_button.setToolTip(
+            f"{unused}." if unused else "Compute the k eigenpairs of both meshes now (a run reuses them).")
         for index in range(self.coloring.count()):
             display = DISPLAYS[self.coloring.itemData(index)]
             self.coloring.model().item(index).setEnabled(
@@ -516,7 +519,12 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def open_map(self, path: str | Path) -> bool:
         """Show a map from a file (as a run's result); on failure what was shown stays."""
-        return self._try("Correspondence not opened", lambda variable=None: self.session.open_map(path, variable))
+        if not self._try("Correspondence not opened", lambda variable=None: self.session.open_map(path, variable)):
+            return False
+        if self.session.map_params is not None:  # the panel shows what made the map, not its last preset
+            self.parameters.set_parameters(self.session.map_params)
+            self.statusBar().showMessage(f"{Path(path).name}: parameters from its header")
+        return True
 
     def open_comparison(self, path: str | Path) -> bool:
         """A second map, drawn on the accuracy plot and in the disagreement display."""
@@ -745,7 +753,10 @@ class MainWindow(QtWidgets.QMainWindow):
         except GemError:
             return
         spectrum = self._spectrum_for(params.k)
-        if spectrum is None:
+        reason = self.parameters.unused_spectral_reason()
+        if reason is not None:
+            self.filter_plot.show_unused(reason)
+        elif spectrum is None:
             self.filter_plot.show_missing(params.k if self.session.pair is not None else None)
         else:
             self.filter_plot.show_filter(spectrum.source_values[:params.k], spectrum.target_values[:params.k], params.e)

@@ -18,6 +18,7 @@ import numpy as np
 
 from .. import __version__
 from ..engine.atomic import atomic_open, check_distinct_outputs
+from ..engine.distortion import map_distortion
 from ..engine.correspondence import (CORRESPONDENCE_EXTENSIONS, provenance_header, read_correspondence,
                                      write_correspondence)
 from ..engine.evaluate import Evaluator, ground_truth_files, load_ground_truth, summarize
@@ -28,6 +29,7 @@ from ..engine.shape import Shape
 from ..arguments import (ErrorRaisingParser, UsageError, add_map_reading_arguments, add_parameter_arguments,
                          check_output_path, map_reading, parameters_from_arguments)
 from .common import run_command
+from .plot import PLOT_EXTENSIONS, accuracy_curve_plot, distortion_histogram, require_matplotlib
 from .progress import ProgressBar
 
 
@@ -49,6 +51,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_map_reading_arguments(parser, "--gt, --start-map")
     parser.add_argument("--one-based", action="store_true", help="write 1-based indices (.txt and .csv)")
     parser.add_argument("--report", help="write a JSON report (parameters, timings, memory, accuracy)")
+    parser.add_argument("--plot", metavar="FILE", help="the accuracy curve (with --gt/--gt-refs), else the histogram "
+                        f"of the map's distortion ({', '.join(PLOT_EXTENSIONS)}; needs matplotlib)")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
     parser.add_argument("--version", action="version", version=f"gem-match {__version__}")
     return parser
@@ -78,7 +82,10 @@ def _run(args: argparse.Namespace) -> int:
     check_output_path(output, CORRESPONDENCE_EXTENSIONS, inputs)
     if args.report:
         check_output_path(Path(args.report), (".json",), inputs)
-        check_distinct_outputs([output, args.report])
+    if args.plot:
+        check_output_path(Path(args.plot), PLOT_EXTENSIONS, inputs)
+        require_matplotlib()
+    check_distinct_outputs([output, args.report, args.plot])
 
     say = (lambda text: None) if args.quiet else (lambda text: print(text, file=sys.stderr))
 
@@ -95,13 +102,13 @@ def _run(args: argparse.Namespace) -> int:
     start_map = (read_correspondence(args.start_map, n_source=source_mesh.n_vertices, n_target=target_mesh.n_vertices,
                                      **map_reading(args).keywords()) if args.start_map else None)
     evaluator = Evaluator(target_mesh) if truth is not None else None
-    progress = None if args.quiet else ProgressBar()
+    progress = None if args.quiet else ProgressBar(warm_up=params.two_hop_rounds)
 
     history, run_notes = [], []
     preprocess_seconds = 0.0
     final: IterationState | None = None
-    for event in run_gem(Shape(source_mesh), Shape(target_mesh), params, identity_ground_truth=identity,
-                         start_map=start_map):
+    source, target = Shape(source_mesh), Shape(target_mesh)
+    for event in run_gem(source, target, params, identity_ground_truth=identity, start_map=start_map):
         if isinstance(event, StageEvent):
             if event.stage == "note":
                 run_notes.append(event.detail)
@@ -134,6 +141,15 @@ def _run(args: argparse.Namespace) -> int:
         evaluation = summarize(evaluator.errors(final.correspondence, truth, cap=0.25))
         say(f"accuracy at geodesic error 0: {evaluation['accuracy_at_0'] * 100:.2f}% "
             f"({truth.n_known} vertices with ground truth, {truth.description})")
+    if args.plot:
+        label = f"{source_mesh.name} → {target_mesh.name}"
+        if evaluation is not None:
+            accuracy_curve_plot(Path(args.plot), evaluation, label)
+        else:
+            say("computing the map's distortion for the plot")
+            distortion_histogram(Path(args.plot), map_distortion(source, target, final.correspondence,
+                                                                 params.source_ball, params.target_ball), label)
+        say(f"wrote {args.plot}")
     if args.report:
         report = {
             "gem_viewer": __version__,

@@ -10,10 +10,17 @@ from typing import TextIO
 from ..engine.gem import IterationState, StageEvent
 
 
+LOG_STEPS = 10  # in a log (not a terminal), a line every tenth of the rounds and iterations
+
+
 class ProgressBar:
-    def __init__(self, stream: TextIO | None = None, width: int = 24):
+    """`warm_up`: how many of the run's first states are rounds of the 2-hop step alone (named
+    apart from the iterations that follow)."""
+
+    def __init__(self, stream: TextIO | None = None, width: int = 24, warm_up: int = 0):
         self.stream = stream or sys.stderr
         self.width = width
+        self.warm_up = warm_up
         self.interactive = self.stream.isatty()
         self.first_iteration_at: float | None = None
         self._line_open = False
@@ -32,13 +39,19 @@ class ProgressBar:
         bar = "#" * filled + "-" * (self.width - filled)
         per_iteration = (now - self.first_iteration_at) / done if self.first_iteration_at else 0.0
         eta = per_iteration * (total - done)
-        line = (f"[{event.elapsed:6.1f}s] iteration {done}/{total} [{bar}] "
-                f"landmarks {event.n_landmarks}{extra} ETA {eta:4.0f}s")
-        self._write(line, final=done == total or not self.interactive)
+        warm_up = min(self.warm_up, total)
+        step = (f"warm-up round {done}/{warm_up}" if done <= warm_up
+                else f"iteration {done - warm_up}/{total - warm_up}")
+        line = f"[{event.elapsed:6.1f}s] {step} [{bar}] landmarks {event.n_landmarks}{extra} ETA {eta:4.0f}s"
+        # In a log: the last state, and the first to reach each tenth of the run.
+        logged = done == total or LOG_STEPS * done // total > LOG_STEPS * (done - 1) // total
+        self._write(line, final=done == total or (not self.interactive and logged), shown=self.interactive or logged)
 
-    def _write(self, text: str, final: bool) -> None:
+    def _write(self, text: str, final: bool, shown: bool = True) -> None:
+        if not shown:
+            return
         if self.interactive:
             self.stream.write("\r\x1b[2K" + text + ("\n" if final else ""))
-        elif final:
+        else:
             self.stream.write(text + "\n")
         self.stream.flush()

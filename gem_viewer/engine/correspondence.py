@@ -319,6 +319,30 @@ def _pairs_to_mapping(path: Path, sources: np.ndarray, targets: np.ndarray, n_so
     return mapping
 
 
+def header_parameters(path: str | os.PathLike):
+    """The 2D-GEM parameters a `.txt` map's header records (`# parameters: {...}`, as
+    write_correspondence writes them), or None: another format, another tool's file, or a
+    header that does not parse (the map itself is still readable)."""
+    import json
+
+    from .errors import GemError
+    from .params import GemParameters
+
+    path = Path(path)
+    if path.suffix.lower() != ".txt" or input_problem(path) is not None:
+        return None
+    try:
+        with open(path, encoding="utf-8", errors="replace") as stream:
+            for line in stream:
+                if not line.startswith("#"):
+                    return None  # the header ends at the first pair
+                if line.startswith("# parameters: "):
+                    return GemParameters.from_dict(json.loads(line[len("# parameters: "):]))
+    except (OSError, ValueError, TypeError, GemError):
+        return None
+    return None
+
+
 def provenance_header(source: str, target: str, params=None, **fields: str) -> dict[str, str]:
     """The header of a written map: its meshes, what made it (`fields`), the 2D-GEM parameters
     (a GemParameters, or None for another method) and the version that wrote it."""

@@ -119,3 +119,39 @@ def test_index_base_and_map_var_read_the_maps_given_on_the_command_line(display,
                      "--export", str(exported))
     assert result.returncode == 0, result.stderr
     assert np.array_equal(np.load(exported), mapping)
+
+
+def test_a_figure_is_the_two_views_alone_at_the_size_asked(display, tmp_path, capsys):
+    """--figure writes only the views (white or transparent around the shapes), as large as --size,
+    from the --camera side, with --lines drawn; bad sizes and cameras exit 2 before any window."""
+    pair = sample_pair("creature")
+    mapping = np.arange(3298)
+    np.save(tmp_path / "map.npy", mapping)
+    common = [str(pair.source), str(pair.target), "--map", str(tmp_path / "map.npy")]
+    figures = {}
+    for name, extra in (("plain", []), ("lines", ["--lines", "80"]), ("clear", ["--background", "transparent"]),
+                        ("top", ["--camera", "top"])):
+        figures[name] = tmp_path / f"{name}.png"
+        result = _viewer(*common, "--figure", str(figures[name]), "--size", "900x450", *extra)
+        assert result.returncode == 0, result.stderr
+    images = {name: QtGui.QImage(str(path)).convertToFormat(QtGui.QImage.Format_RGBA8888)
+              for name, path in figures.items()}
+    pixels = {name: np.frombuffer(image.constBits().asstring(image.sizeInBytes()), np.uint8).reshape(450, 900, 4)
+              for name, image in images.items()}
+    assert all(image.width() == 900 and image.height() == 450 for image in images.values())
+    plain = pixels["plain"]
+    assert (plain[0, 0] == 255).all() and (plain[..., 3] == 255).all()  # white, opaque
+    shape = (plain[..., :3] < 250).any(axis=2)
+    assert 0.05 < shape.mean() < 0.6 and shape[:, :450].any() and shape[:, 450:].any()  # a shape in each view
+    clear = pixels["clear"]
+    assert clear[0, 0, 3] == 0 and (clear[..., 3] == 0).mean() > 0.3  # transparent around the shapes
+    # Lines cross the gap between the two shapes, where the plain figure is white.
+    gap = slice(430, 470)
+    assert (pixels["lines"][:, gap, :3] < 250).any(axis=2).sum() > (plain[:, gap, :3] < 250).any(axis=2).sum() + 50
+    assert not np.array_equal(pixels["top"], plain)
+    for flags, message in ((["--size", "10x10"], "--size: each side must be 64 to 8192 pixels"),
+                           (["--size", "big"], "--size must be WIDTHxHEIGHT"),
+                           (["--camera", "below"], "--camera must be one of front, back, left, right, top"),
+                           (["--camera", str(tmp_path / "none.json")], "none.json: file not found")):
+        assert main([*common, "--figure", str(tmp_path / "x.png"), *flags]) == 2
+        assert message in capsys.readouterr().err

@@ -12,6 +12,7 @@ import pytest
 from PyQt5 import QtCore, QtGui, QtWidgets
 
 from gem_viewer.app import colors
+from gem_viewer.app.display import PICKED
 from gem_viewer.app.controls import ParameterPanel
 from gem_viewer.app.engine_host import OperatorsReused
 from gem_viewer.app.jobs import PairSpec
@@ -715,3 +716,68 @@ def test_one_based_files_and_a_matlab_map_open_through_the_menus(qtbot, window, 
     assert not window.set_ground_truth(str(matlab))  # cancelled: the truth stays
     assert window.pair.truth.description == "identity"
     window.session.clear_comparison()
+
+
+def test_cameras_from_a_side_saved_and_loaded_hold_for_both_views(qtbot, window, tmp_path):
+    window.set_view("left")
+    source_camera, target_camera = (renderer.camera for renderer in window.views.plotter.renderers)
+    direction = np.subtract(source_camera.position, source_camera.focal_point)
+    assert direction[0] < 0 and np.allclose(direction[1:], 0) and np.allclose(source_camera.up, (0, 1, 0))
+    assert np.allclose(target_camera.position, source_camera.position)
+    window.views.reset_cameras()  # Reset view keeps the chosen side
+    assert np.allclose(np.subtract(source_camera.position, source_camera.focal_point), direction)
+    source_camera.Azimuth(30)  # moved by hand, then saved
+    saved = window.views.camera_state()
+    assert window.files.save_camera(tmp_path / "camera.json")
+    window.set_view(None)
+    assert not np.allclose(window.views.camera_state()["position"], saved["position"])
+    assert window.files.load_camera(tmp_path / "camera.json")
+    assert np.allclose(window.views.camera_state()["position"], saved["position"])
+    (tmp_path / "bad.json").write_text('{"position": [1, 2]}')
+    assert not window.files.load_camera(tmp_path / "bad.json")
+    assert "not a camera file" in window.message_box.text() or "three coordinates" in window.message_box.text()
+    window.message_box.close()
+    window.set_view(None)
+
+
+def test_match_lines_join_sampled_and_picked_vertices_to_their_matches(qtbot, finished_run):
+    window = finished_run
+    window.line_count.setValue(25)
+    window.pick(17)
+    _flush(window)
+    lines = window.views.match_lines
+    correspondence = window.history[-1].correspondence
+    assert len(lines.pairs) == 26 and lines.pairs[-1].tolist() == [17, int(correspondence[17])]
+    assert np.array_equal(lines.pairs[:, 1], correspondence[lines.pairs[:, 0]])
+    assert np.array_equal(lines.colors[-1], PICKED)
+    window.views.render_now()
+    window.views.plotter._render_now()
+    drawn = lines.lines.n_cells
+    assert 0 < drawn <= 26  # those facing away from the camera are left out
+    window.line_count.setValue(0)
+    window.pick(None)
+    _flush(window)
+    assert not lines.shown
+
+
+def test_a_map_file_shows_the_parameters_of_its_header_and_unused_ones_are_grey(qtbot, window, tmp_path):
+    from gem_viewer.engine.correspondence import provenance_header
+
+    made_by = GemParameters.preset("isometric", k=40, iterations=4)
+    path = tmp_path / "isometric.txt"
+    write_correspondence(path, np.arange(3298), header=provenance_header("a.off", "b.off", made_by))
+    window.parameters.set_parameters(GemParameters.preset("rigid-landmarks"))
+    qtbot.waitUntil(lambda: not window.busy)
+    assert not window.parameters.k.isEnabled() and not window.parameters.e.isEnabled()
+    assert "no spectral step" in window.parameters.k.spin.toolTip()
+    assert not window.filter_plot.compute_button.isEnabled()
+    assert "no spectral step" in window.filter_plot.compute_button.toolTip()
+    assert window.open_map(path)
+    assert window.parameters.parameters() == made_by and window.parameters.preset.currentText() == "isometric"
+    assert window.parameters.k.isEnabled() and window.filter_plot.compute_button.isEnabled()
+    window.parameters.set_parameters(GemParameters.preset("non-isometric"))
+    assert "LMD off" in window.parameters.e.toolTip() and not window.parameters.e.isEnabled()
+    np.save(tmp_path / "plain.npy", np.arange(3298))  # no header: the panel stays as it is
+    assert window.open_map(tmp_path / "plain.npy")
+    assert window.parameters.parameters() == GemParameters.preset("non-isometric")
+    window.parameters.set_parameters(QUICK)

@@ -31,7 +31,7 @@ def test_demo_writes_the_map_and_a_report(tmp_path, capsys):
     assert data["evaluation"]["accuracy_at_0"] == pytest.approx(np.mean(mapping == np.arange(len(mapping))))
     assert len(data["evaluation"]["curve"]) == 26
     err = capsys.readouterr().err
-    assert "iteration 5/5" in err and "accuracy at geodesic error 0" in err
+    assert "warm-up round 2/2" in err and "iteration 3/3" in err and "accuracy at geodesic error 0" in err
 
 
 def test_meshes_parameters_and_formats(tmp_path, capsys):
@@ -183,3 +183,46 @@ def test_a_one_based_csv_and_matlab_files_are_read_with_their_index_base(tmp_pat
     assert main([str(pair.source), str(pair.target), "-o", str(again), "--start-map", str(matlab), "--map-var", "T",
                  "--iterations", "0", "--preset", "non-isometric", "--quiet"]) == 0
     assert np.array_equal(read_correspondence(again), truth)  # no iteration: the start map itself
+
+
+def test_progress_in_a_log_is_a_line_per_stage_and_per_tenth_of_the_run(tmp_path):
+    """Not a terminal (stderr to a file): 60 warm-up rounds and 45 iterations give ten lines, not 105,
+    the warm-up named apart from the iterations."""
+    with open(tmp_path / "log.txt", "w") as log:
+        result = subprocess.run([sys.executable, "-m", "gem_viewer.cli.match", "--demo", "-o", str(tmp_path / "m.txt")],
+                                stderr=log, timeout=300)
+    assert result.returncode == 0
+    lines = (tmp_path / "log.txt").read_text().splitlines()
+    rounds = [line for line in lines if "warm-up round" in line]
+    iterations = [line for line in lines if "] iteration " in line]
+    assert len(rounds) + len(iterations) == 10 and "\r" not in "".join(lines)
+    assert rounds[0].split("] ", 1)[1].startswith("warm-up round 11/60") and "iteration 45/45" in iterations[-1]
+    assert all("/45" in line for line in iterations) and all("/60" in line for line in rounds)
+    assert any("SHOT descriptors" in line for line in lines)
+
+
+def _image_size(path):
+    from PIL import Image
+
+    with Image.open(path) as image:
+        return image.size
+
+
+def test_plot_draws_the_accuracy_curve_with_ground_truth_and_the_distortion_without(tmp_path, capsys):
+    pair = sample_pair("creature-glued")
+    fast = ["--preset", "non-isometric", "--iterations", "3", "--quiet"]
+    curve, histogram = tmp_path / "curve.png", tmp_path / "distortion.svg"
+    assert main([str(pair.source), str(pair.target), "-o", str(tmp_path / "a.txt"), "--gt", str(pair.ground_truth),
+                 "--plot", str(curve), *fast]) == 0
+    assert main([str(pair.source), str(pair.target), "-o", str(tmp_path / "b.txt"), "--plot", str(histogram),
+                 *fast]) == 0
+    assert _image_size(curve)[0] > 500
+    svg = histogram.read_text()  # matplotlib writes each text as a comment beside its outline
+    assert "<!-- distortion (LMD) of each source vertex; ≥ 1 in the last bin -->" in svg
+    assert "<!-- no ground truth: distortion of 3,282 mapped vertices -->" in svg and "median 0." in svg
+    assert main([str(pair.source), str(pair.target), "-o", str(tmp_path / "c.txt"), "--plot",
+                 str(tmp_path / "plot.gif"), *fast]) == 2
+    assert "unsupported format '.gif'" in capsys.readouterr().err
+    assert main([str(pair.source), str(pair.target), "-o", str(tmp_path / "c.txt"), "--plot",
+                 str(tmp_path / "c.txt"), *fast]) == 2
+    assert not (tmp_path / "c.txt").exists()  # refused before the run

@@ -1,0 +1,64 @@
+"""`gem-match --plot FILE`: the accuracy curve of the map when ground truth is given, else the
+histogram of its distortion (the honest LMD per source vertex), written atomically."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+
+from ..arguments import UsageError
+from ..engine.atomic import atomic_open
+
+PLOT_EXTENSIONS = (".png", ".pdf", ".svg")
+DISTORTION_BINS = np.linspace(0.0, 1.0, 41)  # LMDs beyond 1 (a torn map) are counted in the last bin
+
+
+def require_matplotlib() -> None:
+    """Before the run: --plot needs matplotlib, which the core install does not bring."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise UsageError("--plot needs matplotlib: pip install 'gem-viewer[plot]'") from None
+
+
+def _figure():
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=(5.0, 3.6), dpi=150, layout="constrained")
+    return figure, figure.add_subplot()
+
+
+def _save(figure, path: Path) -> None:
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format=path.suffix[1:].lower())
+    with atomic_open(path, "wb") as stream:
+        stream.write(buffer.getvalue())
+
+
+def accuracy_curve_plot(path: Path, evaluation: dict, label: str) -> None:
+    """% of the source vertices within each geodesic error (0 .. 0.25 of sqrt(target area))."""
+    figure, axes = _figure()
+    thresholds, curve = np.asarray(evaluation["curve_thresholds"]), 100 * np.asarray(evaluation["curve"])
+    axes.plot(thresholds, curve, color="#1f5fbf", linewidth=1.8, label=label)
+    axes.set(xlim=(0, thresholds[-1]), ylim=(0, 100.5), xlabel="geodesic error (fraction of √(target area))",
+             ylabel="% of source vertices within")
+    axes.set_title(f"accuracy at error 0: {curve[0]:.1f}% ({evaluation['n_evaluated']:,} vertices)", fontsize=10)
+    axes.grid(alpha=0.3)
+    axes.legend(loc="lower right")
+    _save(figure, path)
+
+
+def distortion_histogram(path: Path, distortion: np.ndarray, label: str) -> None:
+    """How many source vertices have each LMD (0 for an isometry), with its median."""
+    known = distortion[np.isfinite(distortion)]
+    figure, axes = _figure()
+    axes.hist(np.clip(known, 0.0, DISTORTION_BINS[-1]), bins=DISTORTION_BINS, color="#7a3b8f", label=label)
+    median = float(np.median(known)) if len(known) else float("nan")
+    axes.axvline(median, color="black", linestyle="--", linewidth=1, label=f"median {median:.3f}")
+    axes.set(xlim=(0, DISTORTION_BINS[-1]), xlabel="distortion (LMD) of each source vertex; ≥ 1 in the last bin",
+             ylabel="source vertices")
+    axes.set_title(f"no ground truth: distortion of {len(known):,} mapped vertices", fontsize=10)
+    axes.legend(loc="upper right")
+    _save(figure, path)
