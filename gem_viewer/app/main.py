@@ -151,7 +151,55 @@ def display_problem() -> str | None:
     if sys.platform.startswith("linux") and not platform and not (
             os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         return "no display: run on a desktop, or under a virtual one: xvfb-run -a gem-viewer ..."
+    if sys.platform.startswith("linux") and platform in ("", "xcb"):
+        missing = missing_xcb_libraries()
+        if missing:
+            packages = sorted({XCB_PACKAGES.get(library, library) for library in missing})
+            return (f"Qt's window needs system libraries that are missing ({', '.join(missing)}); on "
+                    f"Debian/Ubuntu: sudo apt-get install {' '.join(packages)} (other systems: see README, "
+                    "Installing the viewer)")
     return None
+
+
+# Debian/Ubuntu packages of the libraries Qt's xcb platform plugin loads (those slim images lack).
+XCB_PACKAGES = {
+    "libxcb-icccm.so.4": "libxcb-icccm4", "libxcb-image.so.0": "libxcb-image0",
+    "libxcb-keysyms.so.1": "libxcb-keysyms1", "libxcb-randr.so.0": "libxcb-randr0",
+    "libxcb-render-util.so.0": "libxcb-render-util0", "libxcb-xinerama.so.0": "libxcb-xinerama0",
+    "libxcb-xkb.so.1": "libxcb-xkb1", "libxkbcommon-x11.so.0": "libxkbcommon-x11-0",
+    "libxkbcommon.so.0": "libxkbcommon0", "libxcb-shape.so.0": "libxcb-shape0",
+    "libxcb-xfixes.so.0": "libxcb-xfixes0", "libxcb-render.so.0": "libxcb-render0", "libxcb-shm.so.0": "libxcb-shm0",
+    "libxcb-sync.so.1": "libxcb-sync1", "libxcb-util.so.1": "libxcb-util1", "libxcb.so.1": "libxcb1",
+    "libX11-xcb.so.1": "libx11-xcb1", "libX11.so.6": "libx11-6", "libfontconfig.so.1": "libfontconfig1",
+    "libfreetype.so.6": "libfreetype6", "libdbus-1.so.3": "libdbus-1-3", "libGL.so.1": "libgl1",
+    "libEGL.so.1": "libegl1", "libglib-2.0.so.0": "libglib2.0-0",
+}
+
+
+def missing_xcb_libraries() -> list[str]:
+    """The shared libraries Qt's xcb platform plugin needs and this system lacks (Qt would print
+    "could not load the Qt platform plugin xcb" and abort). Empty when all are there, or when
+    it cannot tell (no ldd, a PyQt5 laid out otherwise): then Qt itself decides."""
+    import importlib.util
+    import subprocess
+
+    spec = importlib.util.find_spec("PyQt5")
+    if spec is None or not spec.submodule_search_locations:
+        return []
+    plugin = Path(next(iter(spec.submodule_search_locations))) / "Qt5" / "plugins" / "platforms" / "libqxcb.so"
+    if not plugin.exists():
+        return []
+    try:
+        listing = subprocess.run(["ldd", str(plugin)], capture_output=True, text=True, timeout=10).stdout
+    except (OSError, subprocess.SubprocessError):
+        return []
+    return missing_from_ldd(listing)
+
+
+def missing_from_ldd(listing: str) -> list[str]:
+    """The `libname => not found` lines of ldd's output, each library once, in order."""
+    missing = [line.split("=>")[0].strip() for line in listing.splitlines() if "=> not found" in line]
+    return list(dict.fromkeys(missing))
 
 
 def main(argv: list[str] | None = None) -> int:

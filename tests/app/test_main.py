@@ -155,3 +155,23 @@ def test_a_figure_is_the_two_views_alone_at_the_size_asked(display, tmp_path, ca
                            (["--camera", str(tmp_path / "none.json")], "none.json: file not found")):
         assert main([*common, "--figure", str(tmp_path / "x.png"), *flags]) == 2
         assert message in capsys.readouterr().err
+
+
+def test_missing_xcb_libraries_are_named_with_the_apt_line_before_qt_aborts(monkeypatch, capsys):
+    """What ldd says of Qt's xcb plugin on a slim image; here (every library present) nothing is missing."""
+    from gem_viewer.app import main as viewer_main
+
+    assert viewer_main.missing_xcb_libraries() == []  # this machine has them (.ci/setup installed them)
+    slim = ("\tlibQt5XcbQpa.so.5 => /venv/PyQt5/Qt5/lib/libQt5XcbQpa.so.5 (0x7f)\n"
+            "\tlibxcb-icccm.so.4 => not found\n\tlibxcb-keysyms.so.1 => not found\n"
+            "\tlibxcb-icccm.so.4 => not found\n\tlibxcb-xinerama.so.0 => not found\n")
+    real_run = subprocess.run
+    monkeypatch.setattr(subprocess, "run", lambda command, **kwargs: subprocess.CompletedProcess(command, 0, slim, "")
+                        if command[0] == "ldd" else real_run(command, **kwargs))
+    monkeypatch.setenv("DISPLAY", ":99")
+    monkeypatch.delenv("QT_QPA_PLATFORM", raising=False)
+    assert main([]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("error: Qt's window needs system libraries that are missing "
+                                                   "(libxcb-icccm.so.4, libxcb-keysyms.so.1, libxcb-xinerama.so.0)")
+    assert "sudo apt-get install libxcb-icccm4 libxcb-keysyms1 libxcb-xinerama0 " in err
