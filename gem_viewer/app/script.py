@@ -65,7 +65,7 @@ class Script:
             return
         if options.display is not None and not window.set_display(options.display):
             return
-        if options.map is not None and not window.open_map(options.map):
+        if options.map is not None and not window.open_map(options.map, header_parameters=not options.run):
             return
         if options.compare is not None and not window.open_comparison(options.compare):
             return

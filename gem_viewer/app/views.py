@@ -165,6 +165,9 @@ class _MatchLines:
         return len(self.pairs) > 0
 
     def _project(self) -> None:
+        if not self.shown:
+            self.actor.SetVisibility(False)
+            return
         ends, keep = [], np.ones(len(self.pairs), dtype=bool)
         for side, vertices in ((self.source, self.pairs[:, 0]), (self.target, self.pairs[:, 1])):
             points = side.points[vertices]

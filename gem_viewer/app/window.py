@@ -517,11 +517,13 @@ class MainWindow(QtWidgets.QMainWindow):
             self.report_error("Ground truth not loaded", str(error), 2)
             return False
 
-    def open_map(self, path: str | Path) -> bool:
-        """Show a map from a file (as a run's result); on failure what was shown stays."""
+    def open_map(self, path: str | Path, header_parameters: bool = True) -> bool:
+        """Show a map from a file (as a run's result), and in the panel the parameters its header
+        records unless `header_parameters` is False (a start map: the run's own are kept); on failure
+        what was shown stays."""
         if not self._try("Correspondence not opened", lambda variable=None: self.session.open_map(path, variable)):
             return False
-        if self.session.map_params is not None:  # the panel shows what made the map, not its last preset
+        if header_parameters and self.session.map_params is not None:
             self.parameters.set_parameters(self.session.map_params)
             self.statusBar().showMessage(f"{Path(path).name}: parameters from its header")
         return True

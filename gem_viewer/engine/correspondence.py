@@ -115,7 +115,7 @@ def write_correspondence(path: str | os.PathLike, mapping: np.ndarray, *, one_ba
 
 def read_correspondence(path: str | os.PathLike, *, n_source: int | None = None, n_target: int | None = None,
                         index_base: int | None = None, variable: str | None = None) -> np.ndarray:
-    """Read a map written by `write_correspondence` or another tool (see READ_FORMATS).
+    """Read a map written by `write_correspondence` or another tool (see the module's docstring).
 
     A file holds either pairs (two columns: source, target) or one target per source vertex
     (one column, a vector). `index_base` (0 or 1) overrides the file's own: a `.txt` header's
@@ -141,6 +141,8 @@ def read_correspondence(path: str | os.PathLike, *, n_source: int | None = None,
             table, file_base = _read_text(path, suffix)
     except OSError as error:
         raise CorrespondenceFileError(path, f"cannot read: {error.strerror or error}") from error
+    if table.size == 0:
+        raise CorrespondenceFileError(path, "holds no correspondence pairs")
     base = next(value for value in (index_base, file_base, DEFAULT_INDEX_BASE[suffix]) if value is not None)
     if table.ndim == 1:
         mapping = _vector_to_mapping(path, table, base)
@@ -164,19 +166,16 @@ def _base_hint(base: int, off_by_one: bool) -> str:
 
 
 def _integers(path: Path, values: np.ndarray, what: str) -> np.ndarray:
-    """`values` as int64: integers, or floats that hold integers (Matlab's doubles, np.savetxt's
-    default format); 1.5, NaN and indices beyond any mesh are refused."""
-    if values.dtype.kind in "biu":
-        if values.size and np.abs(values.astype(np.float64)).max() > MAX_INDEX:
-            raise CorrespondenceFileError(path, f"holds {what} {values.flat[np.abs(values).argmax()]}, beyond any mesh")
-        return values.astype(np.int64)
-    if values.dtype.kind != "f":
-        raise CorrespondenceFileError(path, f"must hold integer indices, holds {_matlab_kind(values)}")
-    bad = ~np.isfinite(values) | (values != np.round(values))
-    if bad.any():
-        raise CorrespondenceFileError(path, f"holds {what} {values.flat[np.flatnonzero(bad)[0]]:g}, not an integer index")
-    if values.size and np.abs(values).max() > MAX_INDEX:
-        raise CorrespondenceFileError(path, f"holds {what} {values.flat[np.abs(values).argmax()]:g}, beyond any mesh")
+    """Numeric `values` as int64: integers, or floats that hold integers (Matlab's doubles,
+    np.savetxt's default format); 1.5, NaN and indices beyond any mesh are refused."""
+    if values.dtype.kind == "f":
+        bad = ~np.isfinite(values) | (values != np.round(values))
+        if bad.any():
+            raise CorrespondenceFileError(path, f"holds {what} {values.flat[np.flatnonzero(bad)[0]]:g}, "
+                                                "not an integer index")
+    magnitude = np.abs(values.astype(np.float64))
+    if values.size and magnitude.max() > MAX_INDEX:
+        raise CorrespondenceFileError(path, f"holds {what} {values.flat[magnitude.argmax()]:g}, beyond any mesh")
     return values.astype(np.int64)
 
 

@@ -138,3 +138,10 @@ def test_float_text_that_is_not_an_index_is_refused(tmp_path):
     np.savetxt(path, np.array([0.0, 1.5]))
     with pytest.raises(CorrespondenceFileError, match=r"line 2 holds 1.5\d*e\+00, not an integer index"):
         read_correspondence(path)
+
+
+@pytest.mark.parametrize("values", [np.empty(0, dtype=np.int64), np.empty((0, 2))])
+def test_an_empty_array_holds_no_map(tmp_path, values):
+    np.save(tmp_path / "empty.npy", values)
+    with pytest.raises(CorrespondenceFileError, match="holds no correspondence pairs"):
+        read_correspondence(tmp_path / "empty.npy")
