@@ -3,27 +3,13 @@ table with ticks, the last one '≥ cap' (larger values share its colour)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
-import numpy as np
 from PyQt5 import QtCore, QtGui, QtWidgets
 
 from . import colors
+from .display import ColourScale
 
 BAR_WIDTH = 420
 TICK_LENGTH = 4
-
-
-@dataclass(frozen=True)
-class ColourScale:
-    """What a heat display's colours mean: 0 .. `cap` (the table's ends), ticks every `step`."""
-
-    cap: float
-    step: float
-
-    def ticks(self) -> list[tuple[float, str]]:
-        values = np.round(np.arange(0.0, self.cap + self.step / 2, self.step), 6)
-        return [(float(value), f"{value:g}" if value < self.cap else f"≥ {value:g}") for value in values]
 
 
 class ColourBar(QtWidgets.QWidget):

@@ -10,7 +10,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import colors
-from .colorbar import ColourScale
 from .session import Session
 
 PICKED = np.array([230, 20, 20], dtype=np.uint8)   # the clicked source vertex and its match
@@ -117,6 +116,18 @@ def landmark_points(session: Session) -> LandmarkPoints | None:
                                      np.broadcast_to(colors.LOST, (len(lost), 3))])
     return LandmarkPoints(kept, correspondence[kept], np.concatenate([gained, lost]),
                           np.concatenate([correspondence[gained], lost_images]), changed_colors)
+
+
+@dataclass(frozen=True)
+class ColourScale:
+    """What a heat display's colours mean: 0 .. `cap` (the table's ends), ticks every `step`."""
+
+    cap: float
+    step: float
+
+    def ticks(self) -> list[tuple[float, str]]:
+        values = np.round(np.arange(0.0, self.cap + self.step / 2, self.step), 6)
+        return [(float(value), f"{value:g}" if value < self.cap else f"≥ {value:g}") for value in values]
 
 
 def colour_scale(key: str) -> ColourScale | None:
