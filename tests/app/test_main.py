@@ -129,7 +129,7 @@ def test_a_figure_is_the_two_views_alone_at_the_size_asked(display, tmp_path, ca
     np.save(tmp_path / "map.npy", mapping)
     common = [str(pair.source), str(pair.target), "--map", str(tmp_path / "map.npy")]
     figures = {}
-    for name, extra in (("plain", []), ("lines", ["--lines", "80"]), ("clear", ["--background", "transparent"]),
+    for name, extra in (("plain", []), ("lines", ["--lines", "80", "--background", "transparent"]),
                         ("top", ["--camera", "top"])):
         figures[name] = tmp_path / f"{name}.png"
         result = _viewer(*common, "--figure", str(figures[name]), "--size", "900x450", *extra)
@@ -143,11 +143,11 @@ def test_a_figure_is_the_two_views_alone_at_the_size_asked(display, tmp_path, ca
     assert (plain[0, 0] == 255).all() and (plain[..., 3] == 255).all()  # white, opaque
     shape = (plain[..., :3] < 250).any(axis=2)
     assert 0.05 < shape.mean() < 0.6 and shape[:, :450].any() and shape[:, 450:].any()  # a shape in each view
-    clear = pixels["clear"]
-    assert clear[0, 0, 3] == 0 and (clear[..., 3] == 0).mean() > 0.3  # transparent around the shapes
+    lines = pixels["lines"]
+    assert lines[0, 0, 3] == 0 and (lines[..., 3] == 0).mean() > 0.3  # transparent around the shapes
     # Lines cross the gap between the two shapes, where the plain figure is white.
     gap = slice(430, 470)
-    assert (pixels["lines"][:, gap, :3] < 250).any(axis=2).sum() > (plain[:, gap, :3] < 250).any(axis=2).sum() + 50
+    assert (lines[:, gap, 3] > 0).sum() > (plain[:, gap, :3] < 250).any(axis=2).sum() + 50
     assert not np.array_equal(pixels["top"], plain)
     for flags, message in ((["--size", "10x10"], "--size: each side must be 64 to 8192 pixels"),
                            (["--size", "big"], "--size must be WIDTHxHEIGHT"),

@@ -210,7 +210,7 @@ def _image_size(path):
 
 def test_plot_draws_the_accuracy_curve_with_ground_truth_and_the_distortion_without(tmp_path, capsys):
     pair = sample_pair("creature-glued")
-    fast = ["--preset", "non-isometric", "--iterations", "3", "--quiet"]
+    fast = ["--preset", "non-isometric", "--iterations", "3", "--source-ball", "10", "--target-ball", "20", "--quiet"]
     curve, histogram = tmp_path / "curve.png", tmp_path / "distortion.svg"
     assert main([str(pair.source), str(pair.target), "-o", str(tmp_path / "a.txt"), "--gt", str(pair.ground_truth),
                  "--plot", str(curve), *fast]) == 0
