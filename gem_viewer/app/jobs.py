@@ -13,6 +13,7 @@ from typing import Callable, Iterator
 
 import numpy as np
 
+from ..engine.correspondence import MapReading
 from ..engine.errors import Cancelled, GemError
 from ..engine.evaluate import CURVE_THRESHOLDS, GroundTruth, ground_truth_files, load_ground_truth
 from ..engine.gem import IterationState, StageEvent, run_gem
@@ -36,6 +37,7 @@ class PairSpec:
     preset: str | None = None  # set the parameters to this preset once loaded (the sample pairs)
     truth_optional: bool = False  # open the meshes without ground truth if it does not fit them
     vts: tuple[str, ...] | None = None
+    map_reading: MapReading = MapReading()  # how a ground-truth file is read
 
     @property
     def truth_files(self) -> list[str]:
@@ -43,7 +45,7 @@ class PairSpec:
 
     def load_truth(self, n_source: int, n_target: int) -> GroundTruth | None:
         return load_ground_truth(self.ground_truth, list(self.references) if self.references else None,
-                                 n_source, n_target, self.vts)
+                                 n_source, n_target, self.vts, **self.map_reading.keywords())
 
 
 @dataclass(frozen=True)

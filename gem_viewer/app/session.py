@@ -17,7 +17,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..engine.correspondence import read_correspondence
+from ..engine.correspondence import MapReading, header_parameters, read_correspondence
 from ..engine.errors import GemError
 from ..engine.evaluate import GroundTruth, summarize
 from ..engine.gem import IterationState
@@ -93,11 +93,13 @@ class Session:
         self.history: list[IterationState] = []
         self.history_params: GemParameters | None = None  # None for a map opened from a file
         self.map_label = ""        # "2D-GEM" or the file a map came from
+        self.map_params: GemParameters | None = None  # what a map file's header says made it
         self.exact: list[float] = []  # accuracy at error 0 per iteration (nan without ground truth)
         self.shown = 0
         self.picked: int | None = None
         self.follow_latest = True
         self.comparison: Comparison | None = None
+        self.map_reading = MapReading()  # how map and ground-truth files are read (File > Map index base)
         # Measures of the shown history by iteration, and of the comparison (key "comparison");
         # a generation number tells late answers for a replaced map or truth apart. Errors are per
         # ground-truth point (pair.truth.per_vertex gives them per source vertex), searched as far as
@@ -138,11 +140,12 @@ class Session:
         return same
 
     def set_ground_truth(self, spec: str | None, references: list[str] | None = None,
-                         vts: list[str] | None = None) -> None:
-        """Replace the ground truth; raises GemError (and keeps the previous one) if it does not fit."""
+                         vts: list[str] | None = None, variable: str | None = None) -> None:
+        """Replace the ground truth (a .mat's `variable` if given); raises GemError (and keeps the
+        previous one) if it does not fit."""
         pair = self.pair
         new_spec = replace(pair.spec, ground_truth=spec, references=tuple(references) if references else None,
-                           vts=tuple(vts) if vts else None)
+                           vts=tuple(vts) if vts else None, map_reading=self._reading(variable))
         pair.truth = new_spec.load_truth(pair.source.n_vertices, pair.target.n_vertices)
         pair.spec = new_spec
         self._forget_measures(errors_only=True)
@@ -150,18 +153,19 @@ class Session:
         self._changed(Change.TRUTH)
 
     # ---------------------------------------------------------------- maps
-    def open_map(self, path: str | Path) -> None:
+    def open_map(self, path: str | Path, variable: str | None = None) -> None:
         """Show a map read from a file; raises GemError (and keeps what is shown) if it does not fit the pair."""
-        mapping = self._read_map(path)
+        mapping = self._read_map(path, variable)
         self._clear_history()
+        self.map_params = header_parameters(path)
         self.history = [opened_map_state(mapping)]
         self.exact = [self.exact_fraction(mapping)]
         self.map_label = Path(path).name
         self._changed(Change.MAP)
 
-    def compare_with_file(self, path: str | Path) -> None:
+    def compare_with_file(self, path: str | Path, variable: str | None = None) -> None:
         """The second map from a file; raises GemError (and keeps the previous one) if it does not fit."""
-        self._set_comparison(Comparison(Path(path).name, self._read_map(path)))
+        self._set_comparison(Comparison(Path(path).name, self._read_map(path, variable)))
 
     def compare_with_shown(self) -> None:
         """Keep the shown map as the second one (to compare the next run or file with)."""
@@ -182,10 +186,14 @@ class Session:
         self.generation += 1
         self._changed(Change.COMPARISON)
 
-    def _read_map(self, path: str | Path) -> np.ndarray:
+    def _read_map(self, path: str | Path, variable: str | None) -> np.ndarray:
         if self.pair is None:
             raise GemError("open a pair of meshes first")
-        return read_correspondence(path, n_source=self.pair.source.n_vertices, n_target=self.pair.target.n_vertices)
+        return read_correspondence(path, n_source=self.pair.source.n_vertices, n_target=self.pair.target.n_vertices,
+                                   **self._reading(variable).keywords())
+
+    def _reading(self, variable: str | None) -> MapReading:
+        return replace(self.map_reading, variable=variable) if variable else self.map_reading
 
     def disagreement(self) -> np.ndarray | None:
         """True where the shown map and the comparison send a source vertex to different targets."""

@@ -15,19 +15,23 @@ files.py; the scripted mode is script.py.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 from PyQt5 import QtCore, QtGui, QtWidgets
 
+from ..engine.correspondence import MapReading, MapVariableError
 from ..engine.errors import GemError, describe_error
 from ..engine.evaluate import summarize
 from ..engine.gem import IterationState, StageEvent, check_run
 from ..engine.params import GemParameters
 from ..engine.samples import SAMPLE_PAIRS
 from .controls import ParameterPanel
-from .display import (DISPLAYS, PICKED, describe_pick, iteration_text, landmark_points, legend, mean_error_text,
-                      surface_colors)
+from .colorbar import ColourBar
+from .camera import CAMERAS
+from .display import (DISPLAYS, MAX_MATCH_LINES, PICKED, colour_scale, describe_pick, iteration_text, landmark_points,
+                      legend, match_line_pairs, mean_error_text, surface_colors)
 from .engine_host import OperatorsReused, ProcessEngine, ThreadEngine
 from .files import FileActions
 from .jobs import LoadedMeshes, PairSpec, Spectrum, load_pair
@@ -141,7 +145,12 @@ class MainWindow(QtWidgets.QMainWindow):
         layout.setContentsMargins(4, 4, 4, 4)
         layout.addLayout(titles)
         layout.addWidget(self.views, 1)
-        layout.addWidget(self.legend)
+        legend_row = QtWidgets.QHBoxLayout()
+        legend_row.addWidget(self.legend, 1)
+        self.colour_bar = ColourBar()
+        self.colour_bar.setFixedHeight(self.legend.height())
+        legend_row.addWidget(self.colour_bar)
+        layout.addLayout(legend_row)
         layout.addLayout(history)
         layout.addWidget(self.iteration_label)
         layout.addWidget(plot_row)
@@ -212,8 +221,27 @@ class MainWindow(QtWidgets.QMainWindow):
         row.addWidget(self.show_points)
         row.addWidget(self.link_cameras)
         row.addWidget(reset_view)
+        self.view_from = QtWidgets.QComboBox()
+        self.view_from.addItem("along the thinnest axis", None)
+        for name in CAMERAS:
+            self.view_from.addItem(name, name)
+        self.view_from.setToolTip("Where both views look from, in the meshes' axes (y up); File > Load camera "
+                                  "puts back a saved one.")
+        self.view_from.activated.connect(lambda _: self.views.set_view(self.view_from.currentData()))
+        self.line_count = QtWidgets.QSpinBox()
+        self.line_count.setRange(0, MAX_MATCH_LINES)
+        self.line_count.setSpecialValueText("none")
+        self.line_count.setToolTip("Lines from source vertices spread over the mesh to their matches (and from the "
+                                   "clicked vertex, in red); vertices facing away get none.")
+        self.line_count.valueChanged.connect(self._schedule_redraw)
+        camera_row = QtWidgets.QHBoxLayout()
+        camera_row.addWidget(QtWidgets.QLabel("View from"))
+        camera_row.addWidget(self.view_from, 1)
+        camera_row.addWidget(QtWidgets.QLabel("Match lines"))
+        camera_row.addWidget(self.line_count)
         form.addWidget(self.coloring)
         form.addLayout(row)
+        form.addLayout(camera_row)
         self.pick_label = QtWidgets.QLabel("Click a source vertex to inspect its match.")
         self.pick_label.setWordWrap(True)
         self.pick_label.setAlignment(QtCore.Qt.AlignTop | QtCore.Qt.AlignLeft)
@@ -250,13 +278,43 @@ class MainWindow(QtWidgets.QMainWindow):
         self.compare_action = menu.addAction("Compare &with map…", lambda: do.open_comparison_dialog())
         self.keep_action = menu.addAction("&Keep shown map as comparison", lambda: self._compare_with_shown())
         self.clear_comparison_action = menu.addAction("Clear comparison", lambda: self.session.clear_comparison())
+        self._build_index_base_menu(menu.addMenu("Map &index base"))
         self.export_action = menu.addAction("&Export correspondence…", lambda: do.export_dialog(), "Ctrl+E")
         self.screenshot_action = menu.addAction("Save scree&nshot…", lambda: do.screenshot_dialog(), "Ctrl+Shift+S")
+        self.figure_action = menu.addAction("Save &figure (the two views)…", lambda: do.figure_dialog())
+        menu.addAction("Save camera…", lambda: do.save_camera())
+        menu.addAction("Load camera…", lambda: do.load_camera())
         menu.addSeparator()
         menu.addAction("Load parameters…", lambda: do.load_parameters())
         menu.addAction("Save parameters…", lambda: do.save_parameters())
         menu.addSeparator()
         menu.addAction("&Quit", self.close, QtGui.QKeySequence.Quit)
+
+    def set_view(self, view: str | dict | None) -> None:
+        """Both views from a side (a views.CAMERAS name), a saved camera, or along the thinnest axis (None)."""
+        self.view_from.setCurrentIndex(-1 if isinstance(view, dict) else self.view_from.findData(view))
+        self.views.set_view(view)
+
+    def _build_index_base_menu(self, menu: QtWidgets.QMenu) -> None:
+        """How map and ground-truth files are read (gem-match's --index-base): a 1-based file from
+        Matlab or gem-match --one-based's CSV needs 1-based."""
+        group = QtWidgets.QActionGroup(self)
+        self.index_base_actions = {}
+        for base, text in ((None, "As the file says (.txt header; else 0, .mat and .map 1)"), (0, "0-based"),
+                           (1, "1-based")):
+            action = menu.addAction(text, lambda base=base: self._set_index_base(base))
+            action.setCheckable(True)
+            group.addAction(action)
+            self.index_base_actions[base] = action
+        self.index_base_actions[None].setChecked(True)
+
+    def _set_index_base(self, base: int | None) -> None:
+        self.set_map_reading(replace(self.session.map_reading, index_base=base))
+
+    def set_map_reading(self, reading: MapReading) -> None:
+        """How the next map, comparison and ground-truth files are read (--index-base, --map-var)."""
+        self.session.map_reading = reading
+        self.index_base_actions[reading.index_base].setChecked(True)
 
     # ================================================================== jobs
     def _start_job(self, job: Job, work) -> None:
@@ -398,7 +456,10 @@ class MainWindow(QtWidgets.QMainWindow):
         self.clear_comparison_action.setEnabled(session.comparison is not None)
         for action in (self.truth_action, self.open_map_action, self.compare_action):
             action.setEnabled(session.pair is not None and not session.busy)
-        self.filter_plot.compute_button.setEnabled(can_start)
+        unused = self.parameters.unused_spectral_reason()
+        self.filter_plot.compute_button.setEnabled(can_start and unused is None)
+        self.filter_plot.compute_button.setToolTip(
+            f"{unused}." if unused else "Compute the k eigenpairs of both meshes now (a run reuses them).")
         for index in range(self.coloring.count()):
             display = DISPLAYS[self.coloring.itemData(index)]
             self.coloring.model().item(index).setEnabled(
@@ -426,6 +487,7 @@ class MainWindow(QtWidgets.QMainWindow):
     # ================================================================== loading
     def open_pair(self, spec: PairSpec) -> None:
         """Load two meshes (in the background); the current pair stays until they are read."""
+        spec = replace(spec, map_reading=self.session.map_reading)
         self._when_idle(lambda: self._start_job(Job.LOADING, lambda cancel: load_pair(spec, cancel)))
 
     def _set_pair(self, loaded: LoadedMeshes) -> None:
@@ -450,19 +512,27 @@ class MainWindow(QtWidgets.QMainWindow):
                          vts: list[str] | None = None) -> bool:
         """Replace the pair's ground truth; on failure the previous one stays (and a message says why)."""
         try:
-            self.session.set_ground_truth(spec, references, vts)
+            return self._with_map_variable("Ground truth not loaded", lambda variable=None:
+                                           self.session.set_ground_truth(spec, references, vts, variable))
         except GemError as error:
             self.report_error("Ground truth not loaded", str(error), 2)
             return False
-        return True
 
-    def open_map(self, path: str | Path) -> bool:
-        """Show a map from a file (as a run's result); on failure what was shown stays."""
-        return self._try("Correspondence not opened", lambda: self.session.open_map(path))
+    def open_map(self, path: str | Path, header_parameters: bool = True) -> bool:
+        """Show a map from a file (as a run's result), and in the panel the parameters its header
+        records unless `header_parameters` is False (a start map: the run's own are kept); on failure
+        what was shown stays."""
+        if not self._try("Correspondence not opened", lambda variable=None: self.session.open_map(path, variable)):
+            return False
+        if header_parameters and self.session.map_params is not None:
+            self.parameters.set_parameters(self.session.map_params)
+            self.statusBar().showMessage(f"{Path(path).name}: parameters from its header")
+        return True
 
     def open_comparison(self, path: str | Path) -> bool:
         """A second map, drawn on the accuracy plot and in the disagreement display."""
-        return self._try("Comparison not opened", lambda: self.session.compare_with_file(path))
+        return self._try("Comparison not opened",
+                         lambda variable=None: self.session.compare_with_file(path, variable))
 
     def _compare_with_shown(self) -> None:
         self.session.compare_with_shown()
@@ -474,10 +544,26 @@ class MainWindow(QtWidgets.QMainWindow):
                               else "wait for the running job (or cancel it)", 2)
             return False
         try:
-            action()
+            return self._with_map_variable(title, action)
         except GemError as error:
             self.report_error(title, str(error), 2)
             return False
+
+    def _with_map_variable(self, title: str, read) -> bool:
+        """`read()`, a map file's reading; when the file is a .mat with several variables that could be
+        the map, `read(variable)` with the one the user picks (False if cancelled). A script has
+        --map-var instead: there the error stands."""
+        try:
+            read()
+        except MapVariableError as error:
+            if self.script is not None and self.script.reports_errors:
+                raise
+            name, chosen = QtWidgets.QInputDialog.getItem(
+                self, title, f"{Path(error.path).name} holds several variables that could be the map.\n"
+                             "Which one holds the target vertex of each source vertex?", error.candidates, 0, False)
+            if not chosen:
+                return False
+            read(name)
         return True
 
     # ================================================================== running
@@ -630,7 +716,9 @@ class MainWindow(QtWidgets.QMainWindow):
         else:
             self.views.set_markers(pick.source_markers, [PICKED], pick.target_markers, pick.target_colors)
             self.pick_label.setText(pick.text)
+        self.views.set_match_lines(*match_line_pairs(session, self.line_count.value()))
         self.legend.setText(legend(session, self.display_key, self.show_points.isChecked()))
+        self.colour_bar.set_scale(colour_scale(self.display_key))
         self.iteration_label.setText(iteration_text(session))
         self._update_accuracy_plot()
 
@@ -670,7 +758,10 @@ class MainWindow(QtWidgets.QMainWindow):
         except GemError:
             return
         spectrum = self._spectrum_for(params.k)
-        if spectrum is None:
+        reason = self.parameters.unused_spectral_reason()
+        if reason is not None:
+            self.filter_plot.show_unused(reason)
+        elif spectrum is None:
             self.filter_plot.show_missing(params.k if self.session.pair is not None else None)
         else:
             self.filter_plot.show_filter(spectrum.source_values[:params.k], spectrum.target_values[:params.k], params.e)

@@ -16,6 +16,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..engine.correspondence import MapReading
 from ..engine.errors import GemError
 from ..engine.params import GemParameters
 
@@ -36,6 +37,7 @@ class BatchPair:
     gt_refs: tuple[Path, ...] = ()
     row: int = 0
     gt_vts: tuple[Path, ...] = ()
+    gt_reading: MapReading = MapReading()  # how the gt file is read (gem-batch --index-base, --map-var)
 
     @property
     def name(self) -> str:
@@ -47,8 +49,9 @@ class BatchPair:
         return ((Path(self.gt),) if self.gt and self.gt != "identity" else ()) + self.gt_refs + self.gt_vts
 
 
-def read_pairs(path: str | os.PathLike) -> list[BatchPair]:
-    """The pairs of a PAIRS.csv; BatchError names the file, the line and the problem."""
+def read_pairs(path: str | os.PathLike, gt_reading: MapReading = MapReading()) -> list[BatchPair]:
+    """The pairs of a PAIRS.csv, their gt files to be read as `gt_reading` says; BatchError names
+    the file, the line and the problem."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8-sig")
@@ -83,7 +86,7 @@ def read_pairs(path: str | os.PathLike) -> list[BatchPair]:
         if vts and len(vts) != 2:
             raise BatchError(f"{path}: line {line}: gt_vts takes two .vts files (source, target)")
         pair = BatchPair(folder / row["source"], folder / row["target"],
-                         gt if gt in (None, "identity") else str(folder / gt), refs, line, vts)
+                         gt if gt in (None, "identity") else str(folder / gt), refs, line, vts, gt_reading)
         if pair.name in names:
             raise BatchError(f"{path}: lines {names[pair.name]} and {line} would both write {pair.name}")
         names[pair.name] = line
@@ -110,9 +113,13 @@ def parameters_hash(params: GemParameters) -> str:
 
 
 def inputs_key(pair: BatchPair, hashes: dict[Path, str | None], params_hash: str) -> str | None:
-    """What a finished map depends on: both meshes' and the ground truth's bytes, and the parameters.
-    None when a file cannot be read (such a pair is never taken as done)."""
+    """What a finished map depends on: both meshes' and the ground truth's bytes (and how it is read),
+    and the parameters. None when a file cannot be read (such a pair is never taken as done)."""
     parts = [hashes[pair.source], hashes[pair.target], *(hashes[path] for path in pair.ground_truth_files)]
     if any(part is None for part in parts):
         return None
-    return hashlib.sha256("|".join([*parts, pair.gt or "", params_hash]).encode()).hexdigest()
+    # The default reading adds nothing, so that the keys of earlier batches still hold; it reads
+    # only a gt map file (.vts and TOPKIDS references have their own fixed base).
+    gt_file = pair.gt not in (None, "identity")
+    reading = [repr(pair.gt_reading)] if pair.gt_reading != MapReading() and gt_file else []
+    return hashlib.sha256("|".join([*parts, pair.gt or "", params_hash, *reading]).encode()).hexdigest()

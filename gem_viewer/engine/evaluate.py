@@ -91,12 +91,14 @@ def identity_ground_truth(n_source: int, n_target: int) -> GroundTruth:
     return GroundTruth(np.arange(n_source), "identity")
 
 
-def ground_truth_from_file(path: str | os.PathLike, n_source: int, n_target: int) -> GroundTruth:
-    """A correspondence file (any format `read_correspondence` reads) from source to target.
+def ground_truth_from_file(path: str | os.PathLike, n_source: int, n_target: int, *,
+                           index_base: int | None = None, variable: str | None = None) -> GroundTruth:
+    """A correspondence file (any format `read_correspondence` reads, with its `index_base`
+    and `variable`) from source to target.
 
     It must reach the source's last vertex (a pair file may leave vertices out before it):
     a shorter one is another mesh's, or truncated."""
-    targets = read_correspondence(path, n_target=n_target)
+    targets = read_correspondence(path, n_target=n_target, index_base=index_base, variable=variable)
     if len(targets) != n_source:
         raise GroundTruthError(f"{path}: covers source vertices 0..{len(targets) - 1}, the source mesh has "
                                f"{n_source} (another mesh's ground truth, or a truncated file?)")
@@ -153,7 +155,7 @@ def shared_prefix_ground_truth(n_shared: int, n_source: int, n_target: int) -> G
 
 def read_reference_file(path: str | os.PathLike, n_vertices: int) -> np.ndarray:
     """A SHREC'16 TOPKIDS `kidNN_ref.txt`: 1-based `kid_vertex null_vertex` rows -> (n,) null vertex, -1 unknown."""
-    return read_correspondence(path, n_source=n_vertices, one_based=True)
+    return read_correspondence(path, n_source=n_vertices, index_base=1)
 
 
 def ground_truth_from_references(source_ref: str | os.PathLike, n_source: int, n_target: int,
@@ -301,9 +303,11 @@ def ground_truth_files(spec: str | None, references: Sequence[str] | None,
 
 
 def load_ground_truth(spec: str | None, references: Sequence[str] | None, n_source: int, n_target: int,
-                      vts: Sequence[str] | None = None) -> GroundTruth | None:
-    """The ground truth named on a command line: "identity", a map file (--gt), TOPKIDS reference
-    files (--gt-refs) or a pair of .vts files (--gt-vts)."""
+                      vts: Sequence[str] | None = None, *, index_base: int | None = None,
+                      variable: str | None = None) -> GroundTruth | None:
+    """The ground truth named on a command line: "identity", a map file (--gt, read with `index_base`
+    and `variable`, see read_correspondence), TOPKIDS reference files (--gt-refs) or a pair of .vts
+    files (--gt-vts)."""
     given = [flag for flag, value in (("--gt", spec), ("--gt-refs", references), ("--gt-vts", vts)) if value]
     if len(given) > 1:
         raise GroundTruthError(f"give one ground truth: {' or '.join(given)}, not both")
@@ -320,4 +324,4 @@ def load_ground_truth(spec: str | None, references: Sequence[str] | None, n_sour
         return None
     if spec == "identity":
         return identity_ground_truth(n_source, n_target)
-    return ground_truth_from_file(spec, n_source, n_target)
+    return ground_truth_from_file(spec, n_source, n_target, index_base=index_base, variable=variable)
