@@ -53,8 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_map_reading_arguments(parser, "--gt, --start-map")
     parser.add_argument("--one-based", action="store_true", help="write 1-based indices (.txt and .csv)")
     parser.add_argument("--report", help="write a JSON report (parameters, timings, memory, accuracy)")
-    parser.add_argument("--plot", metavar="FILE", help="the accuracy curve (with --gt/--gt-refs/--gt-vts), else the histogram "
-                        f"of the map's distortion ({', '.join(PLOT_EXTENSIONS)}; needs matplotlib)")
+    parser.add_argument("--plot", metavar="FILE", help="the accuracy curve (with --gt/--gt-refs/--gt-vts), else "
+                        f"the histogram of the map's distortion ({', '.join(PLOT_EXTENSIONS)}; needs matplotlib)")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
     parser.add_argument("--version", action="version", version=f"gem-match {__version__}")
     return parser

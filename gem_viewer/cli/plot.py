@@ -10,6 +10,7 @@ import numpy as np
 
 from ..arguments import UsageError
 from ..engine.atomic import atomic_open
+from ..engine.evaluate import describe_mean_error
 
 PLOT_EXTENSIONS = (".png", ".pdf", ".svg")
 DISTORTION_BINS = np.linspace(0.0, 1.0, 41)  # LMDs beyond 1 (a torn map) are counted in the last bin
@@ -38,13 +39,15 @@ def _save(figure, path: Path) -> None:
 
 
 def accuracy_curve_plot(path: Path, evaluation: dict, label: str) -> None:
-    """% of the source vertices within each geodesic error (0 .. 0.25 of sqrt(target area))."""
+    """% of the ground-truth points within each geodesic error (0 .. 0.25 of sqrt(target area)), and
+    the mean error."""
     figure, axes = _figure()
     thresholds, curve = np.asarray(evaluation["curve_thresholds"]), 100 * np.asarray(evaluation["curve"])
     axes.plot(thresholds, curve, color="#1f5fbf", linewidth=1.8, label=label)
     axes.set(xlim=(0, thresholds[-1]), ylim=(0, 100.5), xlabel="geodesic error (fraction of √(target area))",
-             ylabel="% of source vertices within")
-    axes.set_title(f"accuracy at error 0: {curve[0]:.1f}% ({evaluation['n_evaluated']:,} vertices)", fontsize=10)
+             ylabel="% of ground-truth points within")
+    axes.set_title(f"accuracy at error 0: {curve[0]:.1f}% ({evaluation['n_evaluated']:,} points)\n"
+                   f"{describe_mean_error(evaluation['mean_error'])}", fontsize=10)
     axes.grid(alpha=0.3)
     axes.legend(loc="lower right")
     _save(figure, path)

@@ -161,17 +161,17 @@ def test_sigterm_ends_with_one_line_no_temporary_files_and_the_earlier_map(tmp_p
 
 @pytest.mark.dataset
 def test_a_remeshed_faust_pair_with_vts_ground_truth_end_to_end(tmp_path, capsys):
-    """A FAUST_r pair as a user runs it: --gt-vts, the mean error on the line and in the report,
-    as the evaluator gives it for the written map (a short non-isometric run keeps it to seconds)."""
+    """A FAUST_r pair as a user runs it: --gt-vts, the mean error on the line, in the report and on
+    the --plot curve, as the evaluator gives it for the written map (a short non-isometric run keeps it to seconds)."""
     from gem_viewer.engine.evaluate import Evaluator, ground_truth_from_vts
     from gem_viewer.engine.mesh import load_mesh
     from tests.conftest import dataset
 
     source, target = dataset("FAUST_r", "tr_reg_000.off"), dataset("FAUST_r", "tr_reg_001.off")
     vts = [dataset("FAUST_r", "corres", f"{mesh.stem}.vts") for mesh in (source, target)]
-    output, report = tmp_path / "map.txt", tmp_path / "report.json"
+    output, report, plot = tmp_path / "map.txt", tmp_path / "report.json", tmp_path / "curve.svg"
     assert main([str(source), str(target), "-o", str(output), "--report", str(report), "--gt-vts", *map(str, vts),
-                 "--preset", "non-isometric", "--iterations", "1", "--two-hop-rounds", "1"]) == 0
+                 "--plot", str(plot), "--preset", "non-isometric", "--iterations", "1", "--two-hop-rounds", "1"]) == 0
     evaluation = json.loads(report.read_text())["evaluation"]
     source_mesh, target_mesh = load_mesh(source), load_mesh(target)
     truth = ground_truth_from_vts(*vts, source_mesh.n_vertices, target_mesh.n_vertices)
@@ -181,6 +181,7 @@ def test_a_remeshed_faust_pair_with_vts_ground_truth_end_to_end(tmp_path, capsys
     assert evaluation["curve"][-1] == pytest.approx(np.mean(errors <= 0.25))
     err = capsys.readouterr().err
     assert f"mean geodesic error {100 * errors.mean():.2f} (x100)" in err and "5000 points with ground truth" in err
+    assert f"mean geodesic error {100 * errors.mean():.2f} (x100)" in plot.read_text()  # the curve's title
 
 
 @pytest.mark.parametrize("content, problem", [
