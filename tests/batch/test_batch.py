@@ -173,7 +173,9 @@ def test_a_bad_pairs_file_is_refused_with_one_line(tmp_path, capsys, content, me
 
 def test_vts_ground_truth_gives_the_mean_error_in_the_summary(client, folder):
     """A gt_vts row (two .vts files, relative to the CSV): summary.csv's accuracy and mean error are
-    over the listed points, as the evaluator gives them for the written map."""
+    over the listed points, as the evaluator gives them for the written map; the batch's index base
+    does not touch them."""
+    from gem_viewer.engine.correspondence import MapReading
     from gem_viewer.engine.evaluate import Evaluator, ground_truth_from_vts, summarize
     from gem_viewer.engine.mesh import load_mesh
 
@@ -193,6 +195,10 @@ def test_vts_ground_truth_gives_the_mean_error_in_the_summary(client, folder):
     assert row["accuracy_at_0"] == pytest.approx(expected["accuracy_at_0"])
     (written,) = summary(out)
     assert float(written["mean_error"]) == pytest.approx(row["mean_error"]) and written["n_evaluated"] == "661"
+    # .vts ids are 1-based whatever --index-base says (it reads gt map files): the pair stays done.
+    again = run_batch(read_pairs(folder / "pairs.csv", MapReading(index_base=1)), FAST, out,
+                      scheduler="tcp://127.0.0.1:9")
+    assert again[0]["status"] == "skipped"
 
 
 def test_ctrl_c_keeps_every_finished_map(folder):
