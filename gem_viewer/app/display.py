@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..engine.evaluate import describe_mean_error
 from . import colors
 from .session import Session
 
@@ -18,6 +19,7 @@ TRUE = np.array([0, 190, 255], dtype=np.uint8)     # where the ground truth says
 # most vertices are landmarks, and in software OpenGL each point drawn costs about half a
 # microsecond per frame (40 ms for the two views of a 50k-vertex pair); a few thousand show as much.
 MAX_POINTS = 3000
+MAX_MATCH_LINES = 500  # more lines than this hide the shapes
 SPREAD = 2654435761  # Knuth's multiplicative hash: consecutive indices land far apart in its order
 
 
@@ -57,7 +59,7 @@ def surface_colors(session: Session, key: str) -> tuple[np.ndarray, np.ndarray]:
         return np.broadcast_to(colors.SURFACE, (pair.source.n_vertices, 3)), target
     if key == "error" and pair.truth is not None:
         errors = session.errors.get(session.shown)
-        return (colors.error_colors(errors) if errors is not None
+        return (colors.error_colors(pair.truth.per_vertex(errors)) if errors is not None
                 else colors.exactness_colors(state.correspondence, pair.truth.targets)), target
     if key == "distortion":
         distortion = session.distortion.get(session.shown)
@@ -117,18 +119,57 @@ def landmark_points(session: Session) -> LandmarkPoints | None:
                           np.concatenate([correspondence[gained], lost_images]), changed_colors)
 
 
-def _gradient(cap: float, what: str) -> str:
-    stops = "".join(SWATCH(*rgb, "") for rgb in colors.HEAT_TABLE[[0, 64, 128, 192, 255]])
-    return f"{what}: {stops} 0 … ≥ {cap:g}; {SWATCH(*colors.UNKNOWN, 'not known yet')}"
+@dataclass(frozen=True)
+class ColourScale:
+    """What a heat display's colours mean: 0 .. `cap` (the table's ends), ticks every `step`."""
+
+    cap: float
+    step: float
+
+    def ticks(self) -> list[tuple[float, str]]:
+        values = np.round(np.arange(0.0, self.cap + self.step / 2, self.step), 6)
+        return [(float(value), f"{value:g}" if value < self.cap else f"≥ {value:g}") for value in values]
+
+
+def colour_scale(key: str) -> ColourScale | None:
+    """The colour bar of a heat display (None for the others)."""
+    if key == "error":
+        return ColourScale(colors.ERROR_CAP, 0.05)
+    if key == "distortion":
+        return ColourScale(colors.DISTORTION_CAP, 0.1)
+    return None
+
+
+def match_line_pairs(session: Session, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """(source, target) pairs to join by lines, with the target's position colour each: `count`
+    mapped source vertices spread over the mesh, and the picked vertex (in red) when lines are on."""
+    state = session.state()
+    if state is None or count <= 0:
+        return np.empty((0, 2), dtype=np.int64), np.empty((0, 3), dtype=np.uint8)
+    mapped = np.flatnonzero(state.correspondence >= 0)
+    sources = thinned(mapped, count)
+    line_colors = session.pair.target_colors[state.correspondence[sources]]
+    if session.picked is not None and state.correspondence[session.picked] >= 0:
+        sources = np.append(sources, session.picked)
+        line_colors = np.vstack([line_colors, PICKED])
+    return np.column_stack([sources, state.correspondence[sources]]), line_colors
+
+
+def _gradient(what: str, unknown: str = "not known yet") -> str:
+    return f"{what} (the colour bar); {SWATCH(*colors.UNKNOWN, unknown)}"
 
 
 def legend(session: Session, key: str, with_points: bool) -> str:
     if key == "error":
-        text = _gradient(colors.ERROR_CAP, "geodesic error of each source vertex")
+        truth = session.pair.truth if session.pair is not None else None
+        partial = truth is not None and len(np.unique(truth.pairs[0])) < len(truth.targets)
+        text = _gradient("geodesic error of each source vertex, in units of √(target area)",
+                         "no ground truth or not known yet" if partial else "not known yet")
     elif key == "distortion":
         state = session.state()
         threshold = f" (this iteration's threshold {state.threshold:g})" if state and state.threshold else ""
-        text = _gradient(colors.DISTORTION_CAP, f"distortion (LMD) of each source vertex{threshold}")
+        text = _gradient(f"distortion (LMD, a ratio of geodesic distances: 0 for an isometry) of each source "
+                         f"vertex{threshold}")
     elif key == "landmarks":
         text = " ".join([SWATCH(*colors.KEPT, "kept landmark"), SWATCH(*colors.GAINED, "gained"),
                          SWATCH(*colors.LOST, "lost"), SWATCH(*colors.SURFACE, "not a landmark")])
@@ -169,6 +210,15 @@ def iteration_text(session: Session) -> str:
         f"threshold {state.threshold:g}" if state.threshold is not None else "initial map")
     return (f"<b>Iteration {state.iteration}/{state.n_iterations}</b> · {threshold} · "
             f"<b>{state.n_landmarks:,} landmarks</b> ({kept:,} kept, +{gained:,} gained, −{lost:,} lost){accuracy}")
+
+
+def mean_error_text(session: Session) -> str:
+    """The shown map's mean geodesic error for the accuracy plot's title ("" without ground truth or map)."""
+    if session.pair is None or session.pair.truth is None or session.state() is None:
+        return ""
+    if session.shown not in session.complete_errors:
+        return "mean geodesic error: computing…" if not session.busy else "mean geodesic error: after the run"
+    return describe_mean_error(session.mean_error(session.shown))
 
 
 @dataclass(frozen=True)
@@ -212,12 +262,14 @@ def describe_pick(session: Session) -> Pick | None:
         lines.append(f"<span style='color:#00bfff'>●</span> true target vertex {true_vertex}")
         if state is not None:
             errors = session.errors.get(session.shown)
-            if state.correspondence[vertex] == true_vertex:
-                lines.append("geodesic error 0 (exact)")
-            elif errors is None:
+            error = None if errors is None else truth.per_vertex(errors)[vertex]
+            several = "mean over its ground-truth points " if int(np.sum(truth.pairs[0] == vertex)) > 1 else ""
+            if error is None:
                 lines.append("geodesic error: computing…")
-            elif np.isinf(errors[vertex]):
-                lines.append(f"geodesic error > {colors.ERROR_CAP} (beyond the accuracy curve)")
+            elif error == 0:
+                lines.append(f"geodesic error {several}0 (exact)")
+            elif np.isinf(error):
+                lines.append(f"geodesic error {several}> {colors.ERROR_CAP} (beyond the accuracy curve)")
             else:
-                lines.append(f"geodesic error {errors[vertex]:.4f} (of sqrt(target area))")
+                lines.append(f"geodesic error {several}{error:.4f} (of sqrt(target area))")
     return Pick([vertex], target_markers, target_colors, "<br>".join(lines))

@@ -18,6 +18,7 @@ from ..engine.correspondence import provenance_header, write_correspondence
 from ..engine.errors import describe_error
 from ..engine.evaluate import Evaluator, load_ground_truth, summarize
 from ..engine.gem import IterationState, StageEvent, run_gem
+from ..engine.memory import use_small_pages
 from ..engine.mesh import load_mesh
 from ..engine.params import GemParameters
 from ..engine.shape import Shape
@@ -47,6 +48,7 @@ def prepare_shape(path: Path, params: dict, roles: tuple[str, ...]) -> Shape:
     an operator missed here is computed by the pair itself, which costs time, not correctness."""
     p = GemParameters.from_dict(params)
     test_on = p.thresholds is not None
+    use_small_pages()  # a worker process is the batch's: see memory.use_small_pages
     with threadpool_limits(limits=1, user_api="blas"):
         shape = Shape(load_mesh(path))
         shape.descriptors(p.shot_radius, p.shot_bins, p.shot_min_neighbors)
@@ -79,9 +81,11 @@ def _match(pair: BatchPair, source: Shape, target: Shape, params: dict, out_dir:
     measured = _reset_peak_memory()
     parameters = GemParameters.from_dict(params)
     truth = load_ground_truth(pair.gt, [str(path) for path in pair.gt_refs] or None,
-                              source.n_vertices, target.n_vertices)
+                              source.n_vertices, target.n_vertices, [str(path) for path in pair.gt_vts] or None,
+                              **pair.gt_reading.keywords())
     identity = truth is not None and truth.description == "identity"
     notes, final = [], None
+    use_small_pages()
     with threadpool_limits(limits=1, user_api="blas"):
         for event in run_gem(source, target, parameters, identity_ground_truth=identity):
             if isinstance(event, StageEvent):
@@ -92,13 +96,11 @@ def _match(pair: BatchPair, source: Shape, target: Shape, params: dict, out_dir:
     assert isinstance(final, IterationState)
     write_correspondence(out_dir / pair.name, final.correspondence,
                          header=provenance_header(source.mesh.label, target.mesh.label, parameters))
-    accuracy = None
-    if truth is not None:
-        errors = Evaluator(target.mesh).errors(final.correspondence, truth, cap=0.25)
-        accuracy = summarize(errors)["accuracy_at_0"]
+    summary = summarize(Evaluator(target.mesh).errors(final.correspondence, truth)) if truth is not None else {}
     return {"seconds": round(time.perf_counter() - started, 3),
             "peak_memory_mb": round(_peak_memory_mb() or 0, 1) if measured else None,
-            "landmarks": final.n_landmarks, "accuracy_at_0": accuracy,
+            "landmarks": final.n_landmarks, "accuracy_at_0": summary.get("accuracy_at_0"),
+            "mean_error": summary.get("mean_error"), "n_evaluated": summary.get("n_evaluated"),
             "filled": int(np.count_nonzero(final.filled)), "notes": notes}
 
 

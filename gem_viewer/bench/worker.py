@@ -19,6 +19,7 @@ import numpy as np
 
 from ..engine.atomic import atomic_open
 from ..engine.errors import describe_error
+from ..engine.memory import use_small_pages
 from ..engine.mesh import load_mesh
 from ..engine.params import GemParameters
 from ..engine.shape import Shape
@@ -69,6 +70,7 @@ def end_with_parent(parent: int) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    use_small_pages()  # a process of its own for one job
     arguments = argv if argv is not None else sys.argv[1:]
     job_path = Path(arguments[0])
     if len(arguments) > 1:

@@ -14,7 +14,8 @@ from pathlib import Path
 from .. import __version__
 from ..batch import read_pairs, run_batch
 from ..batch.cluster import silence_exit
-from ..arguments import ErrorRaisingParser, add_parameter_arguments, output_folder, parameters_from_arguments
+from ..arguments import (ErrorRaisingParser, add_map_reading_arguments, add_parameter_arguments, map_reading,
+                         output_folder, parameters_from_arguments)
 from .common import run_command
 
 
@@ -22,14 +23,16 @@ def build_parser() -> argparse.ArgumentParser:
     parser = ErrorRaisingParser(prog="gem-batch", description="Match every pair of a CSV with 2D-GEM on a Dask "
                                 "cluster. Writes DIR/<source stem>__<target stem>.txt per pair and DIR/summary.csv; "
                                 "run it again to skip the pairs already done with the same meshes and parameters.")
-    parser.add_argument("pairs", help="CSV with a header source,target[,gt][,gt_refs]; paths relative to its folder; "
-                                      "gt: 'identity' or a correspondence file; gt_refs: TOPKIDS reference files")
+    parser.add_argument("pairs", help="CSV with a header source,target[,gt][,gt_refs][,gt_vts]; paths relative to its "
+                                      "folder; gt: 'identity' or a correspondence file; gt_refs: TOPKIDS reference "
+                                      "files; gt_vts: two .vts files (remeshed FAUST / TOSCA)")
     parser.add_argument("--out-dir", required=True, help="folder of the maps and summary.csv (created if needed)")
     where = parser.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
     where.add_argument("--scheduler", metavar="ADDRESS",
                        help="a running Dask scheduler, e.g. tcp://host:8786 (see README, Batch)")
     add_parameter_arguments(parser)
+    add_map_reading_arguments(parser, "the CSV's gt files")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
     parser.add_argument("--version", action="version", version=f"gem-batch {__version__}")
     return parser
@@ -44,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     params = parameters_from_arguments(args)
-    pairs = read_pairs(args.pairs)
+    pairs = read_pairs(args.pairs, map_reading(args))
     out = output_folder(Path(args.out_dir))
     say = None if args.quiet else (lambda text: print(text, file=sys.stderr, flush=True))
     rows = run_batch(pairs, params, out, workers=args.workers, scheduler=args.scheduler, say=say,

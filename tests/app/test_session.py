@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from gem_viewer.app import colors, display
-from gem_viewer.app.display import (DISPLAYS, describe_pick, iteration_text, landmark_points, legend,
+from gem_viewer.app.display import (DISPLAYS, colour_scale, describe_pick, iteration_text, landmark_points, legend,
                                     surface_colors, thinned)
 from gem_viewer.app.engine_host import ProcessEngine, ThreadEngine
 from gem_viewer.app.jobs import PairSpec, load_pair
@@ -145,7 +145,7 @@ def test_a_partial_map_leaves_unmapped_vertices_grey_and_counts_them_wrong(sessi
     session.open_map(_saved(mapping, tmp_path))
     source, _ = surface_colors(session, "colour")
     assert np.array_equal(source[0], colors.UNKNOWN) and not np.array_equal(source[1], colors.UNKNOWN)
-    errors = next(ThreadEngine().errors(loaded.target, mapping, session.pair.truth, lambda: False))
+    errors = next(ThreadEngine().errors(loaded.target, mapping, session.pair.truth, colors.ERROR_CAP, lambda: False))
     assert np.isinf(errors[::3]).all() and (errors[1::3] == 0).all()
     assert "mapped" in iteration_text(session) and session.exact[0] == pytest.approx(np.mean(mapping >= 0))
 
@@ -166,8 +166,10 @@ def test_two_maps_are_compared_where_they_disagree(session, run_states, tmp_path
     source, _ = surface_colors(session, "disagreement")
     assert np.array_equal(source[disagree], np.broadcast_to(colors.DISAGREE, (disagree.sum(), 3)))
     assert f"{disagree.sum():,} vertices mapped elsewhere by initial.npy" in legend(session, "disagreement", False)
-    wanted = dict(session.missing_errors())
-    assert set(wanted) == {0, "comparison"} and np.array_equal(wanted["comparison"], initial)
+    wanted = {key: (mapping, cap) for key, mapping, cap in session.missing_errors()}
+    assert set(wanted) == {0, "comparison"} and np.array_equal(wanted["comparison"][0], initial)
+    # The shown map's errors are searched all the way (its mean error), the comparison's as far as the curve.
+    assert wanted[0][1] is None and wanted["comparison"][1] == colors.ERROR_CAP
     session.compare_with_shown()
     assert not session.disagreement().any()
 
@@ -240,7 +242,11 @@ def test_the_distortion_display_has_its_scale(session, run_states, tmp_path):
     session.set_measure("distortion", session.generation, 0, values)
     source, _ = surface_colors(session, "distortion")
     assert np.array_equal(source[0], colors.HEAT_TABLE[0]) and np.array_equal(source[-1], colors.HEAT_TABLE[-1])
-    assert f"≥ {colors.DISTORTION_CAP:g}" in legend(session, "distortion", False)
+    assert "colour bar" in legend(session, "distortion", False)
+    ticks = colour_scale("distortion").ticks()
+    assert ticks[0] == (0.0, "0") and ticks[-1] == (colors.DISTORTION_CAP, f"≥ {colors.DISTORTION_CAP:g}")
+    assert [text for _, text in colour_scale("error").ticks()] == ["0", "0.05", "0.1", "0.15", "0.2", "≥ 0.25"]
+    assert colour_scale("colour") is None
 
 
 def test_the_texture_is_carried_through_the_map(session, run_states, tmp_path):
@@ -269,7 +275,7 @@ def test_errors_cross_the_process_pipe_with_their_type(loaded):
             list(engine.run(loaded.source, loaded.target, QUICK, True, bad_start, lambda: False))
         truth = identity_ground_truth(10, 10)
         with pytest.raises(GemError) as raised:
-            list(engine.errors(loaded.target, np.arange(loaded.source.n_vertices), truth, lambda: False))
+            list(engine.errors(loaded.target, np.arange(loaded.source.n_vertices), truth, None, lambda: False))
         assert type(raised.value).__name__ == "GroundTruthError"
     finally:
         engine.close()

@@ -12,6 +12,7 @@ import pytest
 from PyQt5 import QtCore, QtGui, QtWidgets
 
 from gem_viewer.app import colors
+from gem_viewer.app.display import PICKED
 from gem_viewer.app.controls import ParameterPanel
 from gem_viewer.app.engine_host import OperatorsReused
 from gem_viewer.app.jobs import PairSpec
@@ -610,8 +611,15 @@ def test_the_distortion_display_shows_the_lmd_of_the_shown_map(qtbot, finished_r
     # The run's last iteration computed the same honest LMD with the same balls.
     assert np.allclose(distortion, window.history[-1].lmd, equal_nan=True)
     assert np.array_equal(_source_colors(window), colors.error_colors(distortion, cap=colors.DISTORTION_CAP))
-    assert "distortion (LMD)" in window.legend.text() and "0.6" in window.legend.text()
+    assert "distortion (LMD" in window.legend.text() and window.colour_bar.isVisible()
+    assert window.colour_bar.scale.cap == colors.DISTORTION_CAP
+    bar = window.colour_bar.grab().toImage()  # the table's ends drawn left and right
+    middle = bar.height() // 4
+    assert QtGui.QColor(bar.pixel(bar.width() // 8, middle)).getRgb()[:3] != \
+        QtGui.QColor(bar.pixel(7 * bar.width() // 8, middle)).getRgb()[:3]
     window.set_display("colour")
+    _flush(window)
+    assert not window.colour_bar.isVisible()
 
 
 VIEWER_FILE_CASES = [case for case in FILE_CASES if case.kind in ("gt", "params")]
@@ -676,3 +684,140 @@ def test_the_panel_names_the_preset_the_parameters_come_nearest(qapp, params, sh
     assert panel.preset_state.text() == ("" if params == GemParameters.preset(shown) else "(modified)")
     panel.k.setValue(params.k + 1)  # an edit keeps the preset it started from
     assert panel.preset.currentText() == shown and panel.preset_state.text() == "(modified)"
+
+
+def test_vts_ground_truth_colours_its_points_and_shows_the_mean_error(qtbot, any_window, tmp_path):
+    """Two .vts files chosen in either order (the source mesh's by name first); the error display
+    colours the source vertices with points, the rest grey; the title gives the mean error."""
+    from gem_viewer.engine.evaluate import Evaluator, describe_mean_error, summarize
+
+    window = any_window
+    _ensure_sample_pair(qtbot, window)
+    qtbot.waitUntil(lambda: not window.busy)
+    n = window.pair.source.n_vertices
+    neighbour = int(window.pair.target.faces[np.flatnonzero((window.pair.target.faces == 1).any(axis=1))[0]].max())
+    sources, targets = [*range(0, n, 4), 1, 1], [*range(0, n, 4), 1, neighbour]  # vertex 1: two points
+    for name, ids in (("creature_a.vts", sources), ("creature_b.vts", targets)):
+        (tmp_path / name).write_text("".join(f"{i + 1}\n" for i in ids))
+    assert window.files.set_ground_truth_files([tmp_path / "creature_b.vts", tmp_path / "creature_a.vts"])
+    truth = window.pair.truth
+    assert truth.description == "points creature_a.vts -> creature_b.vts" and truth.n_known == len(sources)
+    mapping = np.arange(n)
+    mapping[::8] = np.roll(mapping[::8], 3)  # every other point wrong, some far
+    np.save(tmp_path / "map.npy", mapping)
+    assert window.open_map(tmp_path / "map.npy")
+    window.set_display("error")
+    qtbot.waitUntil(lambda: window.session.shown in window.session.complete_errors, timeout=30000)
+    _flush(window)
+    expected = Evaluator(window.pair.target).errors(mapping, truth)
+    summary = summarize(expected)
+    rgb = np.asarray(window.views.source.surface.point_data["rgb"])
+    covered = np.zeros(n, dtype=bool)
+    covered[sources] = True
+    assert (rgb[~covered] == colors.UNKNOWN).all() and not (rgb[covered] == colors.UNKNOWN).all(axis=1).any()
+    assert np.array_equal(rgb, colors.error_colors(truth.per_vertex(expected)))
+    assert describe_mean_error(summary["mean_error"]) in window.accuracy_plot.title.text()
+    assert summary["mean_error"] > 0.01 and np.isfinite(expected).all()
+    assert window.accuracy_plot.curve.series[-1].y[0] == pytest.approx(100 * summary["accuracy_at_0"])
+    assert "no ground truth" in window.legend.text()
+    window.pick(1)
+    _flush(window)
+    assert "geodesic error mean over its ground-truth points" in window.pick_label.text()
+    assert window.set_ground_truth("identity")
+
+
+def test_one_based_files_and_a_matlab_map_open_through_the_menus(qtbot, window, tmp_path, monkeypatch):
+    """File > Map index base reads gem-match's --one-based CSV; a .mat of several vectors asks which."""
+    from scipy.io import savemat
+
+    mapping = np.roll(np.arange(3298), 5)
+    csv = tmp_path / "one.csv"
+    write_correspondence(csv, mapping, one_based=True)
+    assert not window.open_map(csv)  # read 0-based: one past the target's last vertex
+    assert "--index-base 1" in window.message_box.text()
+    window.message_box.close()
+    window.index_base_actions[1].trigger()
+    assert window.session.map_reading.index_base == 1
+    assert window.open_map(csv) and np.array_equal(window.history[-1].correspondence, mapping)
+    window.index_base_actions[None].trigger()
+
+    matlab = tmp_path / "maps.mat"
+    savemat(matlab, {"T": np.arange(3298)[:, None] + 1.0, "p2p": mapping[:, None] + 1.0})
+    asked = []
+
+    def pick(parent, title, label, items, current, editable):
+        asked.append(list(items))
+        return "p2p", True
+
+    monkeypatch.setattr(QtWidgets.QInputDialog, "getItem", pick)
+    assert window.open_comparison(matlab)
+    assert asked == [["T", "p2p"]] and np.array_equal(window.session.comparison.correspondence, mapping)
+    monkeypatch.setattr(QtWidgets.QInputDialog, "getItem", lambda *args: ("", False))
+    assert not window.set_ground_truth(str(matlab))  # cancelled: the truth stays
+    assert window.pair.truth.description == "identity"
+    window.session.clear_comparison()
+
+
+def test_cameras_from_a_side_saved_and_loaded_hold_for_both_views(qtbot, window, tmp_path):
+    window.set_view("left")
+    source_camera, target_camera = (renderer.camera for renderer in window.views.plotter.renderers)
+    direction = np.subtract(source_camera.position, source_camera.focal_point)
+    assert direction[0] < 0 and np.allclose(direction[1:], 0) and np.allclose(source_camera.up, (0, 1, 0))
+    assert np.allclose(target_camera.position, source_camera.position)
+    window.views.reset_cameras()  # Reset view keeps the chosen side
+    assert np.allclose(np.subtract(source_camera.position, source_camera.focal_point), direction)
+    source_camera.Azimuth(30)  # moved by hand, then saved
+    saved = window.views.camera_state()
+    assert window.files.save_camera(tmp_path / "camera.json")
+    window.set_view(None)
+    assert not np.allclose(window.views.camera_state()["position"], saved["position"])
+    assert window.files.load_camera(tmp_path / "camera.json")
+    assert np.allclose(window.views.camera_state()["position"], saved["position"])
+    (tmp_path / "bad.json").write_text('{"position": [1, 2]}')
+    assert not window.files.load_camera(tmp_path / "bad.json")
+    assert "not a camera file" in window.message_box.text() or "three coordinates" in window.message_box.text()
+    window.message_box.close()
+    window.set_view(None)
+
+
+def test_match_lines_join_sampled_and_picked_vertices_to_their_matches(qtbot, finished_run):
+    window = finished_run
+    window.line_count.setValue(25)
+    window.pick(17)
+    _flush(window)
+    lines = window.views.match_lines
+    correspondence = window.history[-1].correspondence
+    assert len(lines.pairs) == 26 and lines.pairs[-1].tolist() == [17, int(correspondence[17])]
+    assert np.array_equal(lines.pairs[:, 1], correspondence[lines.pairs[:, 0]])
+    assert np.array_equal(lines.colors[-1], PICKED)
+    window.views.render_now()
+    window.views.plotter._render_now()
+    drawn = lines.lines.n_cells
+    assert 0 < drawn <= 26  # those facing away from the camera are left out
+    window.line_count.setValue(0)
+    window.pick(None)
+    _flush(window)
+    assert not lines.shown
+
+
+def test_a_map_file_shows_the_parameters_of_its_header_and_unused_ones_are_grey(qtbot, window, tmp_path):
+    from gem_viewer.engine.correspondence import provenance_header
+
+    made_by = GemParameters.preset("isometric", k=40, iterations=4)
+    path = tmp_path / "isometric.txt"
+    write_correspondence(path, np.arange(3298), header=provenance_header("a.off", "b.off", made_by))
+    window.parameters.set_parameters(GemParameters.preset("rigid-landmarks"))
+    qtbot.waitUntil(lambda: not window.busy)
+    assert not window.parameters.k.isEnabled() and not window.parameters.e.isEnabled()
+    assert "no spectral step" in window.parameters.k.spin.toolTip()
+    assert not window.filter_plot.compute_button.isEnabled()
+    assert "no spectral step" in window.filter_plot.compute_button.toolTip()
+    assert window.open_map(path)
+    assert window.parameters.parameters() == made_by and window.parameters.preset.currentText() == "isometric"
+    assert window.parameters.k.isEnabled() and window.filter_plot.compute_button.isEnabled()
+    window.parameters.set_parameters(GemParameters.preset("non-isometric"))
+    assert "LMD off" in window.parameters.e.toolTip() and not window.parameters.e.isEnabled()
+    np.save(tmp_path / "plain.npy", np.arange(3298))  # no header: the panel stays as it is
+    assert window.open_map(tmp_path / "plain.npy")
+    assert window.parameters.parameters() == GemParameters.preset("non-isometric")
+    window.parameters.set_parameters(QUICK)

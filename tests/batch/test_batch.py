@@ -162,6 +162,8 @@ def test_bad_rows_fail_alone_with_one_line_each(folder, capsys):
     ("source,target\na/x.off,y.off\nb/x.off,y.off\n", "lines 2 and 3 would both write x__y.txt"),
     ("source,target\nx\0.off,y.off\n", "line 2: a path holds a NUL byte"),  # issue 23: exit 1 (ValueError)
     ("source,target\nx.off,y.off,z.off\n", "line 2 has more fields than the header (source, target)"),
+    ("source,target,gt_vts\nx.off,y.off,x.vts\n", "line 2: gt_vts takes two .vts files"),
+    ("source,target,gt,gt_vts\nx.off,y.off,identity,x.vts y.vts\n", "line 2: give one of gt, gt_vts, not several"),
 ])
 def test_a_bad_pairs_file_is_refused_with_one_line(tmp_path, capsys, content, message):
     if content is not None:
@@ -169,6 +171,36 @@ def test_a_bad_pairs_file_is_refused_with_one_line(tmp_path, capsys, content, me
     assert main([str(tmp_path / "pairs.csv"), "--out-dir", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and message in err and err.count("\n") == 1, err
+
+
+def test_vts_ground_truth_gives_the_mean_error_in_the_summary(client, folder):
+    """A gt_vts row (two .vts files, relative to the CSV): summary.csv's accuracy and mean error are
+    over the listed points, as the evaluator gives them for the written map; the batch's index base
+    does not touch them."""
+    from gem_viewer.engine.correspondence import MapReading
+    from gem_viewer.engine.evaluate import Evaluator, ground_truth_from_vts, summarize
+    from gem_viewer.engine.mesh import load_mesh
+
+    ids = "".join(f"{i}\n" for i in [*range(1, 3299, 5), 7])  # vertex 7 listed twice
+    for name in ("a.vts", "b.vts"):
+        (folder / "meshes" / name).write_text(ids)
+    (folder / "pairs.csv").write_text("source,target,gt_vts\n"
+                                      "meshes/creature_a.off,meshes/creature_b.off,meshes/a.vts meshes/b.vts\n")
+    out = folder / "out"
+    out.mkdir()
+    (row,) = run_batch(read_pairs(folder / "pairs.csv"), FAST, out, client=client)
+    target = load_mesh(folder / "meshes" / "creature_b.off")
+    truth = ground_truth_from_vts(folder / "meshes" / "a.vts", folder / "meshes" / "b.vts", 3298, 3298)
+    expected = summarize(Evaluator(target).errors(read_correspondence(out / row["map"]), truth))
+    assert row["n_evaluated"] == truth.n_known == 661
+    assert row["mean_error"] == pytest.approx(expected["mean_error"]) and row["mean_error"] is not None
+    assert row["accuracy_at_0"] == pytest.approx(expected["accuracy_at_0"])
+    (written,) = summary(out)
+    assert float(written["mean_error"]) == pytest.approx(row["mean_error"]) and written["n_evaluated"] == "661"
+    # .vts ids are 1-based whatever --index-base says (it reads gt map files): the pair stays done.
+    again = run_batch(read_pairs(folder / "pairs.csv", MapReading(index_base=1)), FAST, out,
+                      scheduler="tcp://127.0.0.1:9")
+    assert again[0]["status"] == "skipped"
 
 
 def test_ctrl_c_keeps_every_finished_map(folder):
@@ -276,3 +308,22 @@ def test_ctrl_c_while_the_cluster_starts_prints_one_line(folder):
     _, rest = process.communicate(timeout=60)
     assert first.endswith("to run\n") and process.returncode == 130
     assert rest.strip().splitlines()[-1] == "error: interrupted" and "Traceback" not in rest, rest
+
+
+def test_a_one_based_ground_truth_is_read_with_the_batchs_index_base(client, folder):
+    """gt written 1-based by Matlab (dlmwrite, no header): refused as off by one, read with index base 1;
+    the reading is part of what a finished pair depends on."""
+    from gem_viewer.engine.correspondence import MapReading
+
+    truth = read_correspondence(folder / "meshes" / "creature_glued_to_a.txt")
+    (folder / "meshes" / "T.txt").write_text("".join(f"{value}\n" for value in truth + 1))
+    (folder / "one.csv").write_text("source,target,gt\nmeshes/creature_glued.off,meshes/creature_a.off,meshes/T.txt\n")
+    out = folder / "out"
+    out.mkdir()
+    refused = run_batch(read_pairs(folder / "one.csv"), FAST, out, client=client)
+    assert refused[0]["status"] == "failed" and "--index-base 1" in refused[0]["error"]
+    done = run_batch(read_pairs(folder / "one.csv", MapReading(index_base=1)), FAST, out, client=client)
+    mapping = read_correspondence(out / "creature_glued__creature_a.txt")
+    assert done[0]["status"] == "done" and done[0]["accuracy_at_0"] == pytest.approx(np.mean(mapping == truth))
+    again = run_batch(read_pairs(folder / "one.csv", MapReading(index_base=1)), FAST, out, scheduler="tcp://127.0.0.1:9")
+    assert again[0]["status"] == "skipped"

@@ -31,7 +31,7 @@ def test_demo_writes_the_map_and_a_report(tmp_path, capsys):
     assert data["evaluation"]["accuracy_at_0"] == pytest.approx(np.mean(mapping == np.arange(len(mapping))))
     assert len(data["evaluation"]["curve"]) == 26
     err = capsys.readouterr().err
-    assert "iteration 5/5" in err and "accuracy at geodesic error 0" in err
+    assert "warm-up round 2/2" in err and "iteration 3/3" in err and "accuracy at geodesic error 0" in err
 
 
 def test_meshes_parameters_and_formats(tmp_path, capsys):
@@ -165,3 +165,115 @@ def test_sigterm_ends_with_one_line_no_temporary_files_and_the_earlier_map(tmp_p
     assert err.strip().splitlines()[-1] == "error: terminated (SIGTERM)" and "Traceback" not in err
     assert output.read_text() == "the earlier map\n"
     assert not [path for path in tmp_path.rglob("*.part")]
+
+
+@pytest.mark.dataset
+def test_a_remeshed_faust_pair_with_vts_ground_truth_end_to_end(tmp_path, capsys):
+    """A FAUST_r pair as a user runs it: --gt-vts, the mean error on the line, in the report and on
+    the --plot curve, as the evaluator gives it for the written map (a short non-isometric run keeps it to seconds)."""
+    from gem_viewer.engine.evaluate import Evaluator, ground_truth_from_vts
+    from gem_viewer.engine.mesh import load_mesh
+    from tests.conftest import dataset
+
+    source, target = dataset("FAUST_r", "tr_reg_000.off"), dataset("FAUST_r", "tr_reg_001.off")
+    vts = [dataset("FAUST_r", "corres", f"{mesh.stem}.vts") for mesh in (source, target)]
+    output, report, plot = tmp_path / "map.txt", tmp_path / "report.json", tmp_path / "curve.svg"
+    assert main([str(source), str(target), "-o", str(output), "--report", str(report), "--gt-vts", *map(str, vts),
+                 "--plot", str(plot), "--preset", "non-isometric", "--iterations", "1", "--two-hop-rounds", "1"]) == 0
+    evaluation = json.loads(report.read_text())["evaluation"]
+    source_mesh, target_mesh = load_mesh(source), load_mesh(target)
+    truth = ground_truth_from_vts(*vts, source_mesh.n_vertices, target_mesh.n_vertices)
+    errors = Evaluator(target_mesh).errors(read_correspondence(output), truth)
+    assert evaluation["n_evaluated"] == 5000 and evaluation["mean_error"] == pytest.approx(errors.mean())
+    assert 0 < evaluation["mean_error"] < 0.5 and 0 < evaluation["accuracy_at_0"] < 1
+    assert evaluation["curve"][-1] == pytest.approx(np.mean(errors <= 0.25))
+    err = capsys.readouterr().err
+    assert f"mean geodesic error {100 * errors.mean():.2f} (x100)" in err and "5000 points with ground truth" in err
+    assert f"mean geodesic error {100 * errors.mean():.2f} (x100)" in plot.read_text()  # the curve's title
+
+
+@pytest.mark.parametrize("content, problem", [
+    ("1\n2\n", "has 2 vertex ids, good.vts has 3"),
+    ("0\n1\n2\n", "vertex id 0: .vts ids are 1-based"),
+    ("1\n2\n999999\n", "refers to vertex 999999, the mesh has only 1..3298"),
+    ("1\nx\n3\n", "entry 2 is not a vertex id"),
+])
+def test_a_bad_vts_file_exits_2_with_one_line_naming_it(tmp_path, capsys, content, problem):
+    source, target = creature()
+    good, bad = tmp_path / "good.vts", tmp_path / "bad.vts"
+    good.write_text("1\n2\n3\n")
+    bad.write_text(content)
+    output = tmp_path / "map.txt"
+    code = main([str(source), str(target), "-o", str(output), "--quiet", "--gt-vts", str(good), str(bad)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith(f"error: {bad}: ")
+    assert err.count("\n") == 1 and problem in err and not output.exists()
+
+
+def test_a_one_based_csv_and_matlab_files_are_read_with_their_index_base(tmp_path, capsys):
+    """gem-match --one-based writes a CSV that --gt reads back with --index-base 1 (the off-by-one
+    error says so); a Matlab .mat of several vectors is read with --map-var."""
+    from scipy.io import savemat
+
+    pair = sample_pair("creature-glued")
+    fast = ["--preset", "non-isometric", "--iterations", "2", "--quiet"]
+    written = tmp_path / "map.csv"
+    assert main([str(pair.source), str(pair.target), "-o", str(written), "--one-based", *fast]) == 0
+    again = tmp_path / "again.txt"
+    assert main([str(pair.source), str(pair.target), "-o", str(again), "--gt", str(written), *fast]) == 2
+    assert "(a 1-based file? read it with index base 1: --index-base 1)" in capsys.readouterr().err
+    report = tmp_path / "report.json"
+    assert main([str(pair.source), str(pair.target), "-o", str(again), "--gt", str(written), "--index-base", "1",
+                 "--report", str(report), *fast]) == 0
+    assert json.loads(report.read_text())["evaluation"]["accuracy_at_0"] == 1.0  # the same run, compared with itself
+    truth = read_correspondence(pair.ground_truth)
+    matlab = tmp_path / "T.mat"
+    savemat(matlab, {"T": truth[:, None] + 1.0, "S": np.ones((len(truth), 1))})
+    assert main([str(pair.source), str(pair.target), "-o", str(again), "--gt", str(matlab), *fast]) == 2
+    assert "name one with --map-var NAME" in capsys.readouterr().err
+    assert main([str(pair.source), str(pair.target), "-o", str(again), "--start-map", str(matlab), "--map-var", "T",
+                 "--iterations", "0", "--preset", "non-isometric", "--quiet"]) == 0
+    assert np.array_equal(read_correspondence(again), truth)  # no iteration: the start map itself
+
+
+def test_progress_in_a_log_is_a_line_per_stage_and_per_tenth_of_the_run(tmp_path):
+    """Not a terminal (stderr to a file): 60 warm-up rounds and 45 iterations give ten lines, not 105,
+    the warm-up named apart from the iterations."""
+    with open(tmp_path / "log.txt", "w") as log:
+        result = subprocess.run([sys.executable, "-m", "gem_viewer.cli.match", "--demo", "-o", str(tmp_path / "m.txt")],
+                                stderr=log, timeout=300)
+    assert result.returncode == 0
+    lines = (tmp_path / "log.txt").read_text().splitlines()
+    rounds = [line for line in lines if "warm-up round" in line]
+    iterations = [line for line in lines if "] iteration " in line]
+    assert len(rounds) + len(iterations) == 10 and "\r" not in "".join(lines)
+    assert rounds[0].split("] ", 1)[1].startswith("warm-up round 11/60") and "iteration 45/45" in iterations[-1]
+    assert all("/45" in line for line in iterations) and all("/60" in line for line in rounds)
+    assert any("SHOT descriptors" in line for line in lines)
+
+
+def _image_size(path):
+    from PIL import Image
+
+    with Image.open(path) as image:
+        return image.size
+
+
+def test_plot_draws_the_accuracy_curve_with_ground_truth_and_the_distortion_without(tmp_path, capsys):
+    pair = sample_pair("creature-glued")
+    fast = ["--preset", "non-isometric", "--iterations", "3", "--source-ball", "10", "--target-ball", "20", "--quiet"]
+    curve, histogram = tmp_path / "curve.png", tmp_path / "distortion.svg"
+    assert main([str(pair.source), str(pair.target), "-o", str(tmp_path / "a.txt"), "--gt", str(pair.ground_truth),
+                 "--plot", str(curve), *fast]) == 0
+    assert main([str(pair.source), str(pair.target), "-o", str(tmp_path / "b.txt"), "--plot", str(histogram),
+                 *fast]) == 0
+    assert _image_size(curve)[0] > 500
+    svg = histogram.read_text()  # matplotlib writes each text as a comment beside its outline
+    assert "<!-- distortion (LMD) of each source vertex; ≥ 1 in the last bin -->" in svg
+    assert "<!-- no ground truth: distortion of 3,282 mapped vertices -->" in svg and "median 0." in svg
+    assert main([str(pair.source), str(pair.target), "-o", str(tmp_path / "c.txt"), "--plot",
+                 str(tmp_path / "plot.gif"), *fast]) == 2
+    assert "unsupported format '.gif'" in capsys.readouterr().err
+    assert main([str(pair.source), str(pair.target), "-o", str(tmp_path / "c.txt"), "--plot",
+                 str(tmp_path / "c.txt"), *fast]) == 2
+    assert not (tmp_path / "c.txt").exists()  # refused before the run
