@@ -256,6 +256,11 @@ def _is_a_permutation(source: Path, target: Path, correspondence: np.ndarray) ->
     assert sorted(correspondence.tolist()) == list(range(len(correspondence)))
 
 
+def _maps_into_the_target(source: Path, target: Path, correspondence: np.ndarray) -> None:
+    assert len(correspondence) == load_mesh(source).n_vertices
+    assert 0 <= correspondence.min() and correspondence.max() < load_mesh(target).n_vertices
+
+
 def _larger_source_is_filled(source: Path, target: Path, correspondence: np.ndarray) -> None:
     n_target = load_mesh(target).n_vertices
     assert len(correspondence) == load_mesh(source).n_vertices > n_target
@@ -347,7 +352,7 @@ CASES = [
          check=_is_a_permutation),
     # No permutation asked: its fits land between vertices, so the default preset refines it many-to-one.
     Case("the creature squashed onto a line but for two vertices", _variant("line.off", _on_a_line),
-         note="have zero area"),
+         note="have zero area", check=_maps_into_the_target),
     Case("a tetrahedron matched to itself", _to_itself("tetrahedron.off", _tetrahedron), overrides={"k": 2},
          check=_is_a_permutation),
 ]
@@ -413,9 +418,9 @@ FILE_CASES = [
              "gives no source vertex a known target"),
     FileCase("a uint64 .npy value of 2^63 + 1", "gt",
              _file("huge.npy", lambda path: np.save(path, np.array([0, 2**63 + 1], dtype=np.uint64))),
-             "holds target index 9223372036854775809, beyond any mesh"),  # issue 23: read as "none"
-    FileCase("a map line '0 +-5'", "gt", _file("signs.txt", "0 +-5\n"), "line 1 is not two integer indices"),
-    FileCase("a map line '3²'", "start-map", _file("square.txt", "0 3\u00b2\n"), "line 1 is not two integer indices"),
+             "holds target index 9.22337e+18, beyond any mesh"),  # issue 23: read as "none"
+    FileCase("a map line '0 +-5'", "gt", _file("signs.txt", "0 +-5\n"), "line 1 is not integer indices"),
+    FileCase("a map line '3²'", "start-map", _file("square.txt", "0 3\u00b2\n"), "line 1 is not integer indices"),
     FileCase("a start map index of 10^26", "start-map", _file("start.txt", "0 100000000000000000000000000\n"),
              "line 1 holds an index beyond any mesh"),
     FileCase("parameters nested 100,000 deep", "params", _file("deep.json", "[" * 100_000), "nested too deeply"),

@@ -118,7 +118,8 @@ os.nice(7)
 target = load_mesh(sample_pair("creature").target)
 service = ProcessEngine()
 try:  # one request answered: the child has set its priority
-    next(iter(service.errors(target, np.arange(target.n_vertices), identity_ground_truth(3298, 3298), lambda: False)))
+    next(iter(service.errors(target, np.arange(target.n_vertices), identity_ground_truth(3298, 3298), None,
+                            lambda: False)))
     tasks = f"/proc/{service._process.pid}/task"
     print(os.getpriority(os.PRIO_PROCESS, 0),
           min(int(open(f"{tasks}/{task}/stat").read().rsplit(")", 1)[1].split()[16]) for task in os.listdir(tasks)))

@@ -220,8 +220,9 @@ def test_a_one_based_csv_and_matlab_files_are_read_with_their_index_base(tmp_pat
     written = tmp_path / "map.csv"
     assert main([str(pair.source), str(pair.target), "-o", str(written), "--one-based", *fast]) == 0
     again = tmp_path / "again.txt"
-    assert main([str(pair.source), str(pair.target), "-o", str(again), "--gt", str(written), *fast]) == 2
-    assert "(a 1-based file? read it with index base 1: --index-base 1)" in capsys.readouterr().err
+    # gem-match's own 1-based CSV says so in its first line: it reads back as written, with or without the flag.
+    assert main([str(pair.source), str(pair.target), "-o", str(again), "--gt", str(written), *fast]) == 0
+    capsys.readouterr()
     report = tmp_path / "report.json"
     assert main([str(pair.source), str(pair.target), "-o", str(again), "--gt", str(written), "--index-base", "1",
                  "--report", str(report), *fast]) == 0
