@@ -727,12 +727,14 @@ def test_vts_ground_truth_colours_its_points_and_shows_the_mean_error(qtbot, any
 
 
 def test_one_based_files_and_a_matlab_map_open_through_the_menus(qtbot, window, tmp_path, monkeypatch):
-    """File > Map index base reads gem-match's --one-based CSV; a .mat of several vectors asks which."""
+    """File > Map index base reads a 1-based CSV that does not say so; a .mat of several vectors asks which."""
     from scipy.io import savemat
 
     mapping = np.roll(np.arange(3298), 5)
     csv = tmp_path / "one.csv"
     write_correspondence(csv, mapping, one_based=True)
+    # Without the line that says it is 1-based, as another tool would write it.
+    csv.write_text("".join(line for line in csv.read_text().splitlines(keepends=True) if not line.startswith("#")))
     assert not window.open_map(csv)  # read 0-based: one past the target's last vertex
     assert "--index-base 1" in window.message_box.text()
     window.message_box.close()
