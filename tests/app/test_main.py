@@ -186,7 +186,7 @@ def test_missing_xcb_libraries_are_named_with_the_apt_line_before_qt_aborts(monk
     from gem_viewer.app import main as viewer_main
 
     assert viewer_main.missing_xcb_libraries() == []  # this machine has them (.ci/setup installed them)
-    slim = ("\tlibQt5XcbQpa.so.5 => /venv/PyQt5/Qt5/lib/libQt5XcbQpa.so.5 (0x7f)\n"
+    slim = ("\tlibQt5XcbQpa.so.5 => venv/PyQt5/Qt5/lib/libQt5XcbQpa.so.5 (0x7f)\n"
             "\tlibxcb-icccm.so.4 => not found\n\tlibxcb-keysyms.so.1 => not found\n"
             "\tlibxcb-icccm.so.4 => not found\n\tlibxcb-xinerama.so.0 => not found\n")
     real_run = subprocess.run
