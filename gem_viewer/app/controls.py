@@ -68,6 +68,14 @@ def _int_spin(low: int, high: int, prefix: str = "", tooltip: str = "") -> QtWid
     return spin
 
 
+def _fraction_spin(tooltip: str) -> QtWidgets.QDoubleSpinBox:
+    """0 to 1 by 0.05, 0 shown as "off"."""
+    spin = _float_spin(0.0, 1.0, 2, 0.05)
+    spin.setSpecialValueText("off")
+    spin.setToolTip(tooltip)
+    return spin
+
+
 def _float_spin(low: float, high: float, decimals: int, step: float) -> QtWidgets.QDoubleSpinBox:
     spin = QtWidgets.QDoubleSpinBox()
     spin.setRange(low, high)
@@ -151,17 +159,13 @@ class ParameterPanel(QtWidgets.QWidget):
                                      "reference (lowest source, then lowest target index). nearest: the target "
                                      "vertex nearest to the current image first, which makes the map blind to "
                                      "the target's vertex order (rigid-landmarks).")
-        self.face_propagation = _float_spin(0.0, 1.0, 2, 0.05)
-        self.face_propagation.setSpecialValueText("off")
-        self.face_propagation.setToolTip(
+        self.face_propagation = _fraction_spin(
             "Face propagation: when at least this fraction of the source's faces land on target faces (the shapes "
             "share their triangulation, as FAUST's registrations and TOSCA's classes do), each iteration ends by "
             "re-deriving the map from its largest such region, face by face, which puts back patches that slid by "
             "a vertex. Where triangulations differ (SCAPE: 66-68% of faces even under the true map) nothing is "
             "done. Valid: 0 (off, the paper's presets) to 1; rigid-landmarks: 0.9.")
-        self.refinement = _float_spin(0.0, 1.0, 2, 0.05)
-        self.refinement.setSpecialValueText("off")
-        self.refinement.setToolTip(
+        self.refinement = _fraction_spin(
             "Refinement of shapes meshed apart (edge lengths): when the final map's local rigid fits land farther "
             "than this from the nearest target vertex (median), the shapes do not share their sampling, and the map "
             "is refined with its landmarks fixed (ZoomOut, then rigid smoothing), many-to-one, as one more state. "
