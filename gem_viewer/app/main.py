@@ -14,7 +14,6 @@ import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
-from .. import __version__
 from ..arguments import (ErrorRaisingParser, UsageError, add_map_reading_arguments, add_parameter_arguments,
                          check_output_path, map_reading, parameters_from_arguments)
 from ..engine.atomic import check_distinct_outputs
@@ -23,6 +22,7 @@ from ..engine.errors import GemError
 from ..engine.memory import use_small_pages
 from ..engine.params import GemParameters
 from ..engine.samples import sample_pair
+from ..version import __version__
 from .display import DISPLAYS
 from .jobs import PairSpec
 from .camera import CAMERAS, camera_from_file

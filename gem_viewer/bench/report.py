@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
 from ..engine.atomic import atomic_open
 from ..engine.evaluate import CURVE_THRESHOLDS
+from ..version import __version__
 from .datasets import DATASETS
 from .methods import DESCRIPTIONS, GRAMPA_MAX_VERTICES
 

@@ -11,11 +11,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from .. import __version__
 from ..batch import read_pairs, run_batch
 from ..batch.cluster import silence_exit
 from ..arguments import (ErrorRaisingParser, add_map_reading_arguments, add_parameter_arguments, map_reading,
                          output_folder, parameters_from_arguments)
+from ..version import __version__
 from .common import run_command
 
 

@@ -12,7 +12,6 @@ import importlib.util
 import sys
 from pathlib import Path
 
-from .. import __version__
 from ..bench import datasets
 from ..engine.atomic import check_output, resolved_output
 from ..bench.methods import METHODS, select_methods
@@ -20,6 +19,7 @@ from ..bench.report import load_results, machine_description, update_results, wr
 from ..bench.runner import Plan, run_dataset, smallest_pairs
 from ..arguments import (ErrorRaisingParser, UsageError, add_parameter_arguments, output_folder,
                          parameters_from_arguments)
+from ..version import __version__
 from .common import run_command
 
 

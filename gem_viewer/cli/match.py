@@ -15,7 +15,6 @@ import time
 from pathlib import Path
 
 
-from .. import __version__
 from ..engine.atomic import atomic_open, check_distinct_outputs
 from ..engine.distortion import map_distortion
 from ..engine.correspondence import (CORRESPONDENCE_EXTENSIONS, provenance_header, read_correspondence,
@@ -27,6 +26,7 @@ from ..engine.samples import SAMPLE_PAIRS, sample_pair
 from ..engine.shape import Shape
 from ..arguments import (ErrorRaisingParser, UsageError, add_map_reading_arguments, add_parameter_arguments,
                          check_output_path, map_reading, parameters_from_arguments)
+from ..version import __version__
 from .common import run_command
 from .plot import PLOT_EXTENSIONS, accuracy_curve_plot, distortion_histogram, require_matplotlib
 from .progress import ProgressBar

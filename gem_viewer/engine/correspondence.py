@@ -30,6 +30,7 @@ from typing import Mapping
 
 import numpy as np
 
+from ..version import __version__
 from .atomic import atomic_open, input_problem
 from .errors import CorrespondenceFileError, OutputFileError
 
@@ -348,8 +349,6 @@ def provenance_header(source: str, target: str, params=None, **fields: str) -> d
     """The header of a written map: its meshes, what made it (`fields`), the 2D-GEM parameters
     (a GemParameters, or None for another method) and the version that wrote it."""
     import json
-
-    from .. import __version__
 
     header = {"source": str(source), "target": str(target), **fields}
     if params is not None:
