@@ -78,7 +78,7 @@ def _runs(root: Path | None, only: str | None):
     """(label, source, target, params), the catalogue's first."""
     sys.path.insert(0, str(REPO))
     from gem_viewer.engine.params import GemParameters
-    from gem_viewer.engine.samples import sample_pair
+    from gem_viewer.samples import sample_pair
     from tests.catalogue import HANDLED, planar_grid, write_off
 
     if only in (None, "catalogue"):

@@ -54,7 +54,7 @@ def case_meshes(root: Path, base: str, levels: int):
     import trimesh
 
     from gem_viewer.engine.mesh import load_mesh, mesh_from_arrays
-    from gem_viewer.engine.samples import sample_pair
+    from gem_viewer.samples import sample_pair
 
     if BASES[base] is None:
         pair = sample_pair("creature")

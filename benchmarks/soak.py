@@ -43,7 +43,7 @@ def children(pid: int) -> list[int]:
 
 
 def candidate_pairs(root: Path) -> list[tuple[Path, Path]]:
-    from gem_viewer.engine.samples import SAMPLE_PAIRS
+    from gem_viewer.samples import SAMPLE_PAIRS
 
     pairs = [(pair.source, pair.target) for pair in SAMPLE_PAIRS.values()]
     pairs.append((SAMPLE_PAIRS["creature"].target, SAMPLE_PAIRS["creature-glued"].source))  # larger source
@@ -121,7 +121,7 @@ def soak_app(cycles: int, seed: int) -> int:
     from gem_viewer.app.jobs import PairSpec
     from gem_viewer.app.window import MainWindow
     from gem_viewer.engine.params import GemParameters
-    from gem_viewer.engine.samples import sample_pair
+    from gem_viewer.samples import sample_pair
 
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication(sys.argv[:1])
     rng = random.Random(seed)

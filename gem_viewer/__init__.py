@@ -17,7 +17,7 @@ from .engine.evaluate import Evaluator, GroundTruth, load_ground_truth, summariz
 from .engine.gem import IterationState, StageEvent, run_gem
 from .engine.mesh import Mesh, as_mesh, load_mesh, mesh_from_arrays
 from .engine.params import GemParameters
-from .engine.samples import sample_pair
+from .samples import sample_pair
 from .engine.shape import Shape
 from .version import __version__
 

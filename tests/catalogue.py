@@ -22,7 +22,7 @@ import numpy as np
 
 from gem_viewer.engine.mesh import Mesh, load_mesh
 from gem_viewer.engine.params import GemParameters
-from gem_viewer.engine.samples import sample_pair
+from gem_viewer.samples import sample_pair
 
 PLY_HEADER = ("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
               "element face 1\nproperty list uchar int vertex_indices\nend_header\n")

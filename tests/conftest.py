@@ -24,7 +24,7 @@ def _private_cache(tmp_path_factory):
 @pytest.fixture(scope="session")
 def sample_shapes():
     from gem_viewer.engine.mesh import load_mesh
-    from gem_viewer.engine.samples import sample_pair
+    from gem_viewer.samples import sample_pair
     from gem_viewer.engine.shape import Shape
 
     pair = sample_pair("creature")

@@ -21,7 +21,7 @@ from ..engine.correspondence import CORRESPONDENCE_EXTENSIONS
 from ..engine.errors import GemError
 from ..engine.memory import use_small_pages
 from ..engine.params import GemParameters
-from ..engine.samples import sample_pair
+from ..samples import sample_pair
 from ..version import __version__
 from .display import DISPLAYS
 from .jobs import PairSpec

@@ -26,7 +26,7 @@ from ..engine.errors import GemError, describe_error
 from ..engine.evaluate import summarize
 from ..engine.gem import IterationState, StageEvent, check_run
 from ..engine.params import GemParameters
-from ..engine.samples import SAMPLE_PAIRS
+from ..samples import SAMPLE_PAIRS
 from .controls import ParameterPanel
 from .colorbar import ColourBar
 from .camera import CAMERAS

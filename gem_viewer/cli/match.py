@@ -22,7 +22,7 @@ from ..engine.correspondence import (CORRESPONDENCE_EXTENSIONS, provenance_heade
 from ..engine.evaluate import Evaluator, describe_mean_error, ground_truth_files, load_ground_truth, summarize
 from ..engine.gem import IterationState, StageEvent, run_gem
 from ..engine.mesh import load_mesh
-from ..engine.samples import SAMPLE_PAIRS, sample_pair
+from ..samples import SAMPLE_PAIRS, sample_pair
 from ..engine.shape import Shape
 from ..arguments import (ErrorRaisingParser, UsageError, add_map_reading_arguments, add_parameter_arguments,
                          check_output_path, map_reading, parameters_from_arguments)

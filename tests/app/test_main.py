@@ -10,7 +10,7 @@ from PyQt5 import QtGui
 from gem_viewer.app.main import main
 from gem_viewer.cli.match import main as gem_match
 from gem_viewer.engine.correspondence import read_correspondence, write_correspondence
-from gem_viewer.engine.samples import sample_pair
+from gem_viewer.samples import sample_pair
 from tests.catalogue import OUTPUT_CASES, case_ids, run_inputs
 
 QUICK_FLAGS = ["--k", "30", "--iterations", "2"]

@@ -18,7 +18,7 @@ from gem_viewer.engine.errors import GemError, ParameterError
 from gem_viewer.engine.evaluate import identity_ground_truth
 from gem_viewer.engine.gem import IterationState
 from gem_viewer.engine.params import GemParameters
-from gem_viewer.engine.samples import sample_pair
+from gem_viewer.samples import sample_pair
 
 QUICK = GemParameters.preset("isometric", k=30, iterations=2)
 

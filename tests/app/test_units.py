@@ -12,7 +12,7 @@ from gem_viewer.app.views import closed_and_outward, display_points
 from gem_viewer.engine.evaluate import Evaluator, identity_ground_truth
 from gem_viewer.engine.mesh import load_mesh, mesh_from_arrays
 from gem_viewer.engine.params import ISOMETRIC_THRESHOLDS, GemParameters
-from gem_viewer.engine.samples import sample_pair
+from gem_viewer.samples import sample_pair
 from gem_viewer.engine.shape import Shape
 
 
@@ -113,7 +113,7 @@ import numpy as np
 from gem_viewer.app.engine_host import ProcessEngine
 from gem_viewer.engine.evaluate import identity_ground_truth
 from gem_viewer.engine.mesh import load_mesh
-from gem_viewer.engine.samples import sample_pair
+from gem_viewer.samples import sample_pair
 os.nice(7)
 target = load_mesh(sample_pair("creature").target)
 service = ProcessEngine()

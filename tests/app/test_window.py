@@ -21,7 +21,7 @@ from gem_viewer.app.window import STAGE_CLOCK_MS, MainWindow
 from gem_viewer.engine.correspondence import read_correspondence, write_correspondence
 from gem_viewer.engine.gem import StageEvent
 from gem_viewer.engine.params import GemParameters
-from gem_viewer.engine.samples import sample_pair
+from gem_viewer.samples import sample_pair
 from tests.catalogue import DEFAULT_PRESET_HANDLED, FILE_CASES, OUTPUT_CASES, REFUSED, case_ids, run_inputs
 
 QUICK = GemParameters.preset("isometric", k=30, iterations=3)

@@ -6,7 +6,7 @@ import shutil
 
 import pytest
 
-from gem_viewer.engine.samples import ASSETS_DIR
+from gem_viewer.samples import ASSETS_DIR
 
 SAMPLES = ("creature_a.off", "creature_b.off", "creature_glued.off", "creature_glued_to_a.txt")
 

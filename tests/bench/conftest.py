@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from gem_viewer.engine.correspondence import read_correspondence
-from gem_viewer.engine.samples import sample_pair
+from gem_viewer.samples import sample_pair
 
 
 def write_off(path, vertices, faces):

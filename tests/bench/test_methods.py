@@ -10,7 +10,7 @@ from gem_viewer.engine.errors import ParameterError
 from gem_viewer.engine.evaluate import Evaluator, GroundTruth, summarize
 from gem_viewer.engine.matching import greedy_dense
 from gem_viewer.engine.params import GemParameters
-from gem_viewer.engine.samples import sample_pair
+from gem_viewer.samples import sample_pair
 
 
 def random_graph(rng, n, density=0.15):

@@ -12,7 +12,7 @@ import pytest
 
 from gem_viewer.cli.match import main
 from gem_viewer.engine.correspondence import read_correspondence
-from gem_viewer.engine.samples import sample_pair
+from gem_viewer.samples import sample_pair
 from tests.catalogue import CASES, FILE_CASES, OUTPUT_CASES, PRESETS, case_ids, cli_options, creature, run_inputs
 
 

@@ -9,7 +9,7 @@ from scipy.io import savemat
 from gem_viewer.engine.correspondence import read_correspondence, write_correspondence
 from gem_viewer.engine.errors import CorrespondenceFileError
 from gem_viewer.engine.evaluate import load_ground_truth
-from gem_viewer.engine.samples import sample_pair
+from gem_viewer.samples import sample_pair
 
 N_SOURCE, N_TARGET = 3282, 3298  # the glued creature -> creature_a, whose ground truth is no identity
 

@@ -10,7 +10,7 @@ from gem_viewer.engine.gem import IterationState, StageEvent, local_mapping_dist
 from gem_viewer.engine.matching import greedy_sparse
 from gem_viewer.engine.mesh import load_mesh
 from gem_viewer.engine.params import GemParameters
-from gem_viewer.engine.samples import sample_pair
+from gem_viewer.samples import sample_pair
 from gem_viewer.engine.shape import Shape
 
 

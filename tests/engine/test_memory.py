@@ -56,7 +56,7 @@ def test_the_geodesic_balls_peak_within_the_guards_count_of_them():
 
     from gem_viewer.engine.geodesics import batch_workspace_bytes, local_geodesics
     from gem_viewer.engine.mesh import load_mesh
-    from gem_viewer.engine.samples import sample_pair
+    from gem_viewer.samples import sample_pair
     from gem_viewer.engine.workers import WORKERS
 
     mesh = load_mesh(sample_pair("creature").source)

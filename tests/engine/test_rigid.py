@@ -11,7 +11,7 @@ from gem_viewer.engine.geodesics import local_geodesics
 from gem_viewer.engine.mesh import load_mesh, mesh_from_arrays
 from gem_viewer.engine.params import GemParameters
 from gem_viewer.engine.rigid import Placements, RigidFrame
-from gem_viewer.engine.samples import sample_pair
+from gem_viewer.samples import sample_pair
 from gem_viewer.engine.shape import Shape
 from gem_viewer.engine.shuffle import shuffled_mesh
 from gem_viewer.engine.errors import ParameterError

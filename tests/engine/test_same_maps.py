@@ -31,7 +31,7 @@ from gem_viewer.engine.evaluate import load_ground_truth
 from gem_viewer.engine.gem import IterationState, run_gem
 from gem_viewer.engine.mesh import load_mesh
 from gem_viewer.engine.params import GemParameters
-from gem_viewer.engine.samples import sample_pair
+from gem_viewer.samples import sample_pair
 from gem_viewer.engine.shape import Shape
 
 # (name, source, target, preset): a source under "sample:" is a bundled pair, else a dataset file.

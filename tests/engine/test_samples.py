@@ -9,8 +9,8 @@ from scipy.sparse.csgraph import connected_components
 
 from gem_viewer.engine.correspondence import read_correspondence
 from gem_viewer.engine.mesh import load_mesh
-from gem_viewer.engine.creature import build_creature, write_samples
-from gem_viewer.engine.samples import ASSETS_DIR, SAMPLE_PAIRS, sample_pair
+from gem_viewer.samples.creature import build_creature, write_samples
+from gem_viewer.samples import ASSETS_DIR, SAMPLE_PAIRS, sample_pair
 
 FILES = ("README.md", "creature_a.off", "creature_b.off", "creature_glued.off", "creature_glued_to_a.txt")
 
@@ -76,7 +76,7 @@ def test_generation_is_deterministic_and_matches_the_committed_assets(generated,
     for name in FILES:
         assert (tmp_path / name).read_bytes() == (out / name).read_bytes(), f"{name} differs between runs"
         assert (ASSETS_DIR / name).read_bytes() == (out / name).read_bytes(), \
-            f"assets/{name} is stale: run python -m gem_viewer.engine.creature"
+            f"assets/{name} is stale: run python -m gem_viewer.samples.creature"
 
 
 def test_assets_are_small():

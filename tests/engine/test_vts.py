@@ -9,7 +9,7 @@ from gem_viewer.engine.evaluate import (Evaluator, GroundTruthError, ground_trut
                                         read_vertex_ids, shared_prefix_ground_truth, summarize,
                                         unfolded_edge_graph)
 from gem_viewer.engine.mesh import load_mesh
-from gem_viewer.engine.samples import sample_pair
+from gem_viewer.samples import sample_pair
 from gem_viewer.engine.shuffle import shuffled_mesh, shuffled_truth
 
 
