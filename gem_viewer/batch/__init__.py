@@ -4,7 +4,9 @@
     rows = run_batch(read_pairs("pairs.csv"), GemParameters.preset("non-isometric"), "out/", workers=2)
 """
 
+from .cluster import connect, dashboard, silence_exit
 from .pairs import BatchError, BatchPair, read_pairs
 from .runner import run_batch
 
-__all__ = ["BatchError", "BatchPair", "read_pairs", "run_batch"]
+# connect and dashboard: gem-bench runs its pairs on the same kind of cluster
+__all__ = ["BatchError", "BatchPair", "connect", "dashboard", "read_pairs", "run_batch", "silence_exit"]

@@ -8,11 +8,8 @@ import warnings
 from contextlib import contextmanager
 from typing import Iterator
 
+from ..engine.workers import available_cpus
 from .pairs import BatchError
-
-
-def default_workers() -> int:
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
 @contextmanager
@@ -40,7 +37,7 @@ def connect(workers: int | None = None, scheduler: str | None = None) -> Iterato
     # threads to 1 in each worker (distributed's pre-spawn-environ default).
     with warnings.catch_warnings(), _stderr_silenced():  # "port 8787 is in use": another port is taken, and said below
         warnings.simplefilter("ignore", UserWarning)
-        cluster = LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
+        cluster = LocalCluster(n_workers=workers or available_cpus(), threads_per_worker=1, processes=True,
                                host="127.0.0.1", dashboard_address="127.0.0.1:8787", silence_logs=logging.CRITICAL)
     try:
         with Client(cluster) as client:

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..engine.atomic import atomic_open
 from ..engine.evaluate import CURVE_THRESHOLDS
+from ..engine.workers import available_cpus
 from ..version import __version__
 from .datasets import DATASETS
 from .methods import DESCRIPTIONS, GRAMPA_MAX_VERTICES
@@ -95,10 +96,7 @@ def _merged(previous: dict, section: dict) -> dict:
 
 
 def machine_description() -> dict:
-    import os
-
-    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return {"platform": platform.platform(), "python": platform.python_version(), "cpus": cpus}
+    return {"platform": platform.platform(), "python": platform.python_version(), "cpus": available_cpus()}
 
 
 def write_all(out_dir: Path, results: dict) -> None:

@@ -4,7 +4,7 @@ its own (so that its peak memory is its own), then one evaluation task per pair.
 Jobs per pair: `baseline` (a process that only loads the meshes: the floor of every
 peak-memory figure), `shot` (the SHOT map and, when wanted, SHOT + 2-hop), `zoomout`, `gem`
 and `gem-released` (from that SHOT map; gem-released after gem), and `grampa`. The tasks of
-all pairs run on every worker of the cluster at once (batch.cluster.connect: a LocalCluster
+all pairs run on every worker of the cluster at once (gem_viewer.batch.connect: a LocalCluster
 here, or `--scheduler`); the scratch folder of the jobs is in the output folder, which the
 workers of a cluster must share.
 """
@@ -24,14 +24,14 @@ from typing import Callable
 
 import numpy as np
 
+from ..batch import connect, dashboard
 from ..engine.correspondence import provenance_header, write_correspondence
 from ..engine.evaluate import Evaluator, GroundTruth, summarize
 from ..engine.mesh import load_mesh
 from ..engine.params import GemParameters
-from ..engine.shuffle import shuffled_mesh, shuffled_truth
-from ..batch.cluster import connect, dashboard
 from . import methods
 from .datasets import Pair
+from .shuffle import shuffled_mesh, shuffled_truth
 
 Say = Callable[[str], None]
 
@@ -201,7 +201,7 @@ def evaluate_jointly(target_mesh, truth: GroundTruth, correspondences: list[np.n
 
 def run_dataset(plan: Plan, out_dir: Path, on_pair: Callable[[dict], None], say: Say, *,
                 workers: int | None = None, scheduler: str | None = None) -> dict:
-    """All pairs of the plan, their methods as tasks on a Dask cluster (see batch.cluster.connect);
+    """All pairs of the plan, their methods as tasks on a Dask cluster (see gem_viewer.batch.connect);
     `on_pair(section)` after each pair, so partial results are kept."""
     from distributed import as_completed
 

@@ -23,8 +23,8 @@ from ..engine.memory import use_small_pages
 from ..engine.mesh import load_mesh
 from ..engine.params import GemParameters
 from ..engine.shape import Shape
-from ..engine.shuffle import shuffled_mesh
 from . import methods
+from .shuffle import shuffled_mesh
 
 
 def peak_memory_mb() -> float:

@@ -11,8 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..batch import read_pairs, run_batch
-from ..batch.cluster import silence_exit
+from ..batch import read_pairs, run_batch, silence_exit
 from ..arguments import (ErrorRaisingParser, add_map_reading_arguments, add_parameter_arguments, map_reading,
                          output_folder, parameters_from_arguments)
 from ..version import __version__

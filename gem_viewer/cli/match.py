@@ -24,6 +24,7 @@ from ..engine.gem import IterationState, StageEvent, run_gem
 from ..engine.mesh import load_mesh
 from ..samples import SAMPLE_PAIRS, sample_pair
 from ..engine.shape import Shape
+from ..engine.workers import available_cpus
 from ..arguments import (ErrorRaisingParser, UsageError, add_map_reading_arguments, add_parameter_arguments,
                          check_output_path, map_reading, parameters_from_arguments)
 from ..version import __version__
@@ -171,18 +172,12 @@ def _run(args: argparse.Namespace) -> int:
             "ground_truth": truth.description if truth is not None else None,
             "evaluation": evaluation,
             "machine": {"platform": platform.platform(), "python": platform.python_version(),
-                        "cpus": _cpu_count()},
+                        "cpus": available_cpus()},
         }
         with atomic_open(args.report, "w") as stream:
             json.dump(report, stream, indent=2)
         say(f"wrote {args.report}")
     return 0
-
-
-def _cpu_count() -> int:
-    import os
-
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@ from typing import Callable
 
 import numpy as np
 
-from .gem import _lmd_scale, local_mapping_distortion  # the run's own LMD and its size correction
+from .gem import lmd_scale, local_mapping_distortion  # the run's own LMD and its size correction
 from .shape import Shape
 
 
@@ -19,5 +19,5 @@ def map_distortion(source: Shape, target: Shape, correspondence: np.ndarray, sou
     balls_target = target.geodesic_balls(target_ball, cancel=cancel)
     mapped = correspondence >= 0
     lmd = local_mapping_distortion(balls_source, balls_target, source.vertex_areas,
-                                   np.where(mapped, correspondence, 0), target_scale=_lmd_scale(source, target))
+                                   np.where(mapped, correspondence, 0), target_scale=lmd_scale(source, target))
     return np.where(mapped, lmd, np.nan)

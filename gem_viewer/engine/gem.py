@@ -159,7 +159,7 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
             values_m, vectors_m = shape_m.eigenpairs(params.k)
             weights = filter_weights(values_n, values_m, params.e)
         if lmd_on:
-            target_scale = _lmd_scale(shape_m, shape_n)
+            target_scale = lmd_scale(shape_m, shape_n)
             if target_scale != 1.0:
                 yield stage("note", f"the shapes' sizes differ {max(target_scale, 1 / target_scale):.4g}-fold: "
                                     "target distances are rescaled to the source's size for the LMD")
@@ -397,7 +397,7 @@ def estimated_bytes(n_m: int, n_n: int, params: GemParameters) -> float:
     return eigen + shot + balls + per_vertex * larger + workspace
 
 
-def _lmd_scale(shape_m: Shape, shape_n: Shape) -> float:
+def lmd_scale(shape_m: Shape, shape_n: Shape) -> float:
     """1, as in the paper, for shapes of similar size; when one is more than twice the
     other's size (other units, say), the factor that brings target distances to the
     source's scale, without which no pair could pass the LMD thresholds."""

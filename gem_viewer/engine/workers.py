@@ -26,7 +26,13 @@ from threadpoolctl import threadpool_limits
 
 from .errors import Cancelled
 
-WORKERS = max(1, min(2, os.cpu_count() or 1))  # two shapes; and the greedy's matrix products are memory-bound beyond
+
+def available_cpus() -> int:
+    """The cores this process may run on (its affinity mask where the system has one)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+WORKERS = min(2, available_cpus())  # two shapes; and the greedy's matrix products are memory-bound beyond
 POLL_SECONDS = 0.05  # how often a wait looks at the caller's cancel
 
 T = TypeVar("T")

@@ -208,7 +208,7 @@ def test_a_remeshed_dataset_scores_its_vts_points_with_the_mean_error(small_root
     metrics count the .vts points (one source vertex listed twice), and the table gives the mean error."""
     from gem_viewer.engine.evaluate import Evaluator, ground_truth_from_vts, summarize
     from gem_viewer.engine.mesh import load_mesh
-    from gem_viewer.engine.shuffle import shuffled_mesh, shuffled_truth
+    from gem_viewer.bench.shuffle import shuffled_mesh, shuffled_truth
 
     remeshed = small_root / "FAUST_r"
     (small_root / "FAUST").rename(remeshed)

@@ -10,7 +10,7 @@ import gem_viewer
 from gem_viewer import GemParameters, IterationState, MeshError, ParameterError, Shape, load_mesh, run_gem
 from gem_viewer.engine.memory import small_pages
 from gem_viewer.samples import sample_pair
-from gem_viewer.engine.shuffle import shuffled_mesh
+from gem_viewer.bench.shuffle import shuffled_mesh
 
 FAST = {"preset": "non-isometric", "iterations": 5}  # SHOT + the 2-hop step: seconds on the sample pair
 

@@ -11,7 +11,7 @@ from gem_viewer.engine.params import GemParameters
 from gem_viewer.engine.propagation import HalfEdges, kept_faces, propagate_faces
 from gem_viewer.samples import sample_pair
 from gem_viewer.engine.shape import Shape
-from gem_viewer.engine.shuffle import shuffled_mesh
+from gem_viewer.bench.shuffle import shuffled_mesh
 from tests.conftest import dataset
 from tests.engine.test_rigid import flip_edges
 

@@ -13,7 +13,7 @@ from gem_viewer.engine.params import GemParameters
 from gem_viewer.engine.rigid import Placements, RigidFrame
 from gem_viewer.samples import sample_pair
 from gem_viewer.engine.shape import Shape
-from gem_viewer.engine.shuffle import shuffled_mesh
+from gem_viewer.bench.shuffle import shuffled_mesh
 from gem_viewer.engine.errors import ParameterError
 from tests.conftest import dataset
 

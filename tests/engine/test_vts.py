@@ -10,7 +10,7 @@ from gem_viewer.engine.evaluate import (Evaluator, GroundTruthError, ground_trut
                                         unfolded_edge_graph)
 from gem_viewer.engine.mesh import load_mesh
 from gem_viewer.samples import sample_pair
-from gem_viewer.engine.shuffle import shuffled_mesh, shuffled_truth
+from gem_viewer.bench.shuffle import shuffled_mesh, shuffled_truth
 
 
 @pytest.fixture(scope="module")

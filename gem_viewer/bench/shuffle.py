@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .evaluate import GroundTruth
-from .mesh import Mesh, mesh_from_arrays
+from ..engine.evaluate import GroundTruth
+from ..engine.mesh import Mesh, mesh_from_arrays
 
 
 def shuffled_mesh(mesh: Mesh, seed: int) -> tuple[Mesh, np.ndarray]:
