@@ -12,7 +12,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 from ..engine.correspondence import provenance_header, write_correspondence
 from ..engine.errors import describe_error
@@ -22,6 +21,7 @@ from ..engine.memory import use_small_pages
 from ..engine.mesh import load_mesh
 from ..engine.params import GemParameters
 from ..engine.shape import Shape
+from ..engine.workers import one_blas_thread
 from .pairs import BatchPair
 
 
@@ -49,7 +49,7 @@ def prepare_shape(path: Path, params: dict, roles: tuple[str, ...]) -> Shape:
     p = GemParameters.from_dict(params)
     test_on = p.thresholds is not None
     use_small_pages()  # a worker process is the batch's: see memory.use_small_pages
-    with threadpool_limits(limits=1, user_api="blas"):
+    with one_blas_thread():
         shape = Shape(load_mesh(path))
         shape.descriptors(p.shot_radius, p.shot_bins, p.shot_min_neighbors)
         shape.two_ring
@@ -86,7 +86,7 @@ def _match(pair: BatchPair, source: Shape, target: Shape, params: dict, out_dir:
     identity = truth is not None and truth.description == "identity"
     notes, final = [], None
     use_small_pages()
-    with threadpool_limits(limits=1, user_api="blas"):
+    with one_blas_thread():
         for event in run_gem(source, target, parameters, identity_ground_truth=identity):
             if isinstance(event, StageEvent):
                 if event.stage == "note":

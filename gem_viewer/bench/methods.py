@@ -26,7 +26,6 @@ from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 from ..engine.errors import ParameterError
 from ..engine.gem import IterationState, StageEvent, run_gem
@@ -34,6 +33,7 @@ from ..engine.matching import greedy_dense
 from ..engine.memory import require
 from ..engine.params import GemParameters
 from ..engine.shape import Shape
+from ..engine.workers import one_blas_thread
 
 METHODS = ("gem", "gem-rigid", "gem-released", "shot", "shot-2hop", "grampa", "zoomout")
 DESCRIPTIONS = {
@@ -156,7 +156,7 @@ def grampa_scores(target_adjacency, source_adjacency=None) -> np.ndarray:
     from scipy.linalg import eigh
 
     # LAPACK's tridiagonalisation is memory bound: at 6.9k one thread took 62-76 s, two 126-148 s (load ~5).
-    with threadpool_limits(limits=1, user_api="blas"):
+    with one_blas_thread():
         values_t, vectors_t = eigh(target_adjacency.toarray(), overwrite_a=True, check_finite=False)
         if source_adjacency is None:
             values_s, vectors_s = values_t, vectors_t
@@ -206,7 +206,7 @@ def run_zoomout(source: Shape, target: Shape, shot_map: np.ndarray, shot_seconds
 
     started = time.perf_counter()
     # Its nearest-neighbour searches ran 1.8x faster on one thread than on two here (load ~4).
-    with threadpool_limits(limits=1):
+    with one_blas_thread():
         meshes = [TriMesh(np.array(shape.mesh.vertices), np.array(shape.mesh.faces), area_normalize=True)
                   .process(k=ZOOMOUT_END, intrinsic=False, robust=False) for shape in (target, source)]
         _, mapping = mesh_zoomout_refine_p2p(shot_map, meshes[0], meshes[1], ZOOMOUT_START,
