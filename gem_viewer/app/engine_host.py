@@ -1,13 +1,10 @@
 """Where the engine runs: in a child process (the default) or in the worker thread itself.
 
-Why a process: some of the engine's long C calls (scipy's Dijkstra in the geodesic
-balls and in the evaluation, sparse products, the greedy matchers) hold the GIL for
-100 ms to over a second on 12.5k-vertex meshes, and while they do, the GUI thread
-cannot run at all, whatever thread the engine is in. In a child process they cannot
-stall the window. The worker's QThread then only relays: it sends the request and
-yields what comes back, so the window sees the same generator of events either way
-(`benchmarks/bench_app.py --engine thread` measures the difference). The geodesic
-errors have a child process of their own, so that they are computed while a run goes on.
+Why a process: some of the engine's long C calls hold the GIL for up to seconds, and while
+they do the GUI thread cannot run, whatever thread the engine is in. The worker's QThread
+only relays: it sends the request and yields what comes back, so the window sees the same
+generator of events either way. The geodesic errors have a child process of their own, so
+that they are computed while a run goes on. Measurements: benchmarks/results/notes.md.
 
 Both hosts keep the Shapes of the current pair between runs, so a run with another e
 or other thresholds recomputes no operator, eigenvector, descriptor or geodesic.
@@ -36,13 +33,10 @@ from ..engine.shape import Shape
 from .jobs import compute_spectrum, run_pair
 
 POLL_SECONDS = 0.05  # how often the relay passes a cancel on while it waits for the child
-# The engine at gem-match's priority: at nice 5 any other busy process took the CPU from it (a SCAPE
-# run in the window took 516 s beside a 2-worker gem-bench, gem-match 84 s). The window keeps its
-# share: it renders one view per turn of its event loop, during a run at most once a second.
+# The engine at gem-match's priority, or any other busy process takes the CPU from it; the window
+# keeps its share, as it draws at most once a second during a run.
 ENGINE_NICENESS = 0  # or the caller's nice value, when higher (see _lower_priority)
-# The geodesic errors' process yields to the engine: computed for every state a run shows, at the
-# engine's priority they took a core from it (a SCAPE run in the window 1.7x gem-match's time).
-MEASURES_NICENESS = 19
+MEASURES_NICENESS = 19  # the geodesic errors' process yields to the engine
 
 
 @dataclass(frozen=True)

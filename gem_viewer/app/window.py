@@ -42,16 +42,13 @@ from .views import PairView
 from .worker import GeneratorWorker, MeasureThread
 from . import colors
 
+# During a run drawing must leave the CPU to the engine (benchmarks/results/notes.md): the views
+# follow the newest state once a second, its geodesic errors every 5 s, and the stage label counts
+# seconds once a second in place of Qt's busy bar, which repaints ~30 times a second.
 REDRAW_INTERVAL_MS = 40
-# During a run the views (and the errors' heat map and curve) follow the newest state at most once a
-# second: rendering both views in software GL and the geodesic errors of every state took most of a
-# core beside the engine (a default SCAPE run took 1.45x gem-match's time in the window).
 LIVE_REDRAW_INTERVAL_MS = 1000
-# While preprocessing, the stage label counts the seconds once a second in place of Qt's animated
-# busy bar, which repainted the window ~30 times a second: ~8 s of a core per SCAPE run under
-# software GL, taken from the engine's two-core stages.
 STAGE_CLOCK_MS = 1000
-LIVE_MEASURES_SECONDS = 5.0  # and its geodesic errors every 5 s (0.4 s of a core each on SCAPE)
+LIVE_MEASURES_SECONDS = 5.0
 PLOT_ROW_HEIGHT = 260  # at most, the curves and the filter; the 3D views take the rest of the height
 
 

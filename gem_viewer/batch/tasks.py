@@ -1,8 +1,7 @@
 """What a Dask worker runs: a mesh's inspection, a shape's operators, and one pair.
 
 Plain functions of picklable arguments, so that any `dask worker` with gem_viewer installed
-can run them. Each pins BLAS to one thread: a worker process has one core of its own, and
-the engine's thin products were 5-15x slower with two threads on a busy machine.
+can run them. Each pins BLAS to one thread: a worker process has one core of its own.
 """
 
 from __future__ import annotations

@@ -28,7 +28,7 @@ from typing import Callable
 import numpy as np
 
 from ..engine.errors import ParameterError
-from ..engine.gem import IterationState, StageEvent, run_gem
+from ..engine.gem import IterationState, run_gem
 from ..engine.matching import greedy_dense
 from ..engine.memory import require
 from ..engine.params import GemParameters
@@ -48,12 +48,8 @@ DESCRIPTIONS = {
 EXPENSIVE = ("grampa", "zoomout")  # the methods --baselines-limit restricts
 TWO_HOP_ROUNDS = 60
 GRAMPA_ETA = 1.0
-# GRAMPA needs two dense eigendecompositions, O(n^3) time, and ~4.5 n^2 doubles (36 n^2 bytes).
-# Measured here (2 shared cores, load average ~5): one decomposition of FAUST's adjacency (6.9k
-# vertices) took 62 s on one thread (126 s on two), so ~6 min at 12.5k (SCAPE) and ~12 min at
-# 15.8k (TOSCA centaur), per matrix; 25-28k (TOSCA dog, cat) would need ~1 h per matrix and
-# 23-28 GB, more than the machine's 24 GB. 13k keeps FAUST, TOPKIDS and SCAPE (whole runs in
-# benchmarks/results/scaling.md and gem-bench's results).
+# GRAMPA's two dense eigendecompositions take O(n^3) time: beyond 13k vertices (FAUST, TOPKIDS and
+# SCAPE stay in) an hour and more per pair (benchmarks/results/notes.md).
 GRAMPA_MAX_VERTICES = 13_000
 GRAMPA_BYTES_PER_SQUARED_VERTEX = 4.5 * 8
 ZOOMOUT_START, ZOOMOUT_END, ZOOMOUT_STEP = 20, 200, 1
@@ -103,21 +99,14 @@ def run_shot(source: Shape, target: Shape, params: GemParameters, with_rounds: b
 def _two_hop_rounds(source: Shape, target: Shape, params: GemParameters, rounds: int,
                     start_map: np.ndarray | None, peak_memory: PeakMemory) -> tuple[Output, Output]:
     """2D-GEM with the LMD off, i.e. `rounds` 2-hop steps from the SHOT map (or `start_map`):
-    the Outputs of iteration 0 and of the last iteration.
-
-    The engine computes eigenpairs even when the LMD is off; k = 1 keeps that small, and its
-    time is not counted (nothing uses them). Without the LMD the protocol plays no part.
+    the Outputs of iteration 0 and of the last iteration. Without the LMD neither the eigenpairs
+    nor the protocol play a part (k = 1 fits any mesh).
     """
     baseline = replace(params, k=1, iterations=rounds, thresholds=None, protocol="honest", two_hop_rounds=0)
-    unused, stage_started, stage = 0.0, 0.0, None
     outputs = []
     for event in run_gem(source, target, baseline, start_map=start_map):
-        if isinstance(event, StageEvent):
-            if stage == "eigenvectors":
-                unused += event.elapsed - stage_started
-            stage, stage_started = event.stage, event.elapsed
-        elif event.iteration in (0, rounds):
-            outputs.append(Output(event.correspondence, event.elapsed - unused, peak_memory(), _filled_note(event)))
+        if isinstance(event, IterationState) and event.iteration in (0, rounds):
+            outputs.append(Output(event.correspondence, event.elapsed, peak_memory(), _filled_note(event)))
     return outputs[0], outputs[-1]
 
 
@@ -155,7 +144,7 @@ def grampa_scores(target_adjacency, source_adjacency=None) -> np.ndarray:
     `source_adjacency=None`: the same graph as the target, whose one decomposition serves both."""
     from scipy.linalg import eigh
 
-    # LAPACK's tridiagonalisation is memory bound: at 6.9k one thread took 62-76 s, two 126-148 s (load ~5).
+    # LAPACK's tridiagonalisation is memory bound: a second thread made it slower.
     with one_blas_thread():
         values_t, vectors_t = eigh(target_adjacency.toarray(), overwrite_a=True, check_finite=False)
         if source_adjacency is None:
@@ -205,7 +194,7 @@ def run_zoomout(source: Shape, target: Shape, shot_map: np.ndarray, shot_seconds
     from pyFM.refine.zoomout import mesh_zoomout_refine_p2p
 
     started = time.perf_counter()
-    # Its nearest-neighbour searches ran 1.8x faster on one thread than on two here (load ~4).
+    # Its nearest-neighbour searches ran faster on one thread than on two.
     with one_blas_thread():
         meshes = [TriMesh(np.array(shape.mesh.vertices), np.array(shape.mesh.faces), area_normalize=True)
                   .process(k=ZOOMOUT_END, intrinsic=False, robust=False) for shape in (target, source)]

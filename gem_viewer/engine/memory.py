@@ -17,12 +17,9 @@ def use_small_pages() -> bool:
     The programs (gem-match, gem-bench, gem-batch, the viewer and the engine's processes) call
     it; the library leaves its host's setting alone except inside `small_pages`.
 
-    numpy asks Linux for 2 MB pages for every array of 4 MB or more. On a virtual machine
-    whose host has taken the guest's free memory back (this project's 2-core VM), the first
-    touch of such a page costs ~15 ms: 100 MB of new arrays took 0.7 s, against 0.04 s in
-    small pages (0.02 s in huge pages the host still holds). A SCAPE run touches ~3.4 GB of
-    new pages over its course (847k small-page faults for a peak of 0.8 GB). The maps are
-    the same either way.
+    numpy asks Linux for 2 MB pages for every array of 4 MB or more; on a virtual machine whose
+    host has taken the guest's free memory back, the first touch of each costs milliseconds
+    (benchmarks/results/notes.md). The maps are the same either way.
     """
     switch = _advice_switch()
     if switch is None:

@@ -26,7 +26,7 @@ MESH_EXTENSIONS = (".off", ".ply", ".obj", ".stl")
 MAX_VERTICES = 2_000_000
 MAX_FILE_BYTES = 2 * 2**30
 # An area is a norm of a cross product: coordinates to the 4th power inside, which overflows
-# float64 (1.8e308) from ~1.2e77 and underflows to zero below ~1e-77 (issue 23).
+# float64 (1.8e308) from ~1.2e77 and underflows to zero below ~1e-77.
 MAX_COORDINATE = 1e75
 MIN_EXTENT = 1e-70  # the largest side of the bounding box
 UNREFERENCED_RATIO = 10  # refused: ten times more vertices than the faces use

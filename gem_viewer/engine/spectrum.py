@@ -27,25 +27,9 @@ with shift-invert block Lanczos and locking**:
   vertex is its own eigenvector); a component of at most 1500 vertices, or one with k above
   a quarter of its size, goes to dense `scipy.linalg.eigh` (which cannot be cancelled).
 
-Inside the Lanczos loop BLAS is held to one thread (`workers.one_blas_thread`): the products are thin
-(4 rows against the basis) and memory bound, so a second OpenBLAS thread gains little, and
-on a busy 2-core machine it made the whole solve 5-15x slower (SCAPE, k = 500, load ~8:
-5.5-6.4 s with one thread, 32-100 s with two).
-
-Measured with benchmarks/bench_spectrum.py on a 2-core Xeon shared with other jobs (load
-average 3-6 throughout); medians of interleaved runs; eigsh(L, k, sigma=-1e-3) with
-ncv = 700 for k = 500:
-
-    mesh       n      k   this module   eigsh (2 BLAS threads)   eigsh (1 thread)
-    SCAPE    12500   500    3.1-5.4 s        59.5 s                  30.8 s
-    TOSCA    27894   500   14.0-16.6 s      155.6 s                  82.5 s
-    FAUST     6890   500    1.8-2.0 s        54.9 s                  13.2 s
-    TOPKIDS  12000    10    0.15-0.28 s       0.32 s                  0.18 s
-
-At load ~2 this module took 3.0 s, 8.8 s and 1.6 s on the first three, against 12 s (2
-threads) and 20 s (1 thread) for eigsh on SCAPE. Extra memory at k = 500: 138, 303 and
-80 MB (eigsh: 169, 366, 97 MB). Largest residual 3.3e-12; eigenvalues equal to eigsh's
-within 4e-15, subspaces within a principal-angle sine of 8e-12.
+Inside the Lanczos loop BLAS is held to one thread (`workers.one_blas_thread`): the products are
+thin and memory bound, and a second thread on shared cores only slowed them. The timings against
+scipy's `eigsh` (benchmarks/bench_spectrum.py) are in benchmarks/results/notes.md.
 """
 
 from __future__ import annotations

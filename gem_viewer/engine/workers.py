@@ -6,12 +6,10 @@ release the GIL, and a thread fills the Shape's caches in place, with no copy of
 eigenvectors between processes. While workers run, BLAS is held to one thread, so that
 two workers on two cores do not oversubscribe them.
 
-The thread that starts the workers sets that limit and restores it, never a worker:
-OpenBLAS (0.3.30-0.3.31 here) ignores a change of its thread count made by any thread but
-the main one once the main thread has made one, so a limit set by one worker and restored
-by another stayed at one thread after the run (a flaky test). A whole SCAPE run with BLAS
-on one thread throughout took as long as with two outside the workers (17.8 and 18.4 s
-against 17.7 and 21.4 s), so the limit covers all the time workers exist.
+The thread that starts the workers sets that limit and restores it, never a worker: OpenBLAS
+ignores a change of its thread count made by another thread once the main thread has made one
+(benchmarks/results/notes.md). The limit covers all the time workers exist: that costs a run
+nothing measurable.
 """
 
 from __future__ import annotations
