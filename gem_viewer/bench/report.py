@@ -29,16 +29,16 @@ PAPER = {
     ("scape", "gem-released"): "84.9", ("tosca", "gem-released"): "92.5",
     ("topkids", "grampa"): "84.6", ("scape", "grampa"): "~10",
 }
-# What issue 9 asks of the rigid-landmarks preset, honest, by (dataset, method, default pairs?).
+# The accuracy the rigid-landmarks preset (honest) is held to, by (dataset, method, default pairs?).
 TARGETS = {("scape", "gem-rigid", True): "≥ 85", ("scape", "gem-rigid", False): "≥ 80 (distant poses)",
            ("tosca", "gem-rigid", True): "≥ 99.5", ("faust", "gem-rigid", True): "≥ 99.7",
            ("topkids", "gem", True): "≥ 97.4"}
+COMMENTARY = "## What the numbers say"  # a section written by hand into results.md: a new run keeps it
 MEMORY_NOTE = ("peak resident set size (ru_maxrss) of a fresh process that runs only that method; it includes "
                "the interpreter, numpy/scipy and both meshes, which alone take the pair's baseline_memory_mb")
 SECONDS_NOTE = ("wall-clock seconds of the method in its process, from the loaded meshes to the map (mesh reading "
                 "and evaluation excluded); zoomout's and 2D-GEM's include those of the shared SHOT map they start "
-                "from; 2D-GEM's include its eigenpairs unless read from the disk cache (see the notes); shot's, "
-                "shot-2hop's and grampa's exclude the engine's unused eigenpair")
+                "from; 2D-GEM's include its eigenpairs unless read from the disk cache (see the notes)")
 
 
 def load_results(path: Path) -> dict:
@@ -104,8 +104,24 @@ def write_all(out_dir: Path, results: dict) -> None:
         json.dump(results, stream, indent=1)
     for name, section in results["datasets"].items():
         plot_curves(out_dir / f"curves_{name}.png", section)
+    commentary = _commentary(out_dir / "results.md")
     with atomic_open(out_dir / "results.md", "w") as stream:
-        stream.write(markdown(results))
+        stream.write(markdown(results, commentary))
+
+
+def _commentary(path: Path) -> list[str]:
+    """The hand-written section of an earlier results.md (COMMENTARY to the next heading), or none."""
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError):
+        return []
+    if COMMENTARY not in lines:
+        return []
+    start = lines.index(COMMENTARY)
+    end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("## ")), len(lines))
+    while end > start + 1 and not lines[end - 1].strip():
+        end -= 1
+    return lines[start:end]
 
 
 def _percent(value: float | None) -> str:
@@ -117,7 +133,8 @@ def _error(value: float | None) -> str:
     return "—" if value is None else f"{100 * value:.2f}"
 
 
-def markdown(results: dict) -> str:
+def markdown(results: dict, commentary: list[str] = ()) -> str:
+    """The tables, with `commentary` (a section of lines written by hand) after the summary."""
     sections = [results["datasets"][name] for name in DATASETS if name in results["datasets"]]
     lines = ["# gem-bench results", "",
              "Accuracy: % of source vertices matched to exactly the right vertex (geodesic error 0), "
@@ -147,6 +164,8 @@ def markdown(results: dict) -> str:
                 cells = [_percent(np.mean([r["methods"][m]["accuracy_at_0"] for r in records])) if m in methods_
                          else "—" for m in DESCRIPTIONS]
                 lines.append(f"| {DATASETS[section['dataset']].folder} | {len(records)} | " + " | ".join(cells) + " |")
+    if commentary:
+        lines += ["", *commentary]
     lines += ["", "## Methods", ""]
     lines += [f"- `{name}`: {text}." for name, text in DESCRIPTIONS.items()]
     lines += ["", "## How it was measured", "",
