@@ -1,7 +1,7 @@
 """The catalogue of bad and awkward inputs, written by the tests themselves.
 
 One list serves the library, CLI and app tests (tests/engine/test_reliability.py,
-tests/cli/test_match.py, tests/app/test_window.py), and README.md's table says the same:
+tests/cli/test_match.py, tests/app/test_window.py), and docs/input.md's table says the same:
 a case is either *refused* (MeshError or ParameterError in the library, exit 2 and one
 `error: FILE: problem` line from gem-match, a message box in the app) or *handled* (the run
 completes, with a note where something was repaired or is unusual).
