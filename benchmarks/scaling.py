@@ -76,15 +76,17 @@ def peak_mb() -> float:
 
 
 def measure_gem(source, target, preset: str = "isometric") -> dict:
-    from gem_viewer.engine.gem import IterationState, run_gem
+    from gem_viewer.engine.gem import IterationState, Note, Stage, run_gem
     from gem_viewer.engine.params import GemParameters
     from gem_viewer.engine.shape import Shape
 
     stages, previous, final = {}, None, None
     for event in run_gem(Shape(source), Shape(target), GemParameters.preset(preset), identity_ground_truth=True):
+        if isinstance(event, Note):  # said during a stage: the stage goes on
+            continue
         if previous is not None:
-            stages[previous.stage] = stages.get(previous.stage, 0.0) + event.elapsed - previous.elapsed
-        previous = None if isinstance(event, IterationState) else event
+            stages[previous.name] = stages.get(previous.name, 0.0) + event.elapsed - previous.elapsed
+        previous = event if isinstance(event, Stage) else None
         if isinstance(event, IterationState):
             final = event
             for step, seconds in (event.timings.items() if event.iteration else ()):

@@ -14,7 +14,7 @@ from .engine.api import match
 from .engine.correspondence import read_correspondence, write_correspondence
 from .engine.errors import (CorrespondenceFileError, GemError, MeshError, ParameterError)
 from .engine.evaluate import Evaluator, GroundTruth, load_ground_truth, summarize
-from .engine.gem import IterationState, StageEvent, run_gem
+from .engine.gem import IterationState, Note, OperatorsReady, Stage, final_state, run_gem
 from .engine.mesh import Mesh, as_mesh, load_mesh, mesh_from_arrays
 from .engine.params import GemParameters
 from .samples import sample_pair
@@ -22,5 +22,5 @@ from .engine.shape import Shape
 from .version import __version__
 
 __all__ = ["CorrespondenceFileError", "Evaluator", "GemError", "GemParameters", "GroundTruth", "IterationState",
-           "Mesh", "MeshError", "ParameterError", "Shape", "StageEvent", "as_mesh", "load_ground_truth", "load_mesh",
-           "match", "mesh_from_arrays", "read_correspondence", "run_gem", "sample_pair", "summarize", "write_correspondence", "__version__"]
+           "Mesh", "MeshError", "Note", "OperatorsReady", "ParameterError", "Shape", "Stage", "as_mesh", "load_ground_truth", "load_mesh",
+           "final_state", "match", "mesh_from_arrays", "read_correspondence", "run_gem", "sample_pair", "summarize", "write_correspondence", "__version__"]

@@ -1,7 +1,7 @@
 """The work the window hands to its worker thread, as generators of progress (numpy only, no Qt).
 
-Each job takes a `cancel()` callable last and yields engine events (StageEvent,
-IterationState) and `Spectrum`s; `GeneratorWorker` passes them to the GUI thread.
+Each job takes a `cancel()` callable last and yields engine events (Stage, Note,
+OperatorsReady, IterationState) and `Spectrum`s; `GeneratorWorker` passes them to the GUI thread.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import numpy as np
 from ..engine.correspondence import MapReading
 from ..engine.errors import Cancelled, GemError
 from ..engine.evaluate import CURVE_THRESHOLDS, GroundTruth, ground_truth_files, load_ground_truth
-from ..engine.gem import IterationState, StageEvent, run_gem
+from ..engine.gem import Event, OperatorsReady, Stage, run_gem
 from ..engine.mesh import Mesh, load_mesh
 from ..engine.params import GemParameters
 from ..engine.shape import Shape
@@ -65,13 +65,13 @@ class Spectrum:
     target_values: np.ndarray
 
 
-def load_pair(spec: PairSpec, cancel: Callable[[], bool]) -> Iterator[StageEvent]:
+def load_pair(spec: PairSpec, cancel: Callable[[], bool]) -> Iterator[Stage]:
     started = time.perf_counter()
     meshes = []
     for path in (spec.source, spec.target):
         if cancel():
             raise Cancelled("cancelled")
-        yield StageEvent("loading", f"reading {Path(path).name}", time.perf_counter() - started)
+        yield Stage("loading", f"reading {Path(path).name}", time.perf_counter() - started)
         mesh = load_mesh(path)
         _ = mesh.content_hash  # hashed here, off the GUI thread: the window looks its Shape up by it
         meshes.append(mesh)
@@ -87,7 +87,7 @@ def load_pair(spec: PairSpec, cancel: Callable[[], bool]) -> Iterator[StageEvent
 
 def run_pair(source: Shape, target: Shape, params: GemParameters, identity_ground_truth: bool,
              start_map: np.ndarray | None, cancel: Callable[[], bool]
-             ) -> Iterator[StageEvent | IterationState | Spectrum]:
+             ) -> Iterator[Event | Spectrum]:
     """`run_gem` (from `start_map` if given, else from SHOT), plus the eigenvalues as soon as the
     engine has them (for the filter plot); a run without the spectral step computes none (the
     plot's button does, on request: for the default preset they took 14 s of a SCAPE run).
@@ -98,18 +98,17 @@ def run_pair(source: Shape, target: Shape, params: GemParameters, identity_groun
     sent = not params.spectral_step
     for event in run_gem(source, target, params, identity_ground_truth=identity_ground_truth, start_map=start_map,
                          cancel=cancel):
-        past_eigenvectors = isinstance(event, IterationState) or event.stage in ("geodesics", "initial map")
-        if past_eigenvectors and not sent:
+        if isinstance(event, OperatorsReady) and not sent:
             yield Spectrum(params.k, source.eigenpairs(params.k)[0], target.eigenpairs(params.k)[0])
             sent = True
         yield event
 
 
 def compute_spectrum(source: Shape, target: Shape, k: int, cancel: Callable[[], bool]
-                     ) -> Iterator[StageEvent | Spectrum]:
+                     ) -> Iterator[Stage | Spectrum]:
     started = time.perf_counter()
     for role, shape in (("source", source), ("target", target)):
-        yield StageEvent("eigenvectors", f"{k} eigenvectors of the {role} ({shape.n_vertices} vertices)",
-                         time.perf_counter() - started)
+        yield Stage("eigenvectors", f"{k} eigenvectors of the {role} ({shape.n_vertices} vertices)",
+                    time.perf_counter() - started)
         shape.eigenpairs(k, cancel=cancel)
     yield Spectrum(k, source.eigenpairs(k)[0], target.eigenpairs(k)[0])

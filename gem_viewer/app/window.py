@@ -24,7 +24,7 @@ from PyQt5 import QtCore, QtGui, QtWidgets
 from ..engine.correspondence import MapReading, MapVariableError
 from ..engine.errors import GemError, describe_error
 from ..engine.evaluate import summarize
-from ..engine.gem import IterationState, StageEvent, check_run
+from ..engine.gem import IterationState, Note, Stage, check_run
 from ..engine.params import GemParameters
 from ..samples import SAMPLE_PAIRS
 from .controls import ParameterPanel
@@ -346,8 +346,10 @@ class MainWindow(QtWidgets.QMainWindow):
             self.cancel()
 
     def _on_yielded(self, item) -> None:
-        if isinstance(item, StageEvent):
+        if isinstance(item, Stage):
             self._show_stage(item)
+        elif isinstance(item, Note):  # about the input: kept in the status bar, not overwritten by the next stage
+            self.session.add_note(item.text)
         elif isinstance(item, Spectrum):
             self._spectra[item.k] = item
             self._update_filter()
@@ -404,12 +406,9 @@ class MainWindow(QtWidgets.QMainWindow):
             self.progress.setFormat(text)
         self.progress.setUpdatesEnabled(True)
 
-    def _show_stage(self, event: StageEvent) -> None:
-        if event.stage == "note":  # about the input: kept in the status bar, not overwritten by the next stage
-            self.session.add_note(event.detail)
-            return
-        self._set_progress(1, 0, event.stage)  # preprocessing has no measurable fraction
-        self._stage_text, self._job_started = f"{event.stage}: {event.detail}", time.perf_counter() - event.elapsed
+    def _show_stage(self, event: Stage) -> None:
+        self._set_progress(1, 0, event.name)  # preprocessing has no measurable fraction
+        self._stage_text, self._job_started = f"{event.name}: {event.detail}", time.perf_counter() - event.elapsed
         self._stage_shown = self.stage_label.text()
         self._tick_stage()
         self.stage_clock.start()

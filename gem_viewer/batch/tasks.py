@@ -15,7 +15,7 @@ import numpy as np
 from ..engine.correspondence import provenance_header, write_correspondence
 from ..engine.errors import describe_error
 from ..engine.evaluate import Evaluator, load_ground_truth, summarize
-from ..engine.gem import IterationState, StageEvent, run_gem
+from ..engine.gem import final_state, run_gem
 from ..engine.memory import use_small_pages
 from ..engine.mesh import load_mesh
 from ..engine.params import GemParameters
@@ -83,16 +83,10 @@ def _match(pair: BatchPair, source: Shape, target: Shape, params: dict, out_dir:
                               source.n_vertices, target.n_vertices, [str(path) for path in pair.gt_vts] or None,
                               **pair.gt_reading.keywords())
     identity = truth is not None and truth.description == "identity"
-    notes, final = [], None
+    notes = []
     use_small_pages()
     with one_blas_thread():
-        for event in run_gem(source, target, parameters, identity_ground_truth=identity):
-            if isinstance(event, StageEvent):
-                if event.stage == "note":
-                    notes.append(event.detail)
-            else:
-                final = event
-    assert isinstance(final, IterationState)
+        final = final_state(run_gem(source, target, parameters, identity_ground_truth=identity), notes.append)
     write_correspondence(out_dir / pair.name, final.correspondence,
                          header=provenance_header(source.mesh.label, target.mesh.label, parameters))
     summary = summarize(Evaluator(target.mesh).errors(final.correspondence, truth)) if truth is not None else {}

@@ -28,7 +28,7 @@ from typing import Callable
 import numpy as np
 
 from ..engine.errors import ParameterError
-from ..engine.gem import IterationState, run_gem
+from ..engine.gem import IterationState, final_state, run_gem
 from ..engine.matching import greedy_dense
 from ..engine.memory import require
 from ..engine.params import GemParameters
@@ -129,11 +129,7 @@ def run_gem_method(source: Shape, target: Shape, params: GemParameters, identity
         notes = ["eigenpairs read from the disk cache" if cached else "eigenpairs computed"]
     if shot_map is not None:
         notes.append(f"starts from the shared SHOT map; seconds include its {shot_seconds:.1f} s")
-    final: IterationState | None = None
-    for event in run_gem(source, target, params, identity_ground_truth=identity, start_map=shot_map):
-        if isinstance(event, IterationState):
-            final = event
-    assert final is not None
+    final = final_state(run_gem(source, target, params, identity_ground_truth=identity, start_map=shot_map))
     seconds = final.elapsed + (shot_seconds if shot_map is not None else 0.0)
     return Output(final.correspondence, seconds, peak_memory(), notes + _filled_note(final))
 

@@ -20,7 +20,7 @@ from ..engine.distortion import map_distortion
 from ..engine.correspondence import (CORRESPONDENCE_EXTENSIONS, provenance_header, read_correspondence,
                                      write_correspondence)
 from ..engine.evaluate import Evaluator, describe_mean_error, ground_truth_files, load_ground_truth, summarize
-from ..engine.gem import IterationState, StageEvent, run_gem
+from ..engine.gem import IterationState, Note, OperatorsReady, Stage, run_gem
 from ..engine.mesh import load_mesh
 from ..samples import SAMPLE_PAIRS, sample_pair
 from ..engine.shape import Shape
@@ -112,21 +112,21 @@ def _run(args: argparse.Namespace) -> int:
     final: IterationState | None = None
     source, target = Shape(source_mesh), Shape(target_mesh)
     for event in run_gem(source, target, params, identity_ground_truth=identity, start_map=start_map):
-        if isinstance(event, StageEvent):
-            if event.stage == "note":
-                run_notes.append(event.detail)
-                note(event.detail)
-                continue
-            if event.stage == "initial map":
-                preprocess_seconds = event.elapsed
-        else:
+        if isinstance(event, Note):
+            run_notes.append(event.text)
+            note(event.text)
+            continue
+        if isinstance(event, OperatorsReady):
+            preprocess_seconds = event.elapsed
+            continue
+        if isinstance(event, IterationState):
             final = event
             accuracy = truth.exact_fraction(event.correspondence) if truth is not None else None
             history.append({"iteration": event.iteration, "landmarks": event.n_landmarks,
                             "threshold": event.threshold, "accuracy_at_0": accuracy,
                             "seconds": round(sum(event.timings.values()), 4)})
         if progress is not None:
-            progress(event, "" if isinstance(event, StageEvent) or truth is None
+            progress(event, "" if isinstance(event, Stage) or truth is None
                      else f" accuracy {history[-1]['accuracy_at_0'] * 100:5.1f}%")
     assert final is not None
     run_seconds = time.perf_counter() - started

@@ -7,7 +7,7 @@ import sys
 import time
 from typing import TextIO
 
-from ..engine.gem import IterationState, StageEvent
+from ..engine.gem import IterationState, Stage
 
 
 LOG_STEPS = 10  # in a log (not a terminal), a line every tenth of the rounds and iterations
@@ -25,8 +25,8 @@ class ProgressBar:
         self.first_iteration_at: float | None = None
         self._line_open = False
 
-    def __call__(self, event: StageEvent | IterationState, extra: str = "") -> None:
-        if isinstance(event, StageEvent):
+    def __call__(self, event: Stage | IterationState, extra: str = "") -> None:
+        if isinstance(event, Stage):
             self._write(f"[{event.elapsed:6.1f}s] {event.detail}", final=True)
             return
         now = time.perf_counter()

@@ -9,7 +9,7 @@ from dataclasses import fields
 import numpy as np
 
 from .errors import ParameterError
-from .gem import IterationState, StageEvent, run_gem
+from .gem import final_state, run_gem
 from .memory import small_pages
 from .mesh import load_mesh
 from .params import GemParameters
@@ -31,13 +31,10 @@ def match(source, target, preset: str | None = None, **overrides) -> np.ndarray:
         raise ParameterError(f"match() got unknown parameter {unknown[0]!r} (GemParameters has "
                              f"{', '.join(sorted(known))})")
     params = GemParameters.preset(preset or "rigid-landmarks", **overrides)
-    final = None
     with small_pages():
-        for event in run_gem(_shape(source), _shape(target), params):
-            if isinstance(event, StageEvent) and event.stage == "note":
-                warnings.warn(event.detail, stacklevel=2)
-            elif isinstance(event, IterationState):
-                final = event
+        # stacklevel 4: the warning points at match's caller (through the lambda and final_state)
+        final = final_state(run_gem(_shape(source), _shape(target), params),
+                            on_note=lambda text: warnings.warn(text, stacklevel=4))
     return np.array(final.correspondence, dtype=np.int64)
 
 

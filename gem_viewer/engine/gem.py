@@ -29,7 +29,7 @@ from __future__ import annotations
 import hashlib
 import time
 from dataclasses import dataclass, field, replace
-from typing import Callable, Iterator
+from typing import Callable, Iterable, Iterator, Union
 
 import numpy as np
 import scipy.sparse as sp
@@ -49,11 +49,28 @@ from .workers import WORKERS, SideBySide
 
 
 @dataclass(frozen=True)
-class StageEvent:
-    """A preprocessing stage is starting ("eigenvectors", "descriptors", "geodesics", ...)."""
+class Stage:
+    """A stage without iterations is starting ("descriptors", "operators", "eigenvectors", "geodesics",
+    "initial map"; after the iterations "refinement"); `elapsed`: seconds since the run started."""
 
-    stage: str
+    name: str
     detail: str
+    elapsed: float
+
+
+@dataclass(frozen=True)
+class Note:
+    """Something about the inputs the user should know (a cache not used, a swap, a rescale)."""
+
+    text: str
+    elapsed: float
+
+
+@dataclass(frozen=True)
+class OperatorsReady:
+    """Every operator the iterations need is computed (the eigenpairs too, when the run has a
+    spectral step): preprocessing is over, the initial map and the iterations follow."""
+
     elapsed: float
 
 
@@ -64,8 +81,9 @@ class IterationState:
     correspondence: (n_source,) target vertex of each source vertex.
     filled: (n_source,) True where the target comes from the nearest matched vertex
         (only when the source has more vertices than the target).
-    landmarks: (n_source,) True where the source vertex's pair is an LMD landmark.
-    lmd: (n_source,) the LMD of each source vertex's pair (nan where not computed).
+    landmarks: (n_source,) True where the source vertex's pair is a landmark.
+    lmd: (n_source,) the landmark test's value for each source vertex's pair: its LMD, or under
+        the rigid test its fit residual in mean edge lengths (nan where not computed).
     timings: seconds of each step of this iteration.
     """
 
@@ -84,10 +102,28 @@ class IterationState:
         return int(self.landmarks.sum())
 
 
+Event = Union[Stage, Note, OperatorsReady, IterationState]
+
+
+def final_state(events: Iterable[Event], on_note: Callable[[str], None] | None = None) -> IterationState:
+    """Run `events` (run_gem's) to the end and return the last IterationState; `on_note` gets each
+    Note's text as it comes."""
+    final = None
+    for event in events:
+        if isinstance(event, IterationState):
+            final = event
+        elif isinstance(event, Note) and on_note is not None:
+            on_note(event.text)
+    if final is None:
+        raise ValueError("the events hold no IterationState")
+    return final
+
+
 def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_ground_truth: bool = False,
             start_map: np.ndarray | None = None,
-            cancel: Callable[[], bool] | None = None) -> Iterator[StageEvent | IterationState]:
-    """Run 2D-GEM, yielding StageEvents while preprocessing and an IterationState per iteration.
+            cancel: Callable[[], bool] | None = None) -> Iterator[Event]:
+    """Run 2D-GEM, yielding Stages and Notes while preprocessing, OperatorsReady when it is over,
+    then an IterationState per iteration.
 
     `cancel` is polled inside long steps; when it returns True the generator raises
     Cancelled (the last IterationState yielded is the last complete one).
@@ -108,20 +144,23 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
     def check_cancel() -> bool:
         return cancel is not None and cancel()
 
-    def stage(name: str, detail: str) -> StageEvent:
+    def stage(name: str, detail: str) -> Stage:
         if check_cancel():
             raise Cancelled("cancelled")
-        return StageEvent(name, detail, time.perf_counter() - clock)
+        return Stage(name, detail, time.perf_counter() - clock)
+
+    def note(text: str) -> Note:
+        return Note(text, time.perf_counter() - clock)
 
     lmd_on = params.thresholds is not None
     rigid = lmd_on and params.landmark_test == "rigid"
     spectral = params.spectral_step
     for problem in dict.fromkeys(shape.cache_problem for shape in (source, target) if shape.cache_problem):
-        yield stage("note", problem)
+        yield note(problem)
     if swapped:
-        yield stage("note", f"the source has more vertices than the target: the target is matched into it and the "
-                            f"{source.n_vertices - target.n_vertices} source vertices left over are filled by the "
-                            "target of their nearest matched vertex")
+        yield note(f"the source has more vertices than the target: the target is matched into it and the "
+                   f"{source.n_vertices - target.n_vertices} source vertices left over are filled by the "
+                   "target of their nearest matched vertex")
     # The two shapes' operators are independent: they are computed side by side, and each
     # stage waits for its own results only.
     with SideBySide(check_cancel) as workers:
@@ -161,14 +200,15 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
         if lmd_on:
             target_scale = lmd_scale(shape_m, shape_n)
             if target_scale != 1.0:
-                yield stage("note", f"the shapes' sizes differ {max(target_scale, 1 / target_scale):.4g}-fold: "
-                                    "target distances are rescaled to the source's size for the LMD")
+                yield note(f"the shapes' sizes differ {max(target_scale, 1 / target_scale):.4g}-fold: "
+                           "target distances are rescaled to the source's size for the LMD")
             yield stage("geodesics", "local geodesic distances")
             if rigid:
                 frame = RigidFrame(shape_m.mesh, shape_n.mesh, workers.result(balls[0]))
             else:
                 balls_n, balls_m = (workers.result(future) for future in balls)
                 areas_m = shape_m.vertex_areas
+    yield OperatorsReady(time.perf_counter() - clock)
     output = _Output(shape_m, shape_n, swapped, params.two_hop_rounds + params.iterations, clock)
 
     yield stage("initial map", "greedy matching of SHOT descriptors" if start_map is None else "the given start map")

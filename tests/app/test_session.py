@@ -16,7 +16,7 @@ from gem_viewer.app.session import Change, Job, JobState, Outcome, Session
 from gem_viewer.engine.correspondence import write_correspondence
 from gem_viewer.engine.errors import GemError, ParameterError
 from gem_viewer.engine.evaluate import identity_ground_truth
-from gem_viewer.engine.gem import IterationState
+from gem_viewer.engine.gem import IterationState, Stage
 from gem_viewer.engine.params import GemParameters
 from gem_viewer.samples import sample_pair
 
@@ -287,7 +287,7 @@ def test_a_start_map_is_where_the_run_begins(loaded, run_states):
     events, _ = _drain(engine.run(loaded.source, loaded.target, QUICK, True, start, lambda: False))
     refined = [event for event in events if isinstance(event, IterationState)]
     assert np.array_equal(refined[0].correspondence, start)
-    assert not any(getattr(event, "stage", "") == "descriptors" for event in events)
+    assert "descriptors" not in [event.name for event in events if isinstance(event, Stage)]
 
 
 def test_landmark_points_are_thinned_to_the_same_landmarks_on_both_sides(session, run_states, monkeypatch):

@@ -19,7 +19,7 @@ from gem_viewer.app.jobs import PairSpec
 from gem_viewer.app.session import Job
 from gem_viewer.app.window import STAGE_CLOCK_MS, MainWindow
 from gem_viewer.engine.correspondence import read_correspondence, write_correspondence
-from gem_viewer.engine.gem import StageEvent
+from gem_viewer.engine.gem import Stage
 from gem_viewer.engine.params import GemParameters
 from gem_viewer.samples import sample_pair
 from tests.catalogue import DEFAULT_PRESET_HANDLED, FILE_CASES, OUTPUT_CASES, REFUSED, case_ids, run_inputs
@@ -511,7 +511,7 @@ def _source_colors(window):
 
 
 def test_preprocessing_shows_its_stage_and_counts_seconds_without_a_busy_animation(qtbot, window):
-    window._show_stage(StageEvent("eigenvectors", "500 eigenvectors of the source", 0.0))
+    window._show_stage(Stage("eigenvectors", "500 eigenvectors of the source", 0.0))
     assert window.progress.maximum() == 1 and window.progress.format() == "eigenvectors"  # no animated busy bar
     assert window.stage_label.text() == "eigenvectors: 500 eigenvectors of the source (0 s)"
     qtbot.waitUntil(lambda: window.stage_label.text().endswith("(1 s)"), timeout=3 * STAGE_CLOCK_MS)

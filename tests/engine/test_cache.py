@@ -147,7 +147,7 @@ def test_a_link_planted_at_the_entry_is_replaced_not_written_through(tmp_path, f
 
 
 def test_a_cache_folder_others_can_write_to_is_not_used_and_said(tmp_path):
-    from gem_viewer.engine.gem import StageEvent, run_gem
+    from gem_viewer.engine.gem import Note, run_gem
     from gem_viewer.engine.params import GemParameters
 
     shared = tmp_path / "shared"
@@ -156,5 +156,5 @@ def test_a_cache_folder_others_can_write_to_is_not_used_and_said(tmp_path):
     shape = _cached_shape(shared)
     assert "is writable by other users, so it is not used" in shape.cache_problem
     events = run_gem(shape, _cached_shape(shared), GemParameters.preset("isometric", k=K, iterations=1))
-    notes = [event.detail for event in events if isinstance(event, StageEvent) and event.stage == "note"]
+    notes = [event.text for event in events if isinstance(event, Note)]
     assert notes == [shape.cache_problem] and list(shared.iterdir()) == []

@@ -6,7 +6,8 @@ import scipy.sparse as sp
 
 from gem_viewer.engine.errors import Cancelled, ParameterError
 from gem_viewer.engine.evaluate import ground_truth_from_file
-from gem_viewer.engine.gem import IterationState, StageEvent, local_mapping_distortion, run_gem, two_hop_step
+from gem_viewer.engine.gem import (IterationState, Note, OperatorsReady, Stage, final_state, local_mapping_distortion,
+                                   run_gem, two_hop_step)
 from gem_viewer.engine.matching import greedy_sparse
 from gem_viewer.engine.mesh import load_mesh
 from gem_viewer.engine.params import GemParameters
@@ -16,7 +17,11 @@ from gem_viewer.engine.shape import Shape
 
 def _states(source, target, params, **kwargs):
     events = list(run_gem(source, target, params, **kwargs))
-    return [e for e in events if isinstance(e, IterationState)], [e for e in events if isinstance(e, StageEvent)]
+    return [e for e in events if isinstance(e, IterationState)], [e for e in events if not isinstance(e, IterationState)]
+
+
+def _names(events):
+    return [event.name for event in events if isinstance(event, Stage)]
 
 
 @pytest.fixture(scope="module")
@@ -35,8 +40,8 @@ def glued():
 def test_isometric_preset_on_the_sample_pair(isometric_run, sample_shapes):
     states, stages = isometric_run
     assert [s.iteration for s in states] == list(range(11))
-    assert [s.stage for s in stages][:2] == ["descriptors", "operators"]
-    assert {"eigenvectors", "geodesics", "initial map"} <= {s.stage for s in stages}
+    assert _names(stages)[:2] == ["descriptors", "operators"]
+    assert {"eigenvectors", "geodesics", "initial map"} <= set(_names(stages))
     n = sample_shapes[0].n_vertices
     accuracy = [np.mean(s.correspondence == np.arange(n)) for s in states]
     assert accuracy[-1] > 0.95 and accuracy[-1] > accuracy[0] + 0.2
@@ -84,13 +89,31 @@ def test_non_isometric_preset_on_the_glued_pair(glued):
     assert all(s.n_landmarks == source.n_vertices for s in states[1:])  # LMD off: all landmarks
 
 
+def test_preprocessing_ends_with_one_operators_ready_before_the_initial_map(isometric_run):
+    states, events = isometric_run
+    assert {type(event) for event in events} == {Stage, OperatorsReady}  # the sample pair needs no note
+    (ready,) = [i for i, event in enumerate(events) if isinstance(event, OperatorsReady)]
+    assert _names(events[ready + 1:]) == ["initial map"] and "geodesics" in _names(events[:ready])
+    assert events[ready].elapsed <= states[0].elapsed
+
+
+def test_final_state_is_the_runs_last_state_and_passes_its_notes_on(glued):
+    glued_shape, pose_a, _ = glued
+    notes = []
+    final = final_state(run_gem(pose_a, glued_shape, GemParameters.preset("non-isometric", iterations=3)), notes.append)
+    assert final.iteration == final.n_iterations == 3
+    assert len(notes) == 1 and notes[0].startswith("the source has more vertices than the target")
+    with pytest.raises(ValueError, match="no IterationState"):
+        final_state([Note("a note, and no run", 0.0)])
+
+
 def test_the_references_threshold_of_100_is_the_lmd_off(glued):
     source, target, _ = glued
     off, off_stages = _states(source, target, GemParameters.preset("non-isometric", iterations=8))
     literal, _ = _states(source, target, GemParameters.preset("non-isometric", iterations=8, thresholds=(100.0,)))
     assert all(np.array_equal(a.correspondence, b.correspondence) for a, b in zip(off, literal, strict=True))
     assert all(state.landmarks.all() and np.nanmax(state.lmd) < 5 for state in literal[1:])
-    assert "geodesics" not in {stage.stage for stage in off_stages}
+    assert "geodesics" not in _names(off_stages)
 
 
 def test_larger_source_is_matched_through_the_smaller_shape(glued):
@@ -107,7 +130,7 @@ def test_larger_source_is_matched_through_the_smaller_shape(glued):
 
 def test_lmd_off_skips_geodesics_and_eigenvectors(sample_shapes):
     states, stages = _states(*sample_shapes, GemParameters.preset("isometric", thresholds=None, iterations=2, k=9999))
-    assert not {"geodesics", "eigenvectors"} & {s.stage for s in stages}
+    assert not {"geodesics", "eigenvectors"} & set(_names(stages))
     assert all(s.landmarks.all() and s.threshold is None for s in states[1:])
 
 
@@ -155,7 +178,7 @@ def test_a_start_map_replaces_the_shot_map(sample_shapes):
     start = np.arange(n)
     start[::3] = -1  # a partial map is fine: the first 2-hop step completes it
     states, stages = _states(source, target, GemParameters.preset("isometric", iterations=2), start_map=start)
-    assert "descriptors" not in {s.stage for s in stages}
+    assert "descriptors" not in _names(stages)
     assert np.array_equal(states[0].correspondence, start)
     assert np.mean(states[-1].correspondence == np.arange(n)) > 0.99
     with pytest.raises(ParameterError, match="one target index per source vertex"):
@@ -170,7 +193,7 @@ def test_a_target_at_another_scale_matches_as_well(sample_shapes):
     params = GemParameters.preset("isometric", iterations=3)
     plain, _ = _states(source, target, params)
     states, stages = _states(source, scaled, params)
-    assert any(s.stage == "note" and "999.5-fold" in s.detail for s in stages)  # the poses' areas differ a little
+    assert any(isinstance(s, Note) and "999.5-fold" in s.text for s in stages)  # the poses' areas differ a little
     truth = np.arange(source.n_vertices)
     assert states[-1].n_landmarks > 0.9 * plain[-1].n_landmarks
     assert np.mean(states[-1].correspondence == truth) > np.mean(plain[-1].correspondence == truth) - 0.01
@@ -236,7 +259,7 @@ def test_cancel_during_preprocessing_leaves_no_worker_running():
     stages = []
     with pytest.raises(Cancelled):
         for event in run_gem(*shapes, GemParameters.preset("isometric"), cancel=lambda: "eigenvectors" in stages):
-            stages.append(getattr(event, "stage", None))
+            stages.append(getattr(event, "name", None))
     assert stages[-1] == "eigenvectors"
     assert not [thread for thread in threading.enumerate() if thread.name.startswith("gem-")]
 

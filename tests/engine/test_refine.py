@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gem_viewer.engine.gem import IterationState, run_gem
+from gem_viewer.engine.gem import IterationState, Stage, run_gem
 from gem_viewer.engine.mesh import load_mesh
 from gem_viewer.engine.operators import cotangent_stiffness
 from gem_viewer.engine.params import GemParameters
@@ -80,7 +80,7 @@ def test_a_remeshed_pair_is_refined_below_the_coarse_map():
     points = [np.loadtxt(folder / "corres" / f"{name}.vts", dtype=np.int64) - 1 for name in ("tr_reg_000", "tr_reg_001")]
     events = list(run_gem(source, target, GemParameters(two_hop_rounds=15, iterations=3)))
     states = [event for event in events if isinstance(event, IterationState)]
-    assert any(getattr(event, "stage", None) == "refinement" for event in events)
+    assert "refinement" in [event.name for event in events if isinstance(event, Stage)]
     coarse, refined = states[-2], states[-1]
     assert refined.timings.keys() == {"refinement"} and refined.iteration == coarse.iteration + 1
     assert np.array_equal(refined.correspondence[refined.landmarks], coarse.correspondence[coarse.landmarks])

@@ -15,7 +15,7 @@ from gem_viewer.engine import errors
 from gem_viewer.engine.atomic import check_output
 from gem_viewer.engine.correspondence import read_correspondence, write_correspondence
 from gem_viewer.engine.evaluate import ground_truth_from_file
-from gem_viewer.engine.gem import IterationState, StageEvent, run_gem
+from gem_viewer.engine.gem import IterationState, Note, run_gem
 from gem_viewer.engine.mesh import load_mesh
 from gem_viewer.engine.params import GemParameters, parameters_from_file
 from gem_viewer.engine.shape import Shape
@@ -40,7 +40,7 @@ def test_a_handled_input_gives_a_complete_map_and_its_notes(tmp_path, case):
     assert isinstance(final, IterationState) and final.correspondence.shape == (meshes[0].n_vertices,)
     assert final.correspondence.min() >= 0 and final.correspondence.max() < meshes[1].n_vertices
     notes = [*meshes[0].notes, *meshes[1].notes,
-             *(event.detail for event in events if isinstance(event, StageEvent) and event.stage == "note")]
+             *(event.text for event in events if isinstance(event, Note))]
     if case.note is None:
         assert notes == []
     else:

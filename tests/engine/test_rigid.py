@@ -6,7 +6,7 @@ import hashlib
 import numpy as np
 import pytest
 
-from gem_viewer.engine.gem import IterationState, keeps_every_edge, run_gem, two_hop_step
+from gem_viewer.engine.gem import IterationState, Stage, keeps_every_edge, run_gem, two_hop_step
 from gem_viewer.engine.geodesics import local_geodesics
 from gem_viewer.engine.mesh import load_mesh, mesh_from_arrays
 from gem_viewer.engine.params import GemParameters
@@ -129,8 +129,8 @@ def test_the_released_code_protocol_needs_the_lmd():
 
 def test_no_eigenvectors_without_the_spectral_step(sample_shapes):
     source, target = (Shape(shape.mesh, None) for shape in sample_shapes)
-    stages = [event.stage for event in run_gem(source, target, GemParameters(iterations=1, two_hop_rounds=1))
-              if not isinstance(event, IterationState)]
+    stages = [event.name for event in run_gem(source, target, GemParameters(iterations=1, two_hop_rounds=1))
+              if isinstance(event, Stage)]
     assert "eigenvectors" not in stages and "geodesics" in stages
 
 
