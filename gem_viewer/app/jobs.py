@@ -88,9 +88,9 @@ def load_pair(spec: PairSpec, cancel: Callable[[], bool]) -> Iterator[Stage]:
 def run_pair(source: Shape, target: Shape, params: GemParameters, identity_ground_truth: bool,
              start_map: np.ndarray | None, cancel: Callable[[], bool]
              ) -> Iterator[Event | Spectrum]:
-    """`run_gem` (from `start_map` if given, else from SHOT), plus the eigenvalues as soon as the
-    engine has them (for the filter plot); a run without the spectral step computes none (the
-    plot's button does, on request: for the default preset they took 14 s of a SCAPE run).
+    """`run_gem` (from `start_map` if given, else from SHOT), plus the eigenvalues (for the filter
+    plot) once its operators are ready; a run without the spectral step computes none (the plot's
+    button does, on request: they cost seconds the default preset does not need).
 
     The Shape is asked here, in the worker thread, between two of the engine's
     yields: its lock is free then, and the GUI thread never waits on it.
