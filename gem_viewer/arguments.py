@@ -12,6 +12,7 @@ from typing import Iterable
 from .engine.atomic import check_output
 from .engine.correspondence import MapReading
 from .engine.errors import GemError, ParameterError
+from .engine.evaluate import GEODESICS, require_exact_geodesics
 from .engine.params import LANDMARK_TESTS, PRESETS, PROTOCOLS, TWO_HOP_TIES, GemParameters, parameters_from_file
 
 
@@ -67,6 +68,21 @@ def add_map_reading_arguments(parser: argparse.ArgumentParser, files: str) -> No
     group.add_argument("--map-var", metavar="NAME",
                        help="the .mat variable holding the map (default: 'map', else the file's only numeric "
                             "vector or two-column matrix)")
+
+
+def add_geodesics_argument(parser: argparse.ArgumentParser) -> None:
+    """How the geodesic errors against ground truth are measured (gem-match, gem-bench, gem-batch)."""
+    parser.add_argument("--geodesics", choices=GEODESICS, default="graph",
+                        help="distances of the geodesic error: 'graph' (the default: Dijkstra on the edge graph "
+                             "with segments unfolded across triangles, fast, slightly long) or 'exact' (the "
+                             "polyhedral geodesics, for published numbers; slower; pip install 'gem-viewer[exact]')")
+
+
+def geodesics_choice(args: argparse.Namespace) -> str:
+    """--geodesics, checked before any work (exact needs pygeodesic)."""
+    if args.geodesics == "exact":
+        require_exact_geodesics()
+    return args.geodesics
 
 
 def map_reading(args: argparse.Namespace) -> MapReading:

@@ -25,8 +25,9 @@ from ..engine.gem import IterationState, StageEvent, run_gem
 from ..engine.mesh import load_mesh
 from ..engine.samples import SAMPLE_PAIRS, sample_pair
 from ..engine.shape import Shape
-from ..arguments import (ErrorRaisingParser, UsageError, add_map_reading_arguments, add_parameter_arguments,
-                         check_output_path, map_reading, parameters_from_arguments)
+from ..arguments import (ErrorRaisingParser, UsageError, add_geodesics_argument, add_map_reading_arguments,
+                         add_parameter_arguments, check_output_path, geodesics_choice, map_reading,
+                         parameters_from_arguments)
 from .common import run_command
 from .plot import PLOT_EXTENSIONS, accuracy_curve_plot, distortion_histogram, require_matplotlib
 from .progress import ProgressBar
@@ -51,6 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
                              "line i of each the same surface point")
     parser.add_argument("--start-map", help="start from this correspondence file instead of the SHOT map")
     add_map_reading_arguments(parser, "--gt, --start-map")
+    add_geodesics_argument(parser)
     parser.add_argument("--one-based", action="store_true", help="write 1-based indices (.txt and .csv)")
     parser.add_argument("--report", help="write a JSON report (parameters, timings, memory, accuracy)")
     parser.add_argument("--plot", metavar="FILE", help="the accuracy curve (with --gt/--gt-refs/--gt-vts), else "
@@ -79,6 +81,7 @@ def _run(args: argparse.Namespace) -> int:
             raise UsageError("give SOURCE and TARGET meshes, or --demo")
         source_path, target_path, preset = Path(args.source), Path(args.target), "rigid-landmarks"
     params = parameters_from_arguments(args, preset)
+    geodesics = geodesics_choice(args)
     output = Path(args.output)
     inputs = [source_path, target_path, *ground_truth_files(args.gt, args.gt_refs, args.gt_vts), args.start_map, args.params]
     check_output_path(output, CORRESPONDENCE_EXTENSIONS, inputs)
@@ -103,7 +106,7 @@ def _run(args: argparse.Namespace) -> int:
     identity = truth is not None and truth.description == "identity"
     start_map = (read_correspondence(args.start_map, n_source=source_mesh.n_vertices, n_target=target_mesh.n_vertices,
                                      **map_reading(args).keywords()) if args.start_map else None)
-    evaluator = Evaluator(target_mesh) if truth is not None else None
+    evaluator = Evaluator(target_mesh, geodesics) if truth is not None else None
     progress = None if args.quiet else ProgressBar(warm_up=params.two_hop_rounds)
 
     history, run_notes = [], []
@@ -140,7 +143,7 @@ def _run(args: argparse.Namespace) -> int:
         evaluation = summarize(evaluator.errors(final.correspondence, truth))
         say(f"accuracy at geodesic error 0: {evaluation['accuracy_at_0'] * 100:.2f}%, "
             f"{describe_mean_error(evaluation['mean_error'])} ({truth.n_known} points with ground truth, "
-            f"{truth.description})")
+            f"{truth.description}; {geodesics} geodesics)")
     if args.plot:
         label = f"{source_mesh.name} → {target_mesh.name}"
         if evaluation is not None:
@@ -169,7 +172,7 @@ def _run(args: argparse.Namespace) -> int:
             "filled_source_vertices": int(final.filled.sum()),
             "run_notes": run_notes,
             "ground_truth": truth.description if truth is not None else None,
-            "evaluation": evaluation,
+            "evaluation": evaluation if evaluation is None else {**evaluation, "geodesics": geodesics},
             "machine": {"platform": platform.platform(), "python": platform.python_version(),
                         "cpus": _cpu_count()},
         }

@@ -8,7 +8,9 @@ across every pair of adjacent triangles (unfolded into the plane), which cuts th
 edge graph's overestimate several-fold (see tests/engine/test_evaluate.py), run from
 each distinct true target vertex of a wrong match. The mean error needs them uncapped:
 a first pass searches every source only as far as the curve reaches (0.25), a second
-one searches further only from the sources with a match beyond it.
+one searches further only from the sources with a match beyond it. `geodesics="exact"`
+takes the exact polyhedral distances instead (MMP, from pygeodesic, an optional extra), for
+numbers to publish: benchmarks/results/geodesics.md compares the two.
 
 Ground truth is a list of points: source vertex -> true target vertex. From a map file,
 the identity or TOPKIDS references it has at most one point per source vertex; from a pair
@@ -34,6 +36,7 @@ from .errors import CorrespondenceFileError, GemError
 from .geodesics import shortest_edge_graph
 from .mesh import Mesh
 
+GEODESICS = ("graph", "exact")  # the unfolded edge graph (default, fast), or exact polyhedral distances
 CURVE_THRESHOLDS = np.round(np.arange(0, 0.2501, 0.01), 2)
 DISTANCE_BATCH = 256  # Dijkstra sources per call: its dense output is batch x n
 
@@ -216,13 +219,32 @@ def unfolded_edge_graph(mesh: Mesh) -> sp.csr_matrix:
     return shortest_edge_graph(rows, cols, weights, n)
 
 
-class Evaluator:
-    """Geodesic errors of maps into one target mesh, remembering the distances it computed."""
+def require_exact_geodesics() -> None:
+    """GeodesicsError unless pygeodesic (the exact geodesics) is installed."""
+    import importlib.util
 
-    def __init__(self, target: Mesh):
+    if importlib.util.find_spec("pygeodesic") is None:
+        raise GeodesicsError("exact geodesics need pygeodesic: pip install 'gem-viewer[exact]'")
+
+
+class GeodesicsError(GemError, ValueError):
+    """An unknown geodesics choice, or exact geodesics without pygeodesic."""
+
+
+class Evaluator:
+    """Geodesic errors of maps into one target mesh, remembering the distances it computed;
+    `geodesics` (GEODESICS) says how the distances are computed."""
+
+    def __init__(self, target: Mesh, geodesics: str = "graph"):
+        if geodesics not in GEODESICS:
+            raise GeodesicsError(f"geodesics must be one of {', '.join(GEODESICS)}, got {geodesics!r}")
+        if geodesics == "exact":
+            require_exact_geodesics()
         self.target = target
+        self.geodesics = geodesics
         self.scale = float(np.sqrt(target.area))
         self._graph = None
+        self._exact = None
         self._distance: dict[tuple[int, int], tuple[float, float]] = {}
 
     @property
@@ -244,7 +266,8 @@ class Evaluator:
         result = np.where(found == targets, 0.0, np.inf)
         wrong = np.flatnonzero((found != targets) & (found >= 0))
         if len(wrong):
-            if cap is None:  # most wrong matches lie within the curve's reach: a short search finds them
+            if cap is None and self.geodesics == "graph":  # most wrong matches lie within the curve's reach:
+                # a short search finds them (an exact search stops at its farthest target anyway)
                 self._pair_distances(targets[wrong], found[wrong], float(CURVE_THRESHOLDS[-1]))
             result[wrong] = self._pair_distances(targets[wrong], found[wrong], cap) / self.scale
         return result
@@ -259,15 +282,44 @@ class Evaluator:
         wanted: dict[int, list[int]] = {}
         for s, t in missing:
             wanted.setdefault(s, []).append(t)
+        found = self._graph_distances(wanted, limit)
+        if self.geodesics == "exact":
+            found = self._exact_distances(wanted, limit, found)
+        for pair, value in found.items():
+            self._distance[pair] = (value, limit)
+        values = np.array([self._distance[pair][0] for pair in pairs])
+        return np.where(values <= limit, values, np.inf)
+
+    def _graph_distances(self, wanted: dict[int, list[int]], limit: float) -> dict[tuple[int, int], float]:
+        found = {}
         chunks = np.array(sorted(wanted), dtype=np.int64)
         for start in range(0, len(chunks), DISTANCE_BATCH):
             chunk = chunks[start:start + DISTANCE_BATCH]
             table = dijkstra(self.graph, directed=False, indices=chunk, limit=limit)
             for row, s in enumerate(chunk.tolist()):
                 for t in wanted[s]:
-                    self._distance[(s, t)] = (float(table[row, t]), limit)
-        values = np.array([self._distance[pair][0] for pair in pairs])
-        return np.where(values <= limit, values, np.inf)
+                    found[(s, t)] = float(table[row, t])
+        return found
+
+    def _exact_distances(self, wanted: dict[int, list[int]], limit: float,
+                         graph: dict[tuple[int, int], float]) -> dict[tuple[int, int], float]:
+        """The exact distances; the graph's, paths on the surface, bound them from above, which bounds each
+        propagation (unbounded, one takes ~0.3 s on a 5k-vertex mesh; bounded by a near match's, ~3 ms)."""
+        if self._exact is None:
+            from pygeodesic.geodesic import PyGeodesicAlgorithmExact
+
+            self._exact = PyGeodesicAlgorithmExact(np.ascontiguousarray(self.target.vertices, dtype=np.float64),
+                                                   np.ascontiguousarray(self.target.faces, dtype=np.int32))
+        found = {}
+        for s in sorted(wanted):
+            reach = max(min(graph[(s, t)], limit) for t in wanted[s])
+            reach = reach * (1 + 1e-9) + 1e-12 * self.scale if np.isfinite(reach) else 1e100  # float rounding
+            values, _ = self._exact.geodesicDistances(np.array([s], dtype=np.int32),
+                                                      np.array(wanted[s], dtype=np.int32), reach)
+            for t, value in zip(wanted[s], np.asarray(values, dtype=np.float64).tolist()):
+                # Beyond the limit a value may be an overestimate of a stopped search: inf, as Dijkstra's.
+                found[(s, t)] = value if value <= limit else np.inf
+        return found
 
 
 def accuracy_curve(errors: np.ndarray, thresholds: np.ndarray = CURVE_THRESHOLDS) -> np.ndarray:

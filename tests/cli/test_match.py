@@ -237,6 +237,44 @@ def test_a_one_based_csv_and_matlab_files_are_read_with_their_index_base(tmp_pat
     assert np.array_equal(read_correspondence(again), truth)  # no iteration: the start map itself
 
 
+def test_exact_geodesics_measure_the_mean_error_and_are_refused_without_pygeodesic(tmp_path, capsys, monkeypatch):
+    """--geodesics exact: the report's mean error is the exact evaluator's (at most the graph's, which
+    overestimates); without pygeodesic one line says what to install, before any work."""
+    pytest.importorskip("pygeodesic")
+    from gem_viewer.engine.evaluate import Evaluator, ground_truth_from_file
+    from gem_viewer.engine.mesh import load_mesh
+
+    pair = sample_pair("creature-glued")
+    truth = read_correspondence(pair.ground_truth)
+    start = truth.copy()
+    wrong = np.arange(0, len(truth), 97)
+    start[wrong] = truth[wrong + 1]  # mostly a neighbour: what a good map gets wrong
+    start_map = tmp_path / "start.npy"
+    np.save(start_map, start)
+    run = [str(pair.source), str(pair.target), "-o", str(tmp_path / "map.txt"), "--gt", str(pair.ground_truth),
+           "--start-map", str(start_map), "--preset", "non-isometric", "--iterations", "0"]
+    means = {}
+    for geodesics in ("graph", "exact"):
+        report = tmp_path / f"{geodesics}.json"
+        assert main([*run, "--report", str(report), "--geodesics", geodesics]) == 0
+        evaluation = json.loads(report.read_text())["evaluation"]
+        assert evaluation["geodesics"] == geodesics
+        means[geodesics] = evaluation["mean_error"]
+        assert f"; {geodesics} geodesics)" in capsys.readouterr().err
+    target = load_mesh(pair.target)
+    exact = Evaluator(target, "exact").errors(start, ground_truth_from_file(pair.ground_truth, len(start),
+                                                                             target.n_vertices))
+    assert means["exact"] == pytest.approx(exact.mean()) and 0 < means["exact"] < means["graph"]
+
+    real_find_spec = __import__("importlib.util").util.find_spec
+    monkeypatch.setattr("importlib.util.find_spec",
+                        lambda name, *rest: None if name == "pygeodesic" else real_find_spec(name, *rest))
+    output = tmp_path / "refused.txt"
+    assert main([*run[:2], "-o", str(output), "--gt", "identity", "--geodesics", "exact"]) == 2
+    assert capsys.readouterr().err == "error: exact geodesics need pygeodesic: pip install 'gem-viewer[exact]'\n"
+    assert not output.exists()
+
+
 def test_progress_in_a_log_is_a_line_per_stage_and_per_tenth_of_the_run(tmp_path):
     """Not a terminal (stderr to a file): 60 warm-up rounds and 45 iterations give ten lines, not 105,
     the warm-up named apart from the iterations."""

@@ -6,7 +6,7 @@ import trimesh
 from scipy.sparse.csgraph import dijkstra
 
 from gem_viewer.engine.correspondence import write_correspondence
-from gem_viewer.engine.evaluate import (CURVE_THRESHOLDS, Evaluator, GroundTruthError, accuracy_curve,
+from gem_viewer.engine.evaluate import (CURVE_THRESHOLDS, Evaluator, GeodesicsError, GroundTruthError, accuracy_curve,
                                         ground_truth_from_references, identity_ground_truth, load_ground_truth,
                                         summarize, unfolded_edge_graph)
 from gem_viewer.engine.geodesics import edge_graph
@@ -77,3 +77,30 @@ def test_load_ground_truth_from_the_command_line_forms(tmp_path):
         load_ground_truth("identity", None, 4, 5)
     with pytest.raises(GroundTruthError, match="not both"):
         load_ground_truth("identity", [str(path)], 4, 4)
+
+
+def test_exact_geodesics_give_the_straight_line_on_a_plane_where_the_graph_overestimates():
+    pytest.importorskip("pygeodesic")
+    from tests.known_geodesics import jittered_plane
+
+    mesh = jittered_plane(n=25, jitter=0.0)  # a convex square: the geodesic is the straight line
+    truth = identity_ground_truth(mesh.n_vertices, mesh.n_vertices)
+    correspondence = np.arange(mesh.n_vertices)
+    wrong = np.random.default_rng(0).choice(mesh.n_vertices, 40, replace=False)
+    correspondence[wrong] = (wrong + 37) % mesh.n_vertices  # sent 1.5 rows on, or back from the far side
+    straight = np.linalg.norm(mesh.vertices[correspondence] - mesh.vertices, axis=1) / np.sqrt(mesh.area)
+    exact = Evaluator(mesh, geodesics="exact").errors(correspondence, truth)
+    graph = Evaluator(mesh).errors(correspondence, truth)
+    np.testing.assert_allclose(exact, straight, rtol=1e-9, atol=1e-12)
+    assert np.all(graph >= exact * (1 - 1e-12)) and np.mean(graph[wrong] - exact[wrong]) > 0.001 * np.mean(exact[wrong])
+    # The capped first pass and the uncapped second give what one uncapped search gives.
+    capped = Evaluator(mesh, geodesics="exact")
+    within = capped.errors(correspondence, truth, cap=0.1)
+    assert np.all(np.isinf(within[straight > 0.1 + 1e-9]))
+    np.testing.assert_allclose(within[straight < 0.099], straight[straight < 0.099], rtol=1e-9)
+    np.testing.assert_allclose(capped.errors(correspondence, truth), straight, rtol=1e-9, atol=1e-12)
+
+
+def test_unknown_geodesics_are_refused_in_one_line():
+    with pytest.raises(GeodesicsError, match="geodesics must be one of graph, exact, got 'fast'"):
+        Evaluator(_sphere(), geodesics="fast")
