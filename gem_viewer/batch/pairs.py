@@ -21,7 +21,7 @@ from ..engine.correspondence import MapReading
 from ..engine.errors import GemError
 from ..engine.params import GemParameters
 
-MAP_SUFFIX = ".txt"
+MAP_FORMATS = (".txt", ".csv", ".npy", ".mat")  # the maps' format (gem-batch --format); .txt keeps the provenance header
 
 
 class BatchError(GemError):
@@ -39,20 +39,29 @@ class BatchPair:
     row: int = 0
     gt_vts: tuple[Path, ...] = ()
     gt_reading: MapReading = MapReading()  # how the gt file is read (gem-batch --index-base, --map-var)
+    map_format: str = MAP_FORMATS[0]
 
     @property
     def name(self) -> str:
-        """The map's file name: `<source stem>__<target stem>.txt`."""
-        return f"{self.source.stem}__{self.target.stem}{MAP_SUFFIX}"
+        """The map's file name: `<source stem>__<target stem>.txt` (or the pair's other `map_format`)."""
+        return f"{self.source.stem}__{self.target.stem}{self.map_format}"
 
     @property
     def ground_truth_files(self) -> tuple[Path, ...]:
         return ((Path(self.gt),) if self.gt and self.gt != "identity" else ()) + self.gt_refs + self.gt_vts
 
+    @property
+    def input_files(self) -> tuple[Path, ...]:
+        """The files the pair reads: its meshes and its ground truth's."""
+        return self.source, self.target, *self.ground_truth_files
 
-def read_pairs(path: str | os.PathLike, gt_reading: MapReading = MapReading()) -> list[BatchPair]:
-    """The pairs of a PAIRS.csv, their gt files to be read as `gt_reading` says; BatchError names
-    the file, the line and the problem."""
+
+def read_pairs(path: str | os.PathLike, gt_reading: MapReading = MapReading(),
+               map_format: str = MAP_FORMATS[0]) -> list[BatchPair]:
+    """The pairs of a PAIRS.csv, their gt files to be read as `gt_reading` says, their maps to be
+    written as `map_format` (MAP_FORMATS); BatchError names the file, the line and the problem."""
+    if map_format not in MAP_FORMATS:
+        raise BatchError(f"maps are written as {', '.join(MAP_FORMATS)}, not {map_format!r}")
     path = Path(path)
     problem = input_problem(path)  # a FIFO or a device would be waited on or read for ever
     if problem is not None:
@@ -92,7 +101,7 @@ def read_pairs(path: str | os.PathLike, gt_reading: MapReading = MapReading()) -
         if vts and len(vts) != 2:
             raise BatchError(f"{path}: line {line}: gt_vts takes two .vts files (source, target)")
         pair = BatchPair(folder / row["source"], folder / row["target"],
-                         gt if gt in (None, "identity") else str(folder / gt), refs, line, vts, gt_reading)
+                         gt if gt in (None, "identity") else str(folder / gt), refs, line, vts, gt_reading, map_format)
         if pair.name in names:
             raise BatchError(f"{path}: lines {names[pair.name]} and {line} would both write {pair.name}")
         names[pair.name] = line
@@ -121,9 +130,11 @@ def parameters_hash(params: GemParameters) -> str:
     return hashlib.sha256(json.dumps(params.to_dict(), sort_keys=True).encode()).hexdigest()
 
 
-def inputs_key(pair: BatchPair, hashes: dict[Path, str | None], params_hash: str) -> str | None:
-    """What a finished map depends on: both meshes' and the ground truth's bytes (and how it is read),
-    and the parameters. None when a file cannot be read (such a pair is never taken as done)."""
+def inputs_key(pair: BatchPair, hashes: dict[Path, str | None], params_hash: str,
+               geodesics: str = "graph") -> str | None:
+    """What a finished map and its row depend on: both meshes' and the ground truth's bytes (and how
+    it is read), the parameters and the geodesics of its errors. None when a file cannot be read
+    (such a pair is never taken as done)."""
     parts = [hashes[pair.source], hashes[pair.target], *(hashes[path] for path in pair.ground_truth_files)]
     if any(part is None for part in parts):
         return None
@@ -131,4 +142,5 @@ def inputs_key(pair: BatchPair, hashes: dict[Path, str | None], params_hash: str
     # only a gt map file (.vts and TOPKIDS references have their own fixed base).
     gt_file = pair.gt not in (None, "identity")
     reading = [repr(pair.gt_reading)] if pair.gt_reading != MapReading() and gt_file else []
-    return hashlib.sha256("|".join([*parts, pair.gt or "", params_hash, *reading]).encode()).hexdigest()
+    measured = [geodesics] if geodesics != "graph" and (pair.gt or pair.ground_truth_files) else []
+    return hashlib.sha256("|".join([*parts, pair.gt or "", params_hash, *reading, *measured]).encode()).hexdigest()

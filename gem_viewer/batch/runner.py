@@ -38,7 +38,7 @@ from .pairs import BatchError, BatchPair, file_hash, inputs_key, parameters_hash
 
 SUMMARY = "summary.csv"
 COLUMNS = ("source", "target", "status", "error", "seconds", "peak_memory_mb", "landmarks", "accuracy_at_0",
-           "mean_error", "n_evaluated", "map", "n_source", "n_target", "inputs")
+           "mean_error", "n_evaluated", "map", "n_source", "n_target", "inputs", "curve")
 FINISHED = ("done", "skipped")
 SUMMARY_EVERY = 1.0  # seconds
 Say = Callable[[str], None]
@@ -46,22 +46,24 @@ Say = Callable[[str], None]
 
 def run_batch(pairs: list[BatchPair], params: GemParameters, out_dir: str | Path, *, workers: int | None = None,
               scheduler: str | None = None, client=None, say: Say | None = None,
-              inputs: Iterable[str | os.PathLike | None] = ()) -> list[dict]:
+              inputs: Iterable[str | os.PathLike | None] = (), geodesics: str = "graph") -> list[dict]:
     """Match every pair; the summary rows in the pairs' order (status done, failed or skipped).
 
     `client`: a distributed.Client to use (else one is made from `workers` / `scheduler`,
     see cluster.connect). `say` gets the progress lines. `inputs`: files besides the pairs'
-    that no output may replace (the pairs CSV). Outputs that cannot be written, or would
+    that no output may replace (the pairs CSV). `geodesics`: how the errors against ground truth are
+    measured (engine.evaluate.GEODESICS). A row's `curve` is its accuracy curve (CURVE_THRESHOLDS;
+    in summary.csv space-separated). Outputs that cannot be written, or would
     replace an input, raise OutputFileError before any work.
     """
     say = say or (lambda text: None)
     out_dir = Path(out_dir).absolute()  # the workers (--scheduler: elsewhere) do not share the client's folder
-    inputs = [*inputs, *(path for pair in pairs for path in (pair.source, pair.target, *pair.ground_truth_files))]
+    inputs = [*inputs, *(path for pair in pairs for path in pair.input_files)]
     check_output(out_dir / SUMMARY, inputs)  # before any work: a read-only folder or summary, or an input
     previous = read_summary(out_dir / SUMMARY)
     params_hash = parameters_hash(params)
-    hashes = {path: file_hash(path) for pair in pairs for path in (pair.source, pair.target, *pair.ground_truth_files)}
-    keys = {pair.name: inputs_key(pair, hashes, params_hash) for pair in pairs}
+    hashes = {path: file_hash(path) for pair in pairs for path in pair.input_files}
+    keys = {pair.name: inputs_key(pair, hashes, params_hash, geodesics) for pair in pairs}
     rows: dict[str, dict] = {}
     for pair in pairs:
         old = previous.get(pair.name)
@@ -76,7 +78,7 @@ def run_batch(pairs: list[BatchPair], params: GemParameters, out_dir: str | Path
     # A mesh that cannot even be read fails its pairs here, without a cluster (load_mesh says why at once).
     unreadable = {path: tasks.inspect_mesh(path) for pair in todo for path in (pair.source, pair.target)
                   if hashes[path] is None}
-    batch = _Batch(todo, params, out_dir, keys, rows, pairs, say)
+    batch = _Batch(todo, params, out_dir, keys, rows, pairs, say, geodesics)
     try:
         for pair in todo:
             error = next((unreadable[path] for path in (pair.source, pair.target) if path in unreadable), None)
@@ -100,7 +102,7 @@ def read_summary(path: Path) -> dict[str, dict]:
             if missing:
                 raise BatchError(f"{path}: is not a gem-batch summary (no {', '.join(missing)} column), and the "
                                  "batch would replace it: move it or choose another --out-dir")
-            return {row["map"]: row for row in reader if row.get("map")}
+            return {row["map"]: {**row, "curve": _read_curve(row.get("curve"))} for row in reader if row.get("map")}
     except (OSError, csv.Error):
         return {}
 
@@ -110,9 +112,19 @@ def write_summary(path: Path, rows: list[dict]) -> None:
     writer = csv.DictWriter(buffer, COLUMNS, extrasaction="ignore", lineterminator="\n")
     writer.writeheader()
     for row in rows:
-        writer.writerow({name: "" if row.get(name) is None else row[name] for name in COLUMNS})
+        writer.writerow({name: "" if row.get(name) is None else row[name] for name in COLUMNS}
+                        | {"curve": " ".join(repr(float(value)) for value in row.get("curve") or ())})  # round-trips
     with atomic_open(path, "w", newline="") as stream:
         stream.write(buffer.getvalue())
+
+
+def _read_curve(text: str | None) -> list[float] | None:
+    """A summary row's curve column (written by write_summary); None when absent or not numbers."""
+    try:
+        values = [float(value) for value in (text or "").split()]
+    except ValueError:
+        return None
+    return values or None
 
 
 def _client(client, workers: int | None, scheduler: str | None):
@@ -127,8 +139,9 @@ class _Batch:
     """One submission of the task graph and the collection of its results."""
 
     def __init__(self, todo: list[BatchPair], params: GemParameters, out_dir: Path, keys: dict,
-                 rows: dict[str, dict], order: list[BatchPair], say: Say):
+                 rows: dict[str, dict], order: list[BatchPair], say: Say, geodesics: str):
         self.client, self.todo, self.params, self.out_dir = None, todo, params, out_dir
+        self.geodesics = geodesics
         self.keys, self.rows, self.order, self.say = keys, rows, order, say
         self.token = uuid.uuid4().hex[:8]  # keys unique per run: a shared scheduler may hold an earlier one's
         self.done = self.failed = 0
@@ -203,7 +216,7 @@ class _Batch:
                                                       key=self._key("shape", path), priority=priority)
                 users[path] = users.get(path, 0) + 1
             future = self.client.submit(tasks.match_pair, pair, shapes[pair.source], shapes[pair.target], params,
-                                        self.out_dir, key=f"pair-{pair.name}-{self.token}", priority=priority)
+                                        self.out_dir, self.geodesics, key=f"pair-{pair.name}-{self.token}", priority=priority)
             futures[future] = (pair, source, target)
         try:
             for future in as_completed(futures):

@@ -67,16 +67,18 @@ def prepare_shape(path: Path, params: dict, roles: tuple[str, ...]) -> Shape:
     return shape
 
 
-def match_pair(pair: BatchPair, source: Shape, target: Shape, params: dict, out_dir: Path) -> dict:
+def match_pair(pair: BatchPair, source: Shape, target: Shape, params: dict, out_dir: Path,
+               geodesics: str = "graph") -> dict:
     """2D-GEM on one pair, called as gem-match calls it; the map is written atomically to
-    out_dir/pair.name. Returns the pair's summary fields, or {"error": one line}."""
+    out_dir/pair.name, its errors measured with `geodesics`. Returns the pair's summary fields
+    (with its accuracy curve), or {"error": one line}."""
     try:
-        return _match(pair, source, target, params, out_dir)
+        return _match(pair, source, target, params, out_dir, geodesics)
     except Exception as error:
         return {"error": describe_error(error)[0]}
 
 
-def _match(pair: BatchPair, source: Shape, target: Shape, params: dict, out_dir: Path) -> dict:
+def _match(pair: BatchPair, source: Shape, target: Shape, params: dict, out_dir: Path, geodesics: str) -> dict:
     started = time.perf_counter()
     measured = _reset_peak_memory()
     parameters = GemParameters.from_dict(params)
@@ -96,11 +98,12 @@ def _match(pair: BatchPair, source: Shape, target: Shape, params: dict, out_dir:
     assert isinstance(final, IterationState)
     write_correspondence(out_dir / pair.name, final.correspondence,
                          header=provenance_header(source.mesh.label, target.mesh.label, parameters))
-    summary = summarize(Evaluator(target.mesh).errors(final.correspondence, truth)) if truth is not None else {}
+    summary = summarize(Evaluator(target.mesh, geodesics).errors(final.correspondence, truth)) if truth is not None else {}
     return {"seconds": round(time.perf_counter() - started, 3),
             "peak_memory_mb": round(_peak_memory_mb() or 0, 1) if measured else None,
             "landmarks": final.n_landmarks, "accuracy_at_0": summary.get("accuracy_at_0"),
             "mean_error": summary.get("mean_error"), "n_evaluated": summary.get("n_evaluated"),
+            "curve": summary.get("curve"),
             "filled": int(np.count_nonzero(final.filled)), "notes": notes}
 
 

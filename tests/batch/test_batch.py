@@ -327,3 +327,48 @@ def test_a_one_based_ground_truth_is_read_with_the_batchs_index_base(client, fol
     assert done[0]["status"] == "done" and done[0]["accuracy_at_0"] == pytest.approx(np.mean(mapping == truth))
     again = run_batch(read_pairs(folder / "one.csv", MapReading(index_base=1)), FAST, out, scheduler="tcp://127.0.0.1:9")
     assert again[0]["status"] == "skipped"
+
+
+def test_maps_in_another_format_and_the_batchs_curve_from_a_run_and_its_resume(folder, capsys):
+    """--format mat writes Matlab maps that read back as the pairs' maps; --plot draws the curves of the
+    pairs with ground truth, from summary.csv's curves when the pairs were done before (a resume)."""
+    from gem_viewer.engine.evaluate import CURVE_THRESHOLDS
+
+    (folder / "pairs.csv").write_text("source,target,gt\n"
+                                      "meshes/creature_a.off,meshes/creature_b.off,identity\n"
+                                      "meshes/creature_b.off,meshes/creature_a.off,\n")
+    out, plot = folder / "out", folder / "curve.png"
+    run = [str(folder / "pairs.csv"), "--out-dir", str(out), "--workers", "1", "--preset", "non-isometric",
+           "--iterations", "2", "--format", "mat", "--plot", str(plot)]
+    assert main(run) == 0
+    rows = summary(out)
+    assert [row["map"] for row in rows] == ["creature_a__creature_b.mat", "creature_b__creature_a.mat"]
+    mapping = read_correspondence(out / rows[0]["map"])
+    curve = [float(value) for value in rows[0]["curve"].split()]
+    assert len(curve) == len(CURVE_THRESHOLDS) and curve[0] == pytest.approx(np.mean(mapping == np.arange(3298)),
+                                                                             abs=1e-6)
+    assert curve == sorted(curve) and rows[1]["curve"] == ""  # no ground truth, no curve
+    err = capsys.readouterr().err
+    assert f"wrote {plot}: the curves of 1 pairs (1 finished pairs without ground truth or curve left out)" in err
+    first = plot.read_bytes()
+    assert first[:8] == b"\x89PNG\r\n\x1a\n"
+    plot.unlink()
+    assert main(run) == 0  # every pair skipped: the curve comes from summary.csv
+    assert "0 done, 2 skipped" in capsys.readouterr().err and plot.read_bytes() == first
+
+
+def test_exact_geodesics_give_the_summarys_mean_error(client, folder):
+    pytest.importorskip("pygeodesic")
+    from gem_viewer.engine.evaluate import Evaluator, identity_ground_truth
+    from gem_viewer.engine.mesh import load_mesh
+
+    (folder / "pairs.csv").write_text("source,target,gt\nmeshes/creature_a.off,meshes/creature_b.off,identity\n")
+    out = folder / "out"
+    out.mkdir()
+    (graph,) = run_batch(read_pairs(folder / "pairs.csv"), FAST, out, client=client)
+    (exact,) = run_batch(read_pairs(folder / "pairs.csv"), FAST, out, client=client, geodesics="exact")
+    assert exact["status"] == "done"  # not skipped: the errors are measured otherwise
+    mapping = read_correspondence(out / exact["map"])
+    expected = Evaluator(load_mesh(folder / "meshes" / "creature_b.off"), "exact").errors(
+        mapping, identity_ground_truth(3298, 3298))
+    assert exact["mean_error"] == pytest.approx(expected.mean()) and exact["mean_error"] <= graph["mean_error"]
