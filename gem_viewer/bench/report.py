@@ -165,7 +165,9 @@ def markdown(results: dict) -> str:
                   f"at the end." + "".join(f" Earlier run {run['started']} ({', '.join(run['methods'])}), "
                                            f"{run.get('wall_seconds') or 0:.0f} s." for run in section.get("earlier_runs", []))
                   + (f" Every target's vertices and faces shuffled (seed {section['shuffle_target']})."
-                     if section.get("shuffle_target") is not None else ""),
+                     if section.get("shuffle_target") is not None else "")
+                  + (" Mean errors from exact geodesics (--geodesics exact)."
+                     if section.get("geodesics") == "exact" else ""),
                   "", f"![accuracy curves](curves_{section['dataset']}.png)", "",
                   "Per pair: accuracy at 0 (%) / mean error (x100).", "",
                   "| pair | vertices | " + " | ".join(section["methods"]) + " |",

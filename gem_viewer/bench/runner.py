@@ -45,6 +45,7 @@ class Plan:
     baseline_pairs: frozenset[int] | None = None  # pair indices where GRAMPA and ZoomOut run (None: all)
     shuffle_seed: int | None = None  # targets' vertices and faces shuffled with this seed (None: as read)
     default_pairs: bool = True  # the dataset's default pair list (not --pairs)
+    geodesics: str = "graph"  # how the errors are measured (engine.evaluate.GEODESICS)
 
     def parameters(self, method: str) -> GemParameters:
         if method == "gem-rigid":
@@ -171,7 +172,7 @@ def finish_pair(plan: Plan, jobs: PairJobs, outputs: dict[str, dict], maps_dir: 
             results[name] = {"status": "ok", **output, "map": np.load(output["map"])}
     evaluated = [name for name in plan.methods if results[name]["status"] == "ok"]
     maps = [results[name]["map"] for name in evaluated]
-    for name, summary in zip(evaluated, evaluate_jointly(jobs.target_mesh, jobs.truth, maps)):
+    for name, summary in zip(evaluated, evaluate_jointly(jobs.target_mesh, jobs.truth, maps, plan.geodesics)):
         entry = results[name]
         map_path = maps_dir / f"{pair.source}__{pair.target}__{name}.txt"
         write_correspondence(map_path, entry.pop("map"), header=provenance_header(
@@ -183,8 +184,10 @@ def finish_pair(plan: Plan, jobs: PairJobs, outputs: dict[str, dict], maps_dir: 
     return record
 
 
-def evaluate_jointly(target_mesh, truth: GroundTruth, correspondences: list[np.ndarray]) -> list[dict]:
-    """Summaries of several maps into one target, uncapped (so the mean error is exact).
+def evaluate_jointly(target_mesh, truth: GroundTruth, correspondences: list[np.ndarray],
+                     geodesics: str = "graph") -> list[dict]:
+    """Summaries of several maps into one target, uncapped (so the mean error is complete), the
+    distances measured with `geodesics`.
 
     One evaluator call on the maps laid end to end runs one Dijkstra per true target
     vertex that any map misses, instead of one per map.
@@ -195,7 +198,7 @@ def evaluate_jointly(target_mesh, truth: GroundTruth, correspondences: list[np.n
     sources, targets = truth.pairs
     stacked = GroundTruth(np.tile(truth.targets, count), truth.description,
                           (np.concatenate([sources + n * i for i in range(count)]), np.tile(targets, count)))
-    errors = Evaluator(target_mesh).errors(np.concatenate(correspondences), stacked)
+    errors = Evaluator(target_mesh, geodesics).errors(np.concatenate(correspondences), stacked)
     return [summarize(part) for part in np.split(errors, len(correspondences))]
 
 
@@ -210,7 +213,7 @@ def run_dataset(plan: Plan, out_dir: Path, on_pair: Callable[[dict], None], say:
     section = {"dataset": plan.dataset, "methods": list(plan.methods),
                "parameters": {name: plan.parameters(name).to_dict() for name in ("gem", "gem-rigid", "gem-released")
                               if name in plan.methods},
-               "shuffle_target": plan.shuffle_seed, "default_pairs": plan.default_pairs,
+               "shuffle_target": plan.shuffle_seed, "default_pairs": plan.default_pairs, "geodesics": plan.geodesics,
                "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "load_average_start": _load_average(),
                "pairs": []}
     started = time.perf_counter()

@@ -18,8 +18,8 @@ from ..engine.atomic import check_output, resolved_output
 from ..bench.methods import METHODS, select_methods
 from ..bench.report import load_results, machine_description, update_results, write_all
 from ..bench.runner import Plan, run_dataset, smallest_pairs
-from ..arguments import (ErrorRaisingParser, UsageError, add_parameter_arguments, output_folder,
-                         parameters_from_arguments)
+from ..arguments import (ErrorRaisingParser, UsageError, add_geodesics_argument, add_parameter_arguments,
+                         geodesics_choice, output_folder, parameters_from_arguments)
 from .common import run_command
 
 
@@ -50,6 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
                                                    "(default: one per core)")
     where.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler, e.g. tcp://host:8786 "
                                                               "(its workers must see --root and --out)")
+    add_geodesics_argument(parser)
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
     parser.add_argument("--version", action="version", version=f"gem-bench {__version__}")
     add_parameter_arguments(parser)
@@ -66,6 +67,7 @@ def _run(args: argparse.Namespace) -> int:
     dataset = datasets.DATASETS[args.dataset]
     chosen = select_methods(args.methods, args.protocol, dataset.identity)
     params = parameters_from_arguments(args, dataset.preset)
+    geodesics = geodesics_choice(args)
     if args.limit is not None and args.limit < 1:
         raise UsageError(f"--limit must be at least 1, got {args.limit}")
     root = Path(args.root) if args.root else datasets.default_root()
@@ -92,7 +94,8 @@ def _run(args: argparse.Namespace) -> int:
     baseline_pairs = None if args.baselines_limit is None else smallest_pairs(pairs, args.baselines_limit)
     if args.shuffle_target is not None and args.shuffle_target < 0:
         raise UsageError(f"--shuffle-target must be at least 0, got {args.shuffle_target}")
-    plan = Plan(args.dataset, pairs, chosen, params, baseline_pairs, args.shuffle_target, default_pairs=not args.pairs)
+    plan = Plan(args.dataset, pairs, chosen, params, baseline_pairs, args.shuffle_target, default_pairs=not args.pairs,
+                geodesics=geodesics)
     results = load_results(out / "results.json")
     machine = machine_description()
     run_dataset(plan, out, lambda section: write_all(out, update_results(results, section, machine)), say,

@@ -235,3 +235,21 @@ def test_a_remeshed_dataset_scores_its_vts_points_with_the_mean_error(small_root
         assert entry["accuracy_at_0"] == pytest.approx(expected["accuracy_at_0"])
         assert f"{100 * entry['accuracy_at_0']:.1f} / {100 * entry['mean_error']:.2f}" in table
     assert pair["methods"]["gem-rigid"]["mean_error"] < pair["methods"]["shot"]["mean_error"]  # shot: wrong somewhere
+
+
+def test_exact_geodesics_measure_the_benchmarks_mean_errors(small_root, tmp_path):
+    pytest.importorskip("pygeodesic")
+    from gem_viewer.engine.evaluate import Evaluator, identity_ground_truth
+    from gem_viewer.engine.mesh import load_mesh
+
+    out = tmp_path / "out"
+    assert main(["--root", str(small_root), "--dataset", "faust", "--out", str(out), "--quiet", "--methods", "shot",
+                 "--geodesics", "exact"]) == 0
+    section = json.loads((out / "results.json").read_text())["datasets"]["faust"]
+    (pair,) = section["pairs"]
+    entry = pair["methods"]["shot"]
+    target = load_mesh(small_root / "FAUST" / "tr_reg_001.off")
+    errors = Evaluator(target, "exact").errors(read_correspondence(out / entry["map"]),
+                                               identity_ground_truth(target.n_vertices, target.n_vertices))
+    assert section["geodesics"] == "exact" and entry["mean_error"] == pytest.approx(errors.mean()) and errors.mean() > 0
+    assert "Mean errors from exact geodesics (--geodesics exact)." in (out / "results.md").read_text()
