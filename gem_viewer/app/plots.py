@@ -202,8 +202,8 @@ def _title(text: str = "") -> QtWidgets.QLabel:
 
 
 class AccuracyPlot(QtWidgets.QWidget):
-    """Left: % of vertices within each geodesic error (iteration 0 dashed, the shown one solid).
-    Right: % exact (error 0) per iteration, the shown one marked."""
+    """Left: % of vertices (or of `.vts` ground-truth points) within each geodesic error (iteration 0
+    dashed, the shown one solid). Right: % exact (error 0) per iteration, the shown one marked."""
 
     def __init__(self, parent: QtWidgets.QWidget | None = None):
         super().__init__(parent)
@@ -226,11 +226,13 @@ class AccuracyPlot(QtWidgets.QWidget):
 
     def show_accuracy(self, exact_by_iteration: list[float], shown: int, shown_curve: list[float] | None,
                       initial_curve: list[float] | None, compared: tuple[str, list[float]] | None = None,
-                      name: str | None = None, mean_error: str = "") -> None:
+                      name: str | None = None, mean_error: str = "", counted: str = "vertices") -> None:
         """Fractions in [0, 1]; a curve is None while its geodesic errors are being computed;
         `compared`: the second map's label and curve; `name`: the shown map's (default: its iteration);
-        `mean_error`: what to say of its mean geodesic error."""
+        `mean_error`: what to say of its mean geodesic error; `counted`: what the fractions count
+        ("vertices", or "ground-truth points" for .vts ground truth, where a vertex may have several)."""
         name = name or f"iteration {shown}"
+        self.curve.ylabel = f"% of {counted} within"
         percent = 100 * np.asarray(exact_by_iteration, dtype=float)
         curves = []
         if initial_curve is not None and shown != 0:
@@ -250,7 +252,7 @@ class AccuracyPlot(QtWidgets.QWidget):
             xlim=(-0.5, max(1, len(percent) - 1) + 0.5))
         pending = "" if shown_curve is not None else " (curve: computing geodesic errors…)"
         mean = f" · {mean_error}" if mean_error else ""
-        self.title.setText(f"Accuracy of {name}: {percent[shown]:.1f}% of the vertices exact{mean}{pending}")
+        self.title.setText(f"Accuracy of {name}: {percent[shown]:.1f}% of the {counted} exact{mean}{pending}")
 
 
 def _viridis_table() -> np.ndarray:

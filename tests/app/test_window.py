@@ -246,6 +246,7 @@ def test_accuracy_curve_and_error_colours_come_from_the_geodesic_errors(qtbot, f
     exact = np.mean(window.history[last].correspondence == np.arange(window.pair.source.n_vertices))
     assert np.mean(errors == 0) == pytest.approx(exact)
     assert f"{100 * exact:.1f}% of the vertices exact" in window.accuracy_plot.title.text()
+    assert window.accuracy_plot.curve.ylabel == "% of vertices within"
     curve = window.accuracy_plot.curve.series[-1]
     assert curve.y[0] == pytest.approx(100 * exact) and np.all(np.diff(curve.y) >= 0)
 
@@ -719,6 +720,9 @@ def test_vts_ground_truth_colours_its_points_and_shows_the_mean_error(qtbot, any
     assert describe_mean_error(summary["mean_error"]) in window.accuracy_plot.title.text()
     assert summary["mean_error"] > 0.01 and np.isfinite(expected).all()
     assert window.accuracy_plot.curve.series[-1].y[0] == pytest.approx(100 * summary["accuracy_at_0"])
+    # The fractions count the points (vertex 1 twice, most vertices not at all), and say so.
+    assert f"{100 * summary['accuracy_at_0']:.1f}% of the ground-truth points exact" in window.accuracy_plot.title.text()
+    assert window.accuracy_plot.curve.ylabel == "% of ground-truth points within"
     assert "no ground truth" in window.legend.text()
     window.pick(1)
     _flush(window)
