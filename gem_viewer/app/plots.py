@@ -93,6 +93,7 @@ class LineChart(QtWidgets.QWidget):
         self.integer_x = integer_x
         self.xlim, self.ylim = xlim, ylim
         self.series: list[Series] = []
+        self.message = ""  # said in the plot area instead of lines
         self.setMinimumSize(220, 160)
 
     def set_series(self, series: list[Series], xlim: tuple[float, float] | None = None) -> None:
@@ -124,6 +125,9 @@ class LineChart(QtWidgets.QWidget):
             self._paint_series(painter, rect, series)
         painter.setClipping(False)
         self._paint_legend(painter, rect)
+        if self.message:
+            painter.setPen(QtGui.QColor(90, 90, 90))
+            painter.drawText(rect.adjusted(8, 8, -8, -8), QtCore.Qt.AlignCenter | QtCore.Qt.TextWordWrap, self.message)
 
     def _paint_axes(self, painter: QtGui.QPainter, rect: QtCore.QRectF) -> None:
         metrics = painter.fontMetrics()
@@ -222,15 +226,18 @@ class AccuracyPlot(QtWidgets.QWidget):
     def clear(self, message: str) -> None:
         self.title.setText(message)
         self.curve.set_series([])
+        self.by_iteration.message = ""
         self.by_iteration.set_series([])
 
     def show_accuracy(self, exact_by_iteration: list[float], shown: int, shown_curve: list[float] | None,
                       initial_curve: list[float] | None, compared: tuple[str, list[float]] | None = None,
-                      name: str | None = None, mean_error: str = "", counted: str = "vertices") -> None:
+                      name: str | None = None, mean_error: str = "", counted: str = "vertices",
+                      iterations: bool = True) -> None:
         """Fractions in [0, 1]; a curve is None while its geodesic errors are being computed;
         `compared`: the second map's label and curve; `name`: the shown map's (default: its iteration);
         `mean_error`: what to say of its mean geodesic error; `counted`: what the fractions count
-        ("vertices", or "ground-truth points" for .vts ground truth, where a vertex may have several)."""
+        ("vertices", or "ground-truth points" for .vts ground truth, where a vertex may have several);
+        `iterations`: False for a map from a file, which has none to plot (the right chart says so)."""
         name = name or f"iteration {shown}"
         self.curve.ylabel = f"% of {counted} within"
         percent = 100 * np.asarray(exact_by_iteration, dtype=float)
@@ -245,10 +252,12 @@ class AccuracyPlot(QtWidgets.QWidget):
             curves.append(Series(CURVE_THRESHOLDS, 100 * np.asarray(shown_curve), "#1f5fbf", 2.2,
                                  label=name))
         self.curve.set_series(curves)
-        iterations = np.arange(len(percent))
+        self.by_iteration.message = "" if iterations else (
+            "a map from a file has no iterations: Refine shown map with 2D-GEM runs from it and plots them")
+        steps = np.arange(len(percent))
         self.by_iteration.set_series(
-            [Series(iterations, percent, "#1f5fbf", 1.5, markers=len(percent) <= 40),
-             Series(np.array([shown]), percent[[shown]], "#d62728", 2.5, markers=True)],
+            [Series(steps, percent, "#1f5fbf", 1.5, markers=len(percent) <= 40),
+             Series(np.array([shown]), percent[[shown]], "#d62728", 2.5, markers=True)] if iterations else [],
             xlim=(-0.5, max(1, len(percent) - 1) + 0.5))
         pending = "" if shown_curve is not None else " (curve: computing geodesic errors…)"
         mean = f" · {mean_error}" if mean_error else ""

@@ -746,7 +746,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self.accuracy_plot.show_accuracy(
             session.exact, session.shown, curve(session.shown), curve(0),
             (session.comparison.label, compared) if compared is not None else None, name,
-            mean_error_text(session), "ground-truth points" if session.pair.truth.points is not None else "vertices")
+            mean_error_text(session), "ground-truth points" if session.pair.truth.points is not None else "vertices",
+            iterations=session.history_params is not None)
 
     def _parameters_changed(self) -> None:
         self._update_actions()

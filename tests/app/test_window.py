@@ -247,6 +247,8 @@ def test_accuracy_curve_and_error_colours_come_from_the_geodesic_errors(qtbot, f
     assert np.mean(errors == 0) == pytest.approx(exact)
     assert f"{100 * exact:.1f}% of the vertices exact" in window.accuracy_plot.title.text()
     assert window.accuracy_plot.curve.ylabel == "% of vertices within"
+    by_iteration = window.accuracy_plot.by_iteration
+    assert by_iteration.message == "" and len(by_iteration.series[0].x) == len(window.history)
     curve = window.accuracy_plot.curve.series[-1]
     assert curve.y[0] == pytest.approx(100 * exact) and np.all(np.diff(curve.y) >= 0)
 
@@ -723,6 +725,9 @@ def test_vts_ground_truth_colours_its_points_and_shows_the_mean_error(qtbot, any
     # The fractions count the points (vertex 1 twice, most vertices not at all), and say so.
     assert f"{100 * summary['accuracy_at_0']:.1f}% of the ground-truth points exact" in window.accuracy_plot.title.text()
     assert window.accuracy_plot.curve.ylabel == "% of ground-truth points within"
+    # A map from a file has no iterations: the right chart says so instead of drawing one dot.
+    assert window.accuracy_plot.by_iteration.series == []
+    assert window.accuracy_plot.by_iteration.message.startswith("a map from a file has no iterations")
     assert "no ground truth" in window.legend.text()
     window.pick(1)
     _flush(window)
