@@ -72,11 +72,11 @@ def _run(args: argparse.Namespace) -> int:
         say(f"wrote {out / 'summary.csv'}: {count['done']} done, {count['skipped']} skipped (done before), "
             f"{failed} failed")
     if args.plot:
-        _plot(Path(args.plot), rows, say or (lambda text: None))
+        _plot(Path(args.plot), rows, Path(args.pairs).name, say or (lambda text: None))
     return 1 if failed else 0
 
 
-def _plot(path: Path, rows: list[dict], say) -> None:
+def _plot(path: Path, rows: list[dict], label: str, say) -> None:
     """--plot: the curves of the finished pairs with ground truth (a pair done by a batch before curves
     were recorded has none: it is left out, and the line says so)."""
     measured = [row for row in rows if row["status"] != "failed" and row.get("curve")]
@@ -84,7 +84,7 @@ def _plot(path: Path, rows: list[dict], say) -> None:
     if not measured:
         say(f"no {path}: no finished pair has ground truth")
         return
-    batch_curve_plot(path, measured, "gem-batch")
+    batch_curve_plot(path, measured, label)
     say(f"wrote {path}: the curves of {len(measured)} pairs"
         + (f" ({unmeasured} finished pairs without ground truth or curve left out)" if unmeasured else ""))
 
