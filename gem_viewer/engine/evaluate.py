@@ -240,6 +240,7 @@ class Evaluator:
             raise GeodesicsError(f"geodesics must be one of {', '.join(GEODESICS)}, got {geodesics!r}")
         if geodesics == "exact":
             require_exact_geodesics()
+            _check_manifold(target)  # before a run whose evaluation would fail
         self.target = target
         self.geodesics = geodesics
         self.scale = float(np.sqrt(target.area))
@@ -304,22 +305,51 @@ class Evaluator:
     def _exact_distances(self, wanted: dict[int, list[int]], limit: float,
                          graph: dict[tuple[int, int], float]) -> dict[tuple[int, int], float]:
         """The exact distances; the graph's, paths on the surface, bound them from above, which bounds each
-        propagation (unbounded, one takes ~0.3 s on a 5k-vertex mesh; bounded by a near match's, ~3 ms)."""
-        if self._exact is None:
-            from pygeodesic.geodesic import PyGeodesicAlgorithmExact
-
-            self._exact = PyGeodesicAlgorithmExact(np.ascontiguousarray(self.target.vertices, dtype=np.float64),
-                                                   np.ascontiguousarray(self.target.faces, dtype=np.int32))
+        propagation (unbounded, one takes ~0.3 s on a 5k-vertex mesh; bounded by a near match's, ~3 ms).
+        Where pygeodesic finds no path or a longer one (through a vertex where two sheets touch, which
+        it does not cross), the graph's stands."""
+        algorithm, index = self._exact_algorithm()
         found = {}
         for s in sorted(wanted):
             reach = max(min(graph[(s, t)], limit) for t in wanted[s])
             reach = reach * (1 + 1e-9) + 1e-12 * self.scale if np.isfinite(reach) else 1e100  # float rounding
-            values, _ = self._exact.geodesicDistances(np.array([s], dtype=np.int32),
-                                                      np.array(wanted[s], dtype=np.int32), reach)
-            for t, value in zip(wanted[s], np.asarray(values, dtype=np.float64).tolist()):
+            on_surface = [t for t in wanted[s] if index[t] >= 0]
+            values = {}
+            if index[s] >= 0 and on_surface:
+                try:
+                    distances, _ = algorithm.geodesicDistances(np.array([index[s]], dtype=np.int32),
+                                                               index[on_surface].astype(np.int32), reach)
+                except OverflowError:  # its "best source" of a target it cannot reach is garbage
+                    distances = np.full(len(on_surface), np.inf)
+                values = dict(zip(on_surface, np.asarray(distances, dtype=np.float64).tolist()))
+            for t in wanted[s]:
+                value = min(values.get(t, np.inf), graph[(s, t)])
                 # Beyond the limit a value may be an overestimate of a stopped search: inf, as Dijkstra's.
                 found[(s, t)] = value if value <= limit else np.inf
         return found
+
+    def _exact_algorithm(self):
+        """pygeodesic's exact algorithm on the target's faces and the vertices they use (it refuses
+        others), and each vertex's index in it (-1: in no face)."""
+        if self._exact is None:
+            from pygeodesic.geodesic import PyGeodesicAlgorithmExact
+
+            faces = self.target.faces
+            used = np.unique(faces)
+            index = np.full(self.target.n_vertices, -1, dtype=np.int64)
+            index[used] = np.arange(len(used))
+            self._exact = (PyGeodesicAlgorithmExact(np.ascontiguousarray(self.target.vertices[used], dtype=np.float64),
+                                                    np.ascontiguousarray(index[faces], dtype=np.int32)), index)
+        return self._exact
+
+
+def _check_manifold(mesh: Mesh) -> None:
+    """GeodesicsError for a mesh with an edge of more than two faces: pygeodesic crashes the process on it."""
+    _, per_edge = np.unique(np.sort(mesh.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0,
+                            return_counts=True)
+    if (per_edge > 2).any():
+        raise GeodesicsError(f"{mesh.label}: exact geodesics need a manifold mesh, {int((per_edge > 2).sum())} "
+                             "edges are shared by more than two faces (use the default geodesics)")
 
 
 def accuracy_curve(errors: np.ndarray, thresholds: np.ndarray = CURVE_THRESHOLDS) -> np.ndarray:

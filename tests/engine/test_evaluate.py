@@ -104,3 +104,19 @@ def test_exact_geodesics_give_the_straight_line_on_a_plane_where_the_graph_overe
 def test_unknown_geodesics_are_refused_in_one_line():
     with pytest.raises(GeodesicsError, match="geodesics must be one of graph, exact, got 'fast'"):
         Evaluator(_sphere(), geodesics="fast")
+
+
+def test_exact_geodesics_on_awkward_meshes_keep_the_graphs_distance_or_refuse_in_one_line():
+    """A vertex in no face, two sheets touching at a vertex (pygeodesic finds no path across it):
+    the graph's distance stands. A non-manifold edge (pygeodesic would crash the process): refused."""
+    pytest.importorskip("pygeodesic")
+    vertices = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0], [5, 5, 5]], dtype=float)
+    bowtie = mesh_from_arrays(vertices, np.array([[0, 1, 2], [0, 3, 4]]))
+    truth = identity_ground_truth(6, 6)
+    correspondence = np.array([1, 0, 3, 2, 0, 5])
+    exact = Evaluator(bowtie, "exact").errors(correspondence, truth)
+    np.testing.assert_allclose(exact, Evaluator(bowtie).errors(correspondence, truth), rtol=1e-12)
+    fan = mesh_from_arrays(vertices[:5], np.array([[0, 1, 2], [0, 1, 3], [0, 1, 4]]))
+    with pytest.raises(GeodesicsError, match="exact geodesics need a manifold mesh, 1 edges are shared by more "
+                                             "than two faces"):
+        Evaluator(fan, "exact")
