@@ -42,7 +42,7 @@ from .memory import require as require_memory
 from .mesh import Mesh, require_area
 from .params import GemParameters
 from .propagation import HalfEdges, propagate_faces
-from .refine import K_END, rigid_smoothing, spectral_upsampling
+from .refine import K_END, refined_map
 from .rigid import RigidFrame
 from .shape import Shape
 from .workers import WORKERS, SideBySide
@@ -259,7 +259,7 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
 
 def refined_state(source: Shape, target: Shape, final: IterationState, params: GemParameters, clock: float,
                   cancel: Callable[[], bool] | None = None) -> IterationState:
-    """The final map refined with its landmarks fixed (refine.py), in the caller's direction,
+    """The final map refined with the landmarks it holds (refine.py), in the caller's direction,
     many-to-one: numbered one after the last iteration."""
     started = time.perf_counter()
     with SideBySide(cancel or (lambda: False)) as workers:
@@ -268,14 +268,13 @@ def refined_state(source: Shape, target: Shape, final: IterationState, params: G
         balls = workers.submit(lambda cancel: source.geodesic_balls(params.rigid_ball, cancel=cancel))
         (basis_m, mass_m), (basis_n, _) = (workers.result(future) for future in bases)
         frame = RigidFrame(source.mesh, target.mesh, workers.result(balls))
-    fixed = final.landmarks & ~final.filled
-    mapping = spectral_upsampling(basis_m, mass_m, basis_n, np.asarray(final.correspondence), fixed,
-                                  target.adjacency, cancel)
-    mapping = rigid_smoothing(frame, mapping, fixed, cancel)
+    mapping, held = refined_map(frame, source.mesh, target.mesh, (basis_m, mass_m, basis_n), target.adjacency,
+                                np.asarray(final.correspondence), final.landmarks & ~final.filled, cancel)
     mapping.setflags(write=False)
     no_fill = np.zeros(len(mapping), dtype=bool)
     no_fill.setflags(write=False)
-    return IterationState(final.iteration + 1, final.iteration + 1, mapping, no_fill, final.landmarks, final.lmd,
+    held.setflags(write=False)
+    return IterationState(final.iteration + 1, final.iteration + 1, mapping, no_fill, held, final.lmd,
                           None, {"refinement": time.perf_counter() - started}, time.perf_counter() - clock)
 
 

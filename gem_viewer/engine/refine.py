@@ -16,8 +16,19 @@ the landmarks (the pairs the rigid test accepted) held fixed throughout:
    the nearest target vertex, a few times. It removes the spectral step's jitter where the
    skin stretches, which isometric eigenfunctions do not follow.
 
+Where the map placed whole regions wrongly (a limb on the other limb, a partial mirror flip),
+ZoomOut keeps them: the landmarks there pass the local rigid test. Long-range geodesics tell
+them: from ANCHORS landmarks spread over the source (farthest-point sampling), a landmark whose
+distances disagree with its image's distances to the anchors' images (median over the anchors,
+in units of sqrt(area)) by more than GLOBAL_TOLERANCE is let go. A second candidate is then
+refined from a start in which every vertex but the consistent landmarks is placed at the target
+vertex whose distances to the anchors' images are nearest its own (geodesic coordinates). Of
+the two refined maps the one whose functional map is nearer orthogonal (an isometry's is
+orthogonal; misplaced regions make it shrink some functions and double others) is kept.
+
 The refined map is many-to-one, as a map between differently sampled surfaces is.
-Everything reads positions, areas and neighbourhoods only, never vertex indices as such.
+Everything reads positions, areas and neighbourhoods only, never vertex indices as such;
+ties (equal distances) go to the lower index.
 """
 
 from __future__ import annotations
@@ -26,8 +37,11 @@ from typing import Callable
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.csgraph import dijkstra
 
 from .errors import Cancelled
+from .geodesics import edge_graph
+from .mesh import Mesh
 from .operators import cotangent_stiffness, vertex_areas
 from .rigid import RigidFrame
 from .spectrum import smallest_eigenpairs
@@ -39,6 +53,72 @@ LOCAL_RINGS = 3
 SMOOTHING_NEIGHBOURS = 16  # neighbours per rigid smoothing fit
 SMOOTHING_PASSES = 3
 NEAREST_BLOCK = 2048  # source rows per block of the nearest-neighbour products
+ANCHORS = 64  # landmarks whose geodesic distances test the others and place the rest
+GLOBAL_TOLERANCE = 0.08  # median disagreement of those distances (x sqrt(area)) beyond which a landmark is let go
+ORTHOGONALITY_SIZE = 30  # the functional map's size whose orthogonality ranks the two candidate maps
+
+
+def refined_map(frame: RigidFrame, mesh_m: Mesh, mesh_n: Mesh, bases: tuple[np.ndarray, np.ndarray, np.ndarray],
+                adjacency_n: sp.csr_matrix, mapping: np.ndarray, fixed: np.ndarray,
+                cancel: Callable[[], bool] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(refined map, the landmarks it held): the better of the map refined from itself with
+    `fixed` held and the map refined from geodesic coordinates with its consistent landmarks
+    held (module docstring). `bases` = (basis_m, mass_m, basis_n) from surface_basis."""
+    basis_m, mass_m, basis_n = bases
+
+    def refined(start, held):
+        return rigid_smoothing(frame, spectral_upsampling(basis_m, mass_m, basis_n, start, held, adjacency_n, cancel),
+                               held, cancel)
+
+    candidates = [(refined(mapping, fixed), fixed)]
+    graph_m, graph_n = edge_graph(mesh_m), edge_graph(mesh_n)
+    consistent = fixed & (anchor_disagreement(graph_m, graph_n, mesh_m, mesh_n, mapping, fixed) <= GLOBAL_TOLERANCE)
+    if consistent.sum() >= 3:  # fewer anchors do not fix a position on a surface
+        anchors = farthest_landmarks(graph_m, mesh_m, consistent)
+        coordinates_m = anchor_distances(graph_m, anchors, mesh_m)
+        coordinates_n = anchor_distances(graph_n, mapping[anchors], mesh_n)
+        start = mapping.copy()
+        start[~consistent] = nearest_rows(coordinates_m[~consistent], coordinates_n, cancel)
+        candidates.append((refined(start, consistent), consistent))
+    defects = [orthogonality_defect(basis_m, mass_m, basis_n, candidate) for candidate, _ in candidates]
+    return candidates[int(np.argmin(defects))]  # equal defects: the map refined from itself
+
+
+def farthest_landmarks(graph: sp.csr_matrix, mesh: Mesh, landmarks: np.ndarray, count: int = ANCHORS) -> np.ndarray:
+    """Up to `count` landmarks by farthest-point sampling of graph geodesics, from the landmark
+    nearest the centroid (a start that does not depend on the vertex order)."""
+    candidates = np.flatnonzero(landmarks)
+    chosen = [candidates[np.argmin(np.linalg.norm(mesh.vertices[candidates] - mesh.vertices.mean(axis=0), axis=1))]]
+    nearest = dijkstra(graph, directed=False, indices=chosen[0])
+    for _ in range(min(count, len(candidates)) - 1):
+        chosen.append(candidates[np.argmax(nearest[candidates])])
+        nearest = np.minimum(nearest, dijkstra(graph, directed=False, indices=chosen[-1]))
+    return np.array(chosen)
+
+
+def anchor_distances(graph: sp.csr_matrix, anchors: np.ndarray, mesh: Mesh) -> np.ndarray:
+    """(n, anchors) graph geodesic distances of every vertex to the anchors, in units of
+    sqrt(area); unreachable vertices get a large finite distance (they match nothing near)."""
+    distances = dijkstra(graph, directed=False, indices=anchors).T / np.sqrt(mesh.area)
+    return np.where(np.isfinite(distances), distances, 1e3)
+
+
+def anchor_disagreement(graph_m: sp.csr_matrix, graph_n: sp.csr_matrix, mesh_m: Mesh, mesh_n: Mesh,
+                        mapping: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
+    """Per source vertex, the median over ANCHORS landmarks a of |d_M(v, a) - d_N(T v, T a)|."""
+    anchors = farthest_landmarks(graph_m, mesh_m, landmarks) if landmarks.any() else np.zeros(0, dtype=np.int64)
+    if len(anchors) == 0:
+        return np.full(len(mapping), np.inf)
+    gaps = np.abs(anchor_distances(graph_m, anchors, mesh_m) - anchor_distances(graph_n, mapping[anchors], mesh_n)[mapping])
+    return np.median(gaps, axis=1)
+
+
+def orthogonality_defect(basis_m: np.ndarray, mass_m: np.ndarray, basis_n: np.ndarray, mapping: np.ndarray,
+                         k: int = ORTHOGONALITY_SIZE) -> float:
+    """||C C^T - I|| / sqrt(k) for the map's k x k functional map C = Phi_M^T A_M Phi_N[T]."""
+    k = min(k, basis_m.shape[1], basis_n.shape[1])
+    functional = (basis_m[:, :k] * mass_m[:, None]).T @ basis_n[mapping, :k]
+    return float(np.linalg.norm(functional @ functional.T - np.eye(k)) / np.sqrt(k))
 
 
 def surface_basis(mesh, k: int, cancel: Callable[[], bool] | None = None) -> tuple[np.ndarray, np.ndarray]:

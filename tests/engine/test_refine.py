@@ -9,7 +9,9 @@ from gem_viewer.engine.gem import IterationState, run_gem
 from gem_viewer.engine.mesh import load_mesh
 from gem_viewer.engine.operators import cotangent_stiffness
 from gem_viewer.engine.params import GemParameters
-from gem_viewer.engine.refine import rigid_smoothing, spectral_upsampling, surface_basis
+from gem_viewer.engine.geodesics import edge_graph
+from gem_viewer.engine.refine import (GLOBAL_TOLERANCE, anchor_disagreement, orthogonality_defect, refined_map,
+                                     rigid_smoothing, spectral_upsampling, surface_basis)
 from gem_viewer.engine.rigid import RigidFrame
 from gem_viewer.engine.shape import Shape
 
@@ -83,7 +85,9 @@ def test_a_remeshed_pair_is_refined_below_the_coarse_map():
     assert any(getattr(event, "stage", None) == "refinement" for event in events)
     coarse, refined = states[-2], states[-1]
     assert refined.timings.keys() == {"refinement"} and refined.iteration == coarse.iteration + 1
-    assert np.array_equal(refined.correspondence[refined.landmarks], coarse.correspondence[coarse.landmarks])
+    # The landmarks it held kept their images (the consistent ones among the coarse map's).
+    assert np.array_equal(refined.correspondence[refined.landmarks], coarse.correspondence[refined.landmarks])
+    assert not (refined.landmarks & ~coarse.landmarks).any()
 
     def mean_distance(state):  # Euclidean, in units of sqrt(area): enough to rank two maps
         found = target.mesh.vertices[state.correspondence[points[0]]]
@@ -91,3 +95,34 @@ def test_a_remeshed_pair_is_refined_below_the_coarse_map():
 
     assert mean_distance(refined) < 0.6 * mean_distance(coarse)
     assert mean_distance(refined) < 0.02
+
+
+def test_a_misplaced_region_is_let_go_and_placed_by_geodesic_coordinates(sample_shapes):
+    """The creature in two poses (vertex i <-> i), every vertex a landmark, but the tenth of the
+    source nearest one vertex carried onto the region around the farthest vertex from it: those
+    pairs pass any local test; their distances to the rest of the shape do not."""
+    source, target = sample_shapes
+    truth = np.arange(source.n_vertices)
+    positions = source.mesh.vertices
+    region = np.argsort(np.linalg.norm(positions - positions[0], axis=1))[:source.n_vertices // 10]
+    far = int(np.argmax(np.linalg.norm(positions - positions[0], axis=1)))
+    elsewhere = np.argsort(np.linalg.norm(positions - positions[far], axis=1))[:len(region)]
+    misplaced = truth.copy()
+    misplaced[region] = elsewhere
+    landmarks = np.ones(source.n_vertices, dtype=bool)
+    graph_m, graph_n = edge_graph(source.mesh), edge_graph(target.mesh)
+    disagreement = anchor_disagreement(graph_m, graph_n, source.mesh, target.mesh, misplaced, landmarks)
+    rest = np.setdiff1d(truth, region)
+    assert np.all(disagreement[region] > GLOBAL_TOLERANCE)
+    assert np.mean(disagreement[rest] <= GLOBAL_TOLERANCE) > 0.95
+
+    basis_m, mass_m = source.surface_basis(60)
+    basis_n, _ = target.surface_basis(60)
+    frame = RigidFrame(source.mesh, target.mesh, source.geodesic_balls(120))
+    refined, held = refined_map(frame, source.mesh, target.mesh, (basis_m, mass_m, basis_n), target.adjacency,
+                                misplaced, landmarks)
+    assert not held[region].any() and held[rest].mean() > 0.95
+    distance = np.linalg.norm(target.mesh.vertices[refined[region]] - target.mesh.vertices[region], axis=1)
+    assert np.median(distance) < 2 * target.mesh.mean_edge_length
+    assert orthogonality_defect(basis_m, mass_m, basis_n, refined) < orthogonality_defect(basis_m, mass_m, basis_n,
+                                                                                          misplaced)
