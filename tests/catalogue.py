@@ -147,6 +147,19 @@ def _tetrahedron() -> "trimesh.Trimesh":
                            process=False)
 
 
+def _two_materials(folder: Path) -> tuple[Path, Path]:
+    """The tetrahedron as an OBJ whose faces are split between two materials (no .mtl file)."""
+    shape = _tetrahedron()
+    lines = [f"v {x:g} {y:g} {z:g}" for x, y, z in shape.vertices]
+    for number, (a, b, c) in enumerate(shape.faces):
+        if number in (0, 2):  # two faces each
+            lines.append("usemtl red" if number == 0 else "usemtl blue")
+        lines.append(f"f {a + 1} {b + 1} {c + 1}")
+    path = folder / "coloured.obj"
+    path.write_text("mtllib coloured.mtl\n" + "\n".join(lines) + "\n")
+    return path, path
+
+
 def _directory(folder: Path) -> tuple[Path, Path]:
     path = folder / "folder.off"
     path.mkdir()
@@ -355,6 +368,8 @@ CASES = [
          note="have zero area", check=_maps_into_the_target),
     Case("a tetrahedron matched to itself", _to_itself("tetrahedron.off", _tetrahedron), overrides={"k": 2},
          check=_is_a_permutation),
+    # trimesh reads each material as a mesh of its own: once refused as "holds 2 separate meshes" (issue 23).
+    Case("an OBJ surface split between two materials", _two_materials, overrides={"k": 2}, check=_is_a_permutation),
 ]
 
 REFUSED = [case for case in CASES if case.refused]

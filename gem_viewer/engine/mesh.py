@@ -11,6 +11,7 @@ import hashlib
 import io
 import logging
 import os
+import re
 import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -273,6 +274,9 @@ def require_area(mesh: Mesh) -> Mesh:
     return mesh
 
 
+_MATERIAL_LINE = re.compile(rb"^[ \t]*usemtl\b.*$", re.MULTILINE)
+
+
 def _text_content(path: Path, suffix: str) -> bytes:
     """The bytes of an OFF or OBJ file as UTF-8: a file that is not UTF-8 (a Latin-1 byte in
     a comment, say) is decoded as Latin-1, which reads every byte, so that trimesh never
@@ -286,6 +290,8 @@ def _text_content(path: Path, suffix: str) -> bytes:
         content = content.decode("latin-1").encode("utf-8")
     if suffix == ".off":
         _check_off_faces(path, content)
+    else:  # trimesh makes one mesh per material: one surface in several colours is still one mesh
+        content = _MATERIAL_LINE.sub(b"", content)
     return content
 
 
