@@ -16,7 +16,7 @@ from pathlib import Path
 
 
 from .. import __version__
-from ..engine.atomic import atomic_open, check_distinct_outputs
+from ..engine.atomic import all_or_none, atomic_open, check_distinct_outputs
 from ..engine.distortion import map_distortion
 from ..engine.correspondence import (CORRESPONDENCE_EXTENSIONS, provenance_header, read_correspondence,
                                      write_correspondence)
@@ -130,52 +130,53 @@ def _run(args: argparse.Namespace) -> int:
     assert final is not None
     run_seconds = time.perf_counter() - started
 
-    write_correspondence(output, final.correspondence, one_based=args.one_based,
-                         header=provenance_header(source_mesh.label, target_mesh.label, params))
-    say(f"wrote {output} ({len(final.correspondence)} source vertices"
-        + (f", {int(final.filled.sum())} filled by their nearest matched vertex" if final.filled.any() else "") + ")")
+    with all_or_none():  # the map, plot and report replace their files together, or none does
+        write_correspondence(output, final.correspondence, one_based=args.one_based,
+                             header=provenance_header(source_mesh.label, target_mesh.label, params))
+        say(f"wrote {output} ({len(final.correspondence)} source vertices"
+            + (f", {int(final.filled.sum())} filled by their nearest matched vertex" if final.filled.any() else "") + ")")
 
-    evaluation = None
-    if truth is not None:
-        evaluation = summarize(evaluator.errors(final.correspondence, truth))
-        say(f"accuracy at geodesic error 0: {evaluation['accuracy_at_0'] * 100:.2f}%, "
-            f"{describe_mean_error(evaluation['mean_error'])} ({truth.n_known} points with ground truth, "
-            f"{truth.description})")
-    if args.plot:
-        label = f"{source_mesh.name} → {target_mesh.name}"
-        if evaluation is not None:
-            accuracy_curve_plot(Path(args.plot), evaluation, label)
-        else:
-            say("computing the map's distortion for the plot")
-            distortion_histogram(Path(args.plot), map_distortion(source, target, final.correspondence,
-                                                                 params.source_ball, params.target_ball), label)
-        say(f"wrote {args.plot}")
-    if args.report:
-        report = {
-            "gem_viewer": __version__,
-            "source": {"path": str(source_path), "n_vertices": source_mesh.n_vertices, "notes": list(source_mesh.notes)},
-            "target": {"path": str(target_path), "n_vertices": target_mesh.n_vertices, "notes": list(target_mesh.notes)},
-            "n_source": source_mesh.n_vertices,
-            "n_target": target_mesh.n_vertices,
-            "parameters": params.to_dict(),
-            "output": str(output),
-            "seconds": {"preprocess": round(preprocess_seconds, 3),
-                        "iterations": round(final.elapsed - preprocess_seconds, 3),
-                        "total": round(time.perf_counter() - started, 3),
-                        "engine": round(final.elapsed, 3), "until_written": round(run_seconds, 3)},
-            "peak_memory_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
-            "landmarks_per_iteration": [entry["landmarks"] for entry in history],
-            "iterations": history,
-            "filled_source_vertices": int(final.filled.sum()),
-            "run_notes": run_notes,
-            "ground_truth": truth.description if truth is not None else None,
-            "evaluation": evaluation,
-            "machine": {"platform": platform.platform(), "python": platform.python_version(),
-                        "cpus": _cpu_count()},
-        }
-        with atomic_open(args.report, "w") as stream:
-            json.dump(report, stream, indent=2)
-        say(f"wrote {args.report}")
+        evaluation = None
+        if truth is not None:
+            evaluation = summarize(evaluator.errors(final.correspondence, truth))
+            say(f"accuracy at geodesic error 0: {evaluation['accuracy_at_0'] * 100:.2f}%, "
+                f"{describe_mean_error(evaluation['mean_error'])} ({truth.n_known} points with ground truth, "
+                f"{truth.description})")
+        if args.plot:
+            label = f"{source_mesh.name} → {target_mesh.name}"
+            if evaluation is not None:
+                accuracy_curve_plot(Path(args.plot), evaluation, label)
+            else:
+                say("computing the map's distortion for the plot")
+                distortion_histogram(Path(args.plot), map_distortion(source, target, final.correspondence,
+                                                                     params.source_ball, params.target_ball), label)
+            say(f"wrote {args.plot}")
+        if args.report:
+            report = {
+                "gem_viewer": __version__,
+                "source": {"path": str(source_path), "n_vertices": source_mesh.n_vertices, "notes": list(source_mesh.notes)},
+                "target": {"path": str(target_path), "n_vertices": target_mesh.n_vertices, "notes": list(target_mesh.notes)},
+                "n_source": source_mesh.n_vertices,
+                "n_target": target_mesh.n_vertices,
+                "parameters": params.to_dict(),
+                "output": str(output),
+                "seconds": {"preprocess": round(preprocess_seconds, 3),
+                            "iterations": round(final.elapsed - preprocess_seconds, 3),
+                            "total": round(time.perf_counter() - started, 3),
+                            "engine": round(final.elapsed, 3), "until_written": round(run_seconds, 3)},
+                "peak_memory_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+                "landmarks_per_iteration": [entry["landmarks"] for entry in history],
+                "iterations": history,
+                "filled_source_vertices": int(final.filled.sum()),
+                "run_notes": run_notes,
+                "ground_truth": truth.description if truth is not None else None,
+                "evaluation": evaluation,
+                "machine": {"platform": platform.platform(), "python": platform.python_version(),
+                            "cpus": _cpu_count()},
+            }
+            with atomic_open(args.report, "w") as stream:
+                json.dump(report, stream, indent=2)
+            say(f"wrote {args.report}")
     return 0
 
 

@@ -10,7 +10,8 @@ Outputs, decided once for every writer (gem-match, gem-bench, the viewer, the ei
   written, and an output that is one of the run's inputs (after resolving links and
   relative paths; hard links included).
 A write that fails half-way (disk full, an I/O error) raises OutputFileError naming the
-file; the previous file is left intact and no temporary file stays behind.
+file; the previous file is left intact and no temporary file stays behind. A run's outputs
+written inside `all_or_none()` replace their files together, or none does.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import os
 import stat
 import tempfile
 from contextlib import contextmanager
+from contextvars import ContextVar
 from pathlib import Path
 from typing import IO, Iterable, Iterator
 
@@ -26,6 +28,9 @@ from .errors import OutputFileError
 
 _UMASK = os.umask(0o022)
 os.umask(_UMASK)
+# Inside all_or_none(): the finished temporary files, each with the file it replaces and its name as given.
+_PENDING: ContextVar[list[tuple[str, Path, str | os.PathLike]] | None] = ContextVar("pending_replacements",
+                                                                                   default=None)
 
 
 def input_problem(path: str | os.PathLike) -> str | None:
@@ -131,13 +136,44 @@ def atomic_open(path: str | os.PathLike, mode: str = "w", *, follow_links: bool 
             yield stream
             stream.flush()
             os.fsync(stream.fileno())
-        os.replace(temporary, target)
+        pending = _PENDING.get()
+        if pending is None:
+            os.replace(temporary, target)
+        else:
+            pending.append((temporary, target, path))
     except BaseException as error:
-        try:
-            os.unlink(temporary)
-        except FileNotFoundError:
-            pass
+        _discard([(temporary, target, path)])
         if isinstance(error, OSError) and not isinstance(error, OutputFileError):
             raise OutputFileError(path, f"cannot write: {error.strerror or error}") from error
         raise
 
+
+
+@contextmanager
+def all_or_none() -> Iterator[None]:
+    """The files atomic_open writes inside replace their outputs only when the block ends
+    without an error, one after the other; otherwise none does (a failed report leaves the
+    earlier map, not a new map beside no report)."""
+    pending: list[tuple[str, Path, str | os.PathLike]] = []
+    token = _PENDING.set(pending)
+    try:
+        yield
+    except BaseException:
+        _discard(pending)
+        raise
+    finally:
+        _PENDING.reset(token)
+    for index, (temporary, target, path) in enumerate(pending):
+        try:
+            os.replace(temporary, target)
+        except OSError as error:
+            _discard(pending[index:])
+            raise OutputFileError(path, f"cannot write: {error.strerror or error}") from error
+
+
+def _discard(pending: list[tuple[str, Path, str | os.PathLike]]) -> None:
+    for temporary, _, _ in pending:
+        try:
+            os.unlink(temporary)
+        except FileNotFoundError:
+            pass

@@ -126,11 +126,14 @@ def test_an_output_that_would_destroy_or_fail_is_refused_before_the_run(tmp_path
     assert {path: path.read_bytes() for path in tmp_path.iterdir() if path.is_file()} == before
 
 
-def test_a_report_that_cannot_be_written_is_one_line_and_exit_2(tmp_path, capsys, monkeypatch):
+def test_a_report_that_cannot_be_written_is_one_line_and_exit_2_and_keeps_the_earlier_map(tmp_path, capsys,
+                                                                                           monkeypatch):
     from gem_viewer.engine import atomic
 
     source, target = creature()
     report = tmp_path / "report.json"
+    earlier = tmp_path / "m.txt"
+    earlier.write_text("the earlier map\n")  # issue 23: it was replaced before the report failed
     real_fdopen = atomic.os.fdopen
 
     def full_disk_for_reports(handle, mode, **kwargs):
@@ -146,6 +149,7 @@ def test_a_report_that_cannot_be_written_is_one_line_and_exit_2(tmp_path, capsys
     err = capsys.readouterr().err
     assert code == 2 and err == f"error: {report}: cannot write: No space left on device\n"
     assert sorted(path.name for path in tmp_path.iterdir()) == ["m.txt"]  # no report, no temporary file
+    assert earlier.read_text() == "the earlier map\n"
 
 
 def test_sigterm_ends_with_one_line_no_temporary_files_and_the_earlier_map(tmp_path):
