@@ -7,21 +7,36 @@ The library in one import:
 
     from gem_viewer import GemParameters, IterationState, Shape, load_mesh, run_gem   # step by step
 
-The viewer (gem_viewer.app) and the commands (gem_viewer.cli) are not imported here.
+The viewer (gem_viewer.app) and the commands (gem_viewer.cli) are not imported here; the
+engine's modules load when one of these names is first used.
 """
 
-__version__ = "0.1.0"  # first: the modules below read it
+__version__ = "0.1.0"
 
-from .engine.api import match  # noqa: E402
-from .engine.correspondence import read_correspondence, write_correspondence  # noqa: E402
-from .engine.errors import (CorrespondenceFileError, GemError, MeshError, ParameterError)  # noqa: E402
-from .engine.evaluate import Evaluator, GroundTruth, load_ground_truth, summarize  # noqa: E402
-from .engine.gem import IterationState, StageEvent, run_gem  # noqa: E402
-from .engine.mesh import Mesh, as_mesh, load_mesh, mesh_from_arrays  # noqa: E402
-from .engine.params import GemParameters  # noqa: E402
-from .engine.samples import sample_pair  # noqa: E402
-from .engine.shape import Shape  # noqa: E402
+import importlib  # noqa: E402
 
-__all__ = ["CorrespondenceFileError", "Evaluator", "GemError", "GemParameters", "GroundTruth", "IterationState",
-           "Mesh", "MeshError", "ParameterError", "Shape", "StageEvent", "as_mesh", "load_ground_truth", "load_mesh",
-           "match", "mesh_from_arrays", "read_correspondence", "run_gem", "sample_pair", "summarize", "write_correspondence", "__version__"]
+# Imported on first use, so that the commands' entry points (cli/launch.py) start without
+# numpy and scipy.
+_EXPORTS = {
+    "match": "engine.api", "read_correspondence": "engine.correspondence", "write_correspondence": "engine.correspondence",
+    "CorrespondenceFileError": "engine.errors", "GemError": "engine.errors", "MeshError": "engine.errors",
+    "ParameterError": "engine.errors", "Evaluator": "engine.evaluate", "GroundTruth": "engine.evaluate",
+    "load_ground_truth": "engine.evaluate", "summarize": "engine.evaluate", "IterationState": "engine.gem",
+    "StageEvent": "engine.gem", "run_gem": "engine.gem", "Mesh": "engine.mesh", "as_mesh": "engine.mesh",
+    "load_mesh": "engine.mesh", "mesh_from_arrays": "engine.mesh", "GemParameters": "engine.params",
+    "sample_pair": "engine.samples", "Shape": "engine.shape",
+}
+__all__ = [*sorted(_EXPORTS), "__version__"]
+
+
+def __getattr__(name: str):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'gem_viewer' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_EXPORTS})
+

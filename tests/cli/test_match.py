@@ -6,6 +6,7 @@ import os
 import signal
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -150,6 +151,34 @@ def test_a_report_that_cannot_be_written_is_one_line_and_exit_2_and_keeps_the_ea
     assert code == 2 and err == f"error: {report}: cannot write: No space left on device\n"
     assert sorted(path.name for path in tmp_path.iterdir()) == ["m.txt"]  # no report, no temporary file
     assert earlier.read_text() == "the earlier map\n"
+
+
+# A Ctrl-C while numpy imports, as the import machinery raises it.
+INTERRUPTED_IMPORT = """
+import sys
+
+class CtrlC:
+    def find_spec(self, name, path=None, target=None):
+        if name == "numpy":
+            raise KeyboardInterrupt
+
+sys.meta_path.insert(0, CtrlC())
+from {module} import {function}
+sys.exit({function}())
+"""
+
+
+def test_ctrl_c_while_a_command_imports_is_one_line_and_exit_130():
+    import tomllib
+
+    with open(Path(__file__).parents[2] / "pyproject.toml", "rb") as stream:
+        scripts = tomllib.load(stream)["project"]["scripts"]
+    assert sorted(scripts) == ["gem-batch", "gem-bench", "gem-match", "gem-viewer"]
+    for script, entry in scripts.items():  # what the installed script runs (issue 23: a traceback)
+        module, function = entry.split(":")
+        result = subprocess.run([sys.executable, "-c", INTERRUPTED_IMPORT.format(module=module, function=function),
+                                 "--help"], capture_output=True, text=True)
+        assert (script, result.returncode, result.stderr) == (script, 130, "error: interrupted\n")
 
 
 def test_sigterm_ends_with_one_line_no_temporary_files_and_the_earlier_map(tmp_path):
