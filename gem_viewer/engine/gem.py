@@ -389,11 +389,13 @@ def estimated_bytes(n_m: int, n_n: int, params: GemParameters) -> float:
     # Workspaces that are never held at once: the geodesic balls' batches (WORKERS per shape, the
     # shapes side by side) while preprocessing, the greedy's later.
     workspace = WORKSPACE_BYTES + WORKERS * BLOCK_BYTES
-    if params.thresholds is not None and params.landmark_test != "rigid":
+    if params.thresholds is not None:
         from .geodesics import batch_workspace_bytes
 
-        workspace = max(workspace, WORKERS * (batch_workspace_bytes(n_m, params.source_ball)
-                                              + batch_workspace_bytes(n_n, params.target_ball)))
+        # The rigid test computes the source's balls alone (issue 23: its balls of 3000 once peaked at 3x the guess).
+        batches = (batch_workspace_bytes(n_m, params.rigid_ball) if params.landmark_test == "rigid" else
+                   batch_workspace_bytes(n_m, params.source_ball) + batch_workspace_bytes(n_n, params.target_ball))
+        workspace = max(workspace, WORKERS * batches)
     return eigen + shot + balls + per_vertex * larger + workspace
 
 

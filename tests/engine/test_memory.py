@@ -71,6 +71,28 @@ def test_the_geodesic_balls_peak_within_the_guards_count_of_them():
     assert counted / 2 <= peak <= 1.5 * counted
 
 
+@pytest.mark.slow
+def test_the_rigid_tests_balls_peak_within_the_guards_estimate_of_the_run():
+    import tracemalloc
+
+    from gem_viewer.engine.gem import estimated_bytes
+    from gem_viewer.engine.geodesics import local_geodesics
+    from gem_viewer.engine.mesh import load_mesh
+    from gem_viewer.engine.params import GemParameters
+    from gem_viewer.engine.samples import sample_pair
+
+    mesh = load_mesh(sample_pair("creature").source)
+    size = 1000  # the default preset's rigid_ball raised: issue 23's sweep (~70 s)
+    tracemalloc.start()
+    try:
+        local_geodesics(mesh, size)  # what the rigid test computes, on the source alone
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    params = GemParameters.preset("rigid-landmarks", rigid_ball=size)
+    assert peak <= estimated_bytes(mesh.n_vertices, mesh.n_vertices, params)  # before: 469 MB against 434 MB
+
+
 def test_the_memory_limit_takes_units_and_refuses_what_is_not_an_amount():
     from gem_viewer.engine.errors import ParameterError
     from gem_viewer.engine.memory import memory_limit
