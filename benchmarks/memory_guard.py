@@ -5,12 +5,14 @@ Each run is one fresh process: it loads the two meshes, resets the kernel's peak
 (/proc/self/clear_refs, Linux), runs 2D-GEM to the end without any disk cache (so the
 eigensolver runs), and reports its peak RSS above the RSS it had before the run. Runs: every
 handled case of tests/catalogue.py (with its parameters), issue 10's 40 x 40 planar grid, a
-sweep of geodesic-ball sizes on the creature (issue 23), and three real pairs (SCAPE and TOSCA with the paper's isometric preset and with the default
-rigid-landmarks one, TOPKIDS with the non-isometric one).
+sweep of geodesic-ball sizes on the creature (issue 23), and SCAPE and TOPKIDS pairs, each
+under every preset (the ball size is the LMD's balls and the rigid test's ball alike; the
+non-isometric preset uses neither). `--only tosca`: TOSCA's cat pair (28k vertices, ~10 min a run).
 
-    python benchmarks/memory_guard.py [--root ../shared/datasets] [--only catalogue|balls|real]
+    python benchmarks/memory_guard.py [--root ../shared/datasets] [--only catalogue|balls|real|tosca] [--label TEXT]
 
-Prints each row as it is measured and writes the table to benchmarks/results/memory_guard.md.
+Prints each row as it is measured and writes the table to benchmarks/results/memory_guard.md;
+with --only or --label (the runs whose label holds TEXT) the file's other rows are kept.
 """
 
 from __future__ import annotations
@@ -27,13 +29,9 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 ALLOWED_RATIO = 1.5
 BALL_SWEEP = (120, 1000, 3000)  # geodesic neighbours per vertex, both shapes
-REAL_PAIRS = [  # (source, target, preset)
-    ("SCAPE/mesh000.off", "SCAPE/mesh001.off", "isometric"),
-    ("SCAPE/mesh000.off", "SCAPE/mesh001.off", "rigid-landmarks"),
-    ("TOPKIDS/kid01.off", "TOPKIDS/kid00.off", "non-isometric"),
-    ("TOSCA/cat0.off", "TOSCA/cat1.off", "isometric"),
-    ("TOSCA/cat0.off", "TOSCA/cat1.off", "rigid-landmarks"),
-]
+PRESETS = ("rigid-landmarks", "isometric", "non-isometric")
+REAL_PAIRS = {"real": [("SCAPE/mesh000.off", "SCAPE/mesh001.off"), ("TOPKIDS/kid01.off", "TOPKIDS/kid00.off")],
+              "tosca": [("TOSCA/cat0.off", "TOSCA/cat1.off")]}  # (source, target), each under every preset
 
 
 def _status_kb(field: str) -> int:
@@ -94,17 +92,27 @@ def _runs(root: Path | None, only: str | None):
     if only in (None, "balls"):  # issue 23: 1.23 GB measured against 381 MB estimated at 1000
         pair = sample_pair("creature")
         for size in BALL_SWEEP:
-            yield (f"creature, geodesic balls of {size} (isometric)", pair.source, pair.target,
-                   GemParameters.preset("isometric", source_ball=size, target_ball=size))
-    if only in (None, "real"):
+            for preset in PRESETS:
+                yield (f"creature, geodesic balls of {size} ({preset})", pair.source, pair.target,
+                       GemParameters.preset(preset, source_ball=size, target_ball=size, rigid_ball=size))
+    for group in ("real", "tosca"):
+        if only != group and (only is not None or group == "tosca"):
+            continue
         if root is None:
             print("no dataset root: real pairs skipped", file=sys.stderr)
             return
-        for source, target, preset in REAL_PAIRS:
-            if (root / source).exists() and (root / target).exists():
-                yield f"{source} -> {target} ({preset})", root / source, root / target, GemParameters.preset(preset)
-            else:
+        for source, target in REAL_PAIRS[group]:
+            if not ((root / source).exists() and (root / target).exists()):
                 print(f"{source} or {target} not under {root}: skipped", file=sys.stderr)
+                continue
+            for preset in PRESETS:
+                yield f"{source} -> {target} ({preset})", root / source, root / target, GemParameters.preset(preset)
+
+
+def _table_rows(path: Path) -> dict[str, str]:
+    """{run label: its table line} of a written memory_guard.md."""
+    lines = [line for line in path.read_text().splitlines() if line.startswith("| ")]
+    return {line.split(" | ")[0].removeprefix("| "): line for line in lines[1:]}
 
 
 def main() -> int:
@@ -113,28 +121,34 @@ def main() -> int:
         return 0
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--root", help="dataset root (default: $GEM_VIEWER_DATASETS, else ../shared/datasets)")
-    parser.add_argument("--only", choices=("catalogue", "balls", "real"))
+    parser.add_argument("--only", choices=("catalogue", "balls", "real", "tosca"))
+    parser.add_argument("--label", help="only the runs whose label holds this text")
     args = parser.parse_args()
     root = Path(args.root or os.environ.get("GEM_VIEWER_DATASETS") or REPO.parent / "shared" / "datasets")
     root = root if root.is_dir() else None
 
-    lines = ["| run | vertices (source, target) | estimate (MB) | measured peak (MB) | peak / estimate | seconds |",
-             "|---|---|---|---|---|---|"]
-    print("\n".join(lines), flush=True)
-    worst = 0.0
+    header = ["| run | vertices (source, target) | estimate (MB) | measured peak (MB) | peak / estimate | seconds |",
+              "|---|---|---|---|---|---|"]
+    out = REPO / "benchmarks" / "results" / "memory_guard.md"
+    measured = {}
+    print("\n".join(header), flush=True)
     for label, source, target, params in _runs(root, args.only):
+        if args.label and args.label not in label:
+            continue
         row = _run_child(source, target, params)
-        ratio = row["peak_mb"] / row["estimate_mb"]
-        worst = max(worst, ratio)
         line = (f"| {label} | {row['n_source']}, {row['n_target']} | {row['estimate_mb']:.0f} | "
-                f"{row['peak_mb']:.0f} | {ratio:.2f} | {row['seconds']:.1f} |")
+                f"{row['peak_mb']:.0f} | {row['peak_mb'] / row['estimate_mb']:.2f} | {row['seconds']:.1f} |")
         print(line, flush=True)
-        lines.append(line)
+        measured[label] = line
+    # A part of the runs: the others' rows stay as the file has them now (two parts may run at once).
+    part = args.only or args.label
+    rows = {**(_table_rows(out) if part and out.exists() else {}), **measured}
+    worst = max(float(line.split("|")[5]) for line in rows.values())
+    lines = header + list(rows.values())
     load = os.getloadavg()
     verdict = (f"Largest peak / estimate: {worst:.2f} (allowed: {ALLOWED_RATIO}). Machine: {os.cpu_count()} CPUs, "
                f"load average {load[0]:.1f} at the end.")
     print(verdict)
-    out = REPO / "benchmarks" / "results" / "memory_guard.md"
     out.write_text("# Memory guard: estimate vs measured peak\n\nWritten by `benchmarks/memory_guard.py`: "
                    "peak RSS of the run above the RSS before it (meshes loaded), in a fresh process, no disk "
                    "cache.\n\n" + "\n".join(lines) + f"\n\n{verdict}\n")
