@@ -7,20 +7,37 @@ The library in one import:
 
     from gem_viewer import GemParameters, IterationState, Shape, load_mesh, run_gem   # step by step
 
-The viewer (gem_viewer.app) and the commands (gem_viewer.cli) are not imported here.
+The viewer (gem_viewer.app) and the commands (gem_viewer.cli) are not imported here; the
+engine's modules load when one of these names is first used.
 """
 
-from .engine.api import match
-from .engine.correspondence import read_correspondence, write_correspondence
-from .engine.errors import (CorrespondenceFileError, GemError, MeshError, ParameterError)
-from .engine.evaluate import Evaluator, GroundTruth, load_ground_truth, summarize
-from .engine.gem import IterationState, Note, OperatorsReady, Stage, final_state, run_gem
-from .engine.mesh import Mesh, as_mesh, load_mesh, mesh_from_arrays
-from .engine.params import GemParameters
-from .samples import sample_pair
-from .engine.shape import Shape
+import importlib
+
 from .version import __version__
 
-__all__ = ["CorrespondenceFileError", "Evaluator", "GemError", "GemParameters", "GroundTruth", "IterationState",
-           "Mesh", "MeshError", "Note", "OperatorsReady", "ParameterError", "Shape", "Stage", "as_mesh", "load_ground_truth", "load_mesh",
-           "final_state", "match", "mesh_from_arrays", "read_correspondence", "run_gem", "sample_pair", "summarize", "write_correspondence", "__version__"]
+# Imported on first use, so that the commands' entry points (cli/launch.py) start without
+# numpy and scipy.
+_EXPORTS = {
+    "match": "engine.api", "read_correspondence": "engine.correspondence", "write_correspondence": "engine.correspondence",
+    "CorrespondenceFileError": "engine.errors", "GemError": "engine.errors", "MeshError": "engine.errors",
+    "ParameterError": "engine.errors", "Evaluator": "engine.evaluate", "GroundTruth": "engine.evaluate",
+    "load_ground_truth": "engine.evaluate", "summarize": "engine.evaluate", "IterationState": "engine.gem",
+    "Note": "engine.gem", "OperatorsReady": "engine.gem", "Stage": "engine.gem", "final_state": "engine.gem",
+    "run_gem": "engine.gem", "Mesh": "engine.mesh", "as_mesh": "engine.mesh",
+    "load_mesh": "engine.mesh", "mesh_from_arrays": "engine.mesh", "GemParameters": "engine.params",
+    "sample_pair": "samples", "Shape": "engine.shape",
+}
+__all__ = [*sorted(_EXPORTS), "__version__"]
+
+
+def __getattr__(name: str):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'gem_viewer' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_EXPORTS})
+
