@@ -6,7 +6,7 @@ on those preprocessed shapes, which gives the initial map and each iteration's s
 "end to end" is a second, separate `run_gem` on fresh shapes in another fresh process,
 which is what a user waits for (both cores, whatever runs side by side).
 
-    python benchmarks/profile.py [--root ../shared/datasets] [--only scape,topkids,cat]
+    python benchmarks/profile.py [--root ../shared/datasets] [--only scape,topkids,cat,scape-default,faust_r]
 
 Prints the tables and writes them to --out (default benchmarks/results/profile.md).
 """
@@ -28,6 +28,8 @@ PAIRS = {  # held-out pairs: not the consecutive ones the older benchmarks used
     "scape": ("SCAPE/mesh004.off", "SCAPE/mesh027.off", "isometric"),
     "topkids": ("TOPKIDS/kid07.off", "TOPKIDS/kid00.off", "non-isometric"),
     "cat": ("TOSCA/cat0.off", "TOSCA/cat3.off", "isometric"),
+    "scape-default": ("SCAPE/mesh004.off", "SCAPE/mesh027.off", "rigid-landmarks"),
+    "faust_r": ("FAUST_r/tr_reg_000.off", "FAUST_r/tr_reg_001.off", "rigid-landmarks"),  # remeshed, 5k
 }
 
 
@@ -70,9 +72,13 @@ def measure_stages(root: Path, name: str) -> dict:
         timed(f"SHOT ({role})", lambda: shape.descriptors(params.shot_radius, params.shot_bins,
                                                            params.shot_min_neighbors))
         timed(f"2-ring ({role})", lambda: shape.two_ring)
-        if params.thresholds is not None:
-            ball = params.source_ball if shape is smaller else params.target_ball
+        if params.spectral_step:
             timed(f"eigenpairs ({role})", lambda: shape.eigenpairs(params.k))
+        if params.thresholds is not None and params.landmark_test == "rigid":  # the source's balls only
+            if shape is smaller:
+                timed(f"geodesic balls ({role})", lambda: shape.geodesic_balls(params.rigid_ball))
+        elif params.thresholds is not None:
+            ball = params.source_ball if shape is smaller else params.target_ball
             timed(f"geodesic balls ({role})", lambda: shape.geodesic_balls(ball))
             timed(f"areas ({role})", lambda: shape.vertex_areas)
     steps, wall, final = _iterations(source, target, params)

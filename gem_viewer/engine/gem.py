@@ -380,9 +380,11 @@ def estimated_bytes(n_m: int, n_n: int, params: GemParameters) -> float:
     if params.thresholds is None:
         balls = 0
     elif params.landmark_test == "rigid":  # the source's balls and where each vertex is in them, its positions,
-        from .rigid import CHUNK, SNAP_CANDIDATES  # the target's k-d tree, one fit chunk
+        from .rigid import CHUNK, MEMO_PASSES, SNAP_CANDIDATES, Placements  # the target's k-d tree, one fit
         balls = 24 * params.rigid_ball * n_m + 64 * (n_m + n_n) + 24 * CHUNK * (params.rigid_ball + 16 * params.rigid_neighbours) \
             + 24 * SNAP_CANDIDATES * n_m
+        # chunk; the fits of a pass, of the pass before and of the first passes kept for the next iteration
+        balls += (2 + MEMO_PASSES) * Placements.bytes_per_vertex(params.rigid_neighbours) * n_m
     else:
         balls = 16 * (params.source_ball * n_m + params.target_ball * n_n)
     per_vertex = 2400 + 512  # 2-hop scores (~150 per column) and greedy candidates

@@ -39,6 +39,9 @@ SNAP_CANDIDATES = 16  # nearest target vertices considered for a re-placed sourc
 # of the sure vertices where 0.5 kept 73%, and ended 1.1 points higher; 0.2 reached too little).
 SURE_LANDING = 0.3
 CHUNK = 4096  # source vertices fitted together (bounds the (chunk, ball, 3) arrays)
+# The first passes of an iteration whose fits the next iteration looks up (on SCAPE, the same pass
+# of the next iteration takes over half the first pass's fits, 38% and 27% of the next two's, 12% of later ones').
+MEMO_PASSES = 3
 
 
 class RigidFrame:
@@ -59,6 +62,7 @@ class RigidFrame:
         self.faces = mesh_m.faces
         self.normals = mesh_n.vertex_normals
         self._last_residuals = None  # (size, map, residuals, nearest mapped neighbours) of the last call
+        self.placements: dict[int, Placements] = {}  # the last Placements of each of the first MEMO_PASSES passes
         self.incidence = sp.csr_matrix((np.ones(self.faces.size), (self.faces.ravel(), np.repeat(
             np.arange(len(self.faces)), 3))), shape=(len(self.source), len(self.faces)))  # vertex x face
         # Every place a vertex holds in the balls, grouped by vertex: (ball's vertex, position in it).
@@ -68,13 +72,15 @@ class RigidFrame:
         self._held_in, self._held_at = (places // width).astype(np.int32), (places % width).astype(np.int32)
 
     def fit(self, vertices: np.ndarray, mapping: np.ndarray, anchors: np.ndarray, size: int, *,
-            place: bool = False, cancel: Callable[[], bool] | None = None
+            place: bool = False, cancel: Callable[[], bool] | None = None,
+            reads: tuple[np.ndarray, np.ndarray] | None = None
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Fit, for each of `vertices`, the rigid motion that carries its `size` nearest anchor
         neighbours onto their images. Returns (fitted: bool per vertex, residual of each fit in
         edge lengths, with `place` the position each fitted vertex is carried to: from a fit
         weighted by closeness, with the affine correction; and per vertex the position in its
-        ball of the farthest anchor it read, the ball's width where it has fewer than `size`)."""
+        ball of the farthest anchor it read, the ball's width where it has fewer than `size`).
+        `reads`: the vertices' nearest anchors as `nearest_anchors` gives them, when known."""
         fitted = np.zeros(len(vertices), dtype=bool)
         residual = np.empty(len(vertices))
         predicted = np.empty((len(vertices), 3))
@@ -83,7 +89,8 @@ class RigidFrame:
             if cancel is not None and cancel():
                 raise Cancelled("cancelled")
             rows = vertices[start:start + CHUNK]
-            nearest, weights = self._nearest_anchors(rows, anchors, size)
+            nearest, weights = (self._nearest_anchors(rows, anchors, size) if reads is None
+                                else (reads[0][start:start + CHUNK], reads[1][start:start + CHUNK]))
             reach[start:start + CHUNK] = np.where(weights[:, -1], nearest[:, -1], self.neighbours.shape[1])
             enough = weights.sum(axis=1) >= MIN_ANCHORS
             rows, nearest, weights = rows[enough], nearest[enough], weights[enough].astype(np.float64)
@@ -137,6 +144,15 @@ class RigidFrame:
         result[vertices[fitted]] = residual
         self._last_residuals = (size, mapping.copy(), result.copy(), chosen)
         return result
+
+    def nearest_anchors(self, vertices: np.ndarray, anchors: np.ndarray, size: int
+                        ) -> tuple[np.ndarray, np.ndarray]:
+        """`_nearest_anchors` of many vertices, CHUNK at a time (bounds the ball-wide temporaries)."""
+        parts = [self._nearest_anchors(vertices[start:start + CHUNK], anchors, size)
+                 for start in range(0, len(vertices), CHUNK)]
+        if not parts:
+            return np.zeros((0, size), dtype=np.int64), np.zeros((0, size), dtype=bool)
+        return np.concatenate([part[0] for part in parts]), np.concatenate([part[1] for part in parts])
 
     def _nearest_anchors(self, rows: np.ndarray, anchors: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
         """Per vertex of `rows`, the positions in its ball of its `size` nearest anchor neighbours,
@@ -256,12 +272,19 @@ class Placements:
     reads only the `size` nearest anchors in the vertex's ball and their images, so a next
     pass, whose anchors are these plus the vertices placed surely (their images fixed from
     then on), refits only the vertices with a new anchor nearer than the farthest they read
-    (`reach`; a third of the refits on SCAPE had a new anchor in the ball beyond it)."""
+    (`reach`; a third of the refits on SCAPE had a new anchor in the ball beyond it).
 
-    _ARRAYS = ("fitted", "residual", "predicted", "snap_candidates", "snap_distance", "reach")
+    Each row also keeps what its fit read (`read_at`, `read_weights`: the positions in the
+    ball and which are anchors; `read_images`: their images): the same pass of the next
+    iteration takes a fit over wherever it would read the same, as the 2-hop step and the
+    landmark test move only part of the map (on SCAPE, half the first passes' fits)."""
 
-    def __init__(self, anchors: np.ndarray, n_vertices: int, n_targets: int):
+    _ARRAYS = ("fitted", "residual", "predicted", "snap_candidates", "snap_distance", "reach",
+               "recorded", "read_at", "read_weights", "read_images")
+
+    def __init__(self, anchors: np.ndarray, n_vertices: int, n_targets: int, size: int, pass_index: int):
         self.anchors = anchors.copy()
+        self.pass_index = pass_index
         self.fitted = np.zeros(n_vertices, dtype=bool)
         self.residual = np.full(n_vertices, np.inf)
         self.predicted = np.zeros((n_vertices, 3))
@@ -269,11 +292,19 @@ class Placements:
         self.snap_candidates = np.zeros((n_vertices, count), dtype=np.int64)
         self.snap_distance = np.zeros((n_vertices, count))
         self.reach = np.zeros(n_vertices, dtype=np.int64)
+        self.recorded = np.zeros(n_vertices, dtype=bool)  # the row holds a fit and what it read
+        self.read_at = np.zeros((n_vertices, size), dtype=np.int64)
+        self.read_weights = np.zeros((n_vertices, size), dtype=bool)
+        self.read_images = np.zeros((n_vertices, size), dtype=np.int64)
+
+    @staticmethod
+    def bytes_per_vertex(size: int) -> int:
+        return 1 + 8 + 24 + 16 * SNAP_CANDIDATES + 8 + 1 + 17 * size
 
     @classmethod
     def of(cls, frame: RigidFrame, movable: np.ndarray, mapping: np.ndarray, anchors: np.ndarray, size: int,
            reuse: "Placements | None", cancel: Callable[[], bool] | None) -> "Placements":
-        fits = cls(anchors, len(mapping), len(frame.target))
+        fits = cls(anchors, len(mapping), len(frame.target), size, 0 if reuse is None else reuse.pass_index + 1)
         stale = movable
         if reuse is not None and not (reuse.anchors & ~anchors).any():
             for name in cls._ARRAYS:
@@ -282,13 +313,27 @@ class Placements:
             changed = np.zeros(len(mapping), dtype=bool)
             changed[ball[position < reuse.reach[ball]]] = True
             stale = movable[changed[movable]]
-        fitted, residual, predicted, reach = frame.fit(stale, mapping, anchors, size, place=True, cancel=cancel)
+        nearest, weights = frame.nearest_anchors(stale, anchors, size)
+        images = mapping[np.maximum(np.take_along_axis(frame.neighbours[stale], nearest, axis=1), 0)]
+        earlier = frame.placements.get(fits.pass_index)
+        if earlier is not None:
+            same = earlier.recorded[stale] & (earlier.read_at[stale] == nearest).all(axis=1) & \
+                (earlier.read_weights[stale] == weights).all(axis=1) & (earlier.read_images[stale] == images).all(axis=1)
+            for name in cls._ARRAYS:
+                getattr(fits, name)[stale[same]] = getattr(earlier, name)[stale[same]]
+            stale, nearest, weights, images = stale[~same], nearest[~same], weights[~same], images[~same]
+        fitted, residual, predicted, reach = frame.fit(stale, mapping, anchors, size, place=True, cancel=cancel,
+                                                       reads=(nearest, weights))
         fits.reach[stale], fits.fitted[stale] = reach, fitted
+        fits.recorded[stale], fits.read_at[stale], fits.read_weights[stale], fits.read_images[stale] = \
+            True, nearest, weights, images
         done = stale[fitted]
         fits.residual[done], fits.predicted[done] = residual, predicted
         count = fits.snap_candidates.shape[1]
         distance, candidates = frame.tree.query(predicted, k=count)
         fits.snap_distance[done], fits.snap_candidates[done] = distance.reshape(-1, count), candidates.reshape(-1, count)
+        if fits.pass_index < MEMO_PASSES:
+            frame.placements[fits.pass_index] = fits
         return fits
 
 

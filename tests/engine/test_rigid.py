@@ -265,12 +265,46 @@ def test_fits_reused_after_new_anchors_are_the_fits_computed_afresh(flipped_pair
     more = anchors | (rng.random(source.n_vertices) < 0.05)
     movable = np.flatnonzero(~more)
     reused = Placements.of(frame, movable, mapping, more, 8, before, None)
-    fresh = Placements.of(frame, movable, mapping, more, 8, None, None)
-    assert np.array_equal(reused.fitted[movable], fresh.fitted[movable])
-    assert np.array_equal(reused.reach[movable], fresh.reach[movable])
+    _assert_same_fits(reused, _fresh_fits(source, target, 60, movable, mapping, more), movable)
+
+
+def _fresh_fits(source, target, ball, movable, mapping, anchors) -> Placements:
+    """A first pass's fits on a frame that remembers no earlier pass."""
+    return Placements.of(RigidFrame(source, target, local_geodesics(source, ball)), movable, mapping, anchors, 8,
+                         None, None)
+
+
+def _assert_same_fits(fits: Placements, fresh: Placements, movable: np.ndarray) -> None:
+    assert np.array_equal(fits.fitted[movable], fresh.fitted[movable])
+    assert np.array_equal(fits.reach[movable], fresh.reach[movable])
     fitted = movable[fresh.fitted[movable]]
     for name in ("residual", "predicted", "snap_candidates", "snap_distance"):
-        assert np.array_equal(getattr(reused, name)[fitted], getattr(fresh, name)[fitted]), name
+        assert np.array_equal(getattr(fits, name)[fitted], getattr(fresh, name)[fitted]), name
+
+
+def test_fits_taken_over_from_the_last_iteration_are_the_fits_computed_afresh(flipped_pair):
+    """An iteration's first pass takes the last iteration's fits over where they read the same anchors
+    and images: bit for bit the fits of a frame with no memory, with only the others refitted."""
+    source, target = flipped_pair
+    frame = RigidFrame(source, target, local_geodesics(source, 60))
+    rng = np.random.default_rng(3)
+    mapping = np.arange(source.n_vertices)
+    scrambled = rng.random(source.n_vertices) < 0.1
+    mapping[scrambled] = rng.integers(0, source.n_vertices, scrambled.sum())
+    anchors = rng.random(source.n_vertices) < 0.3
+    Placements.of(frame, np.flatnonzero(~anchors), mapping, anchors, 8, None, None)
+    moved = mapping.copy()  # the next iteration: a few images moved, a few anchors more and fewer
+    shifted = rng.random(source.n_vertices) < 0.01
+    moved[shifted] = rng.integers(0, source.n_vertices, shifted.sum())
+    anchors = anchors ^ (rng.random(source.n_vertices) < 0.01)
+    movable = np.flatnonzero(~anchors)
+    refitted = []
+    fit = frame.fit
+    frame.fit = lambda vertices, *arguments, **keywords: (refitted.append(len(vertices)),
+                                                          fit(vertices, *arguments, **keywords))[1]
+    taken_over = Placements.of(frame, movable, moved, anchors, 8, None, None)
+    assert 0 < refitted[0] < len(movable) * 0.8
+    _assert_same_fits(taken_over, _fresh_fits(source, target, 60, movable, moved, anchors), movable)
 
 
 @pytest.mark.dataset
