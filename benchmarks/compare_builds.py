@@ -192,6 +192,8 @@ def main(argv: list[str] | None = None) -> int:
             for case in cases:
                 lines.append(describe(compare(folder, REPO, case, args.n, Path(scratch))))
                 print(lines[-1], flush=True)
+            lines += ["", "Load average (1, 5, 15 min) at the end: " + ", ".join(f"{load:.2f}" for load in os.getloadavg())]
+            print(lines[-1])
         finally:
             subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(folder)],
                            check=False, capture_output=True)

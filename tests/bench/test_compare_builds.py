@@ -8,9 +8,11 @@ from ..conftest import REPO
 SCRIPT = REPO / "benchmarks" / "compare_builds.py"
 
 
-def _worktrees() -> str:
-    return subprocess.run(["git", "-C", str(REPO), "worktree", "list"], check=True, capture_output=True,
-                          text=True).stdout
+def _worktrees() -> set[str]:
+    """The repository's worktrees (other sessions may add and remove theirs meanwhile)."""
+    listing = subprocess.run(["git", "-C", str(REPO), "worktree", "list", "--porcelain"], check=True,
+                             capture_output=True, text=True).stdout
+    return {line.removeprefix("worktree ") for line in listing.splitlines() if line.startswith("worktree ")}
 
 
 def test_head_against_the_work_tree_on_the_sample_pair(tmp_path):
@@ -31,7 +33,7 @@ def test_head_against_the_work_tree_on_the_sample_pair(tmp_path):
                           text=True).stdout:
         assert cells[6] == "same map"
     assert row in out.read_text()
-    assert _worktrees() == before  # the temporary checkout is gone
+    assert not [path for path in _worktrees() - before if "compare_builds_" in path]  # the checkout is gone
 
 
 def test_a_bad_pair_is_one_line_and_exit_2(tmp_path):
