@@ -61,6 +61,7 @@ def _executing(dask_worker):
     return [task.key for task in dask_worker.state.executing]
 
 
+@pytest.mark.slow  # a second cluster and a killed worker's restart
 def test_a_worker_killed_during_a_pair_has_the_pair_retried(client, folder):
     out = folder / "out"
     out.mkdir()

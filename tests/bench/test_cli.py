@@ -49,6 +49,7 @@ def test_every_method_end_to_end(small_root, tmp_path, capsys):
     assert "[1/1] faust tr_reg_000 -> tr_reg_001" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # GRAMPA's dense eigenproblem on 3.3k vertices twice: minutes on 2 cores
 def test_topkids_references_pairs_and_datasets_in_one_folder(sample_root, tmp_path):
     out = tmp_path / "out"
     common = ["--root", str(sample_root), "--out", str(out), "--quiet"]
@@ -136,6 +137,7 @@ def test_bad_arguments_end_with_one_line_and_code_2(sample_root, tmp_path, capsy
     assert not (tmp_path / "out").exists() or "is also an input" in message
 
 
+@pytest.mark.slow  # GRAMPA on the sample pairs: a minute on 2 cores
 def test_baselines_limit_runs_grampa_on_the_smallest_pairs_only(sample_root, tmp_path):
     out = tmp_path / "out"
     assert main(["--root", str(sample_root), "--out", str(out), "--quiet", "--dataset", "topkids",

@@ -307,6 +307,7 @@ def test_fits_taken_over_from_the_last_iteration_are_the_fits_computed_afresh(fl
     _assert_same_fits(taken_over, _fresh_fits(source, target, 60, movable, moved, anchors), movable)
 
 
+@pytest.mark.slow  # a full default run on a 12.5k SCAPE pair
 @pytest.mark.dataset
 def test_rigid_landmarks_on_a_scape_tuning_pair():
     source = Shape(load_mesh(dataset("SCAPE", "mesh026.off")))
