@@ -8,7 +8,7 @@ from __future__ import annotations
 import json
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 from PyQt5 import QtCore, QtGui, QtWidgets
@@ -172,10 +172,13 @@ class FileActions:
         return True
 
     def figure_dialog(self) -> None:
-        path, _ = QtWidgets.QFileDialog.getSaveFileName(self.window, "Save the two views as a figure", "figure.png",
-                                                        "PNG (*.png);;JPEG (*.jpg)")
+        self._image_dialog("Save the two views as a figure", "figure.png", self.save_figure)
+
+    def _image_dialog(self, title: str, default: str, save: Callable[[str], object]) -> None:
+        """Ask for an image file (PNG unless the name says otherwise) and save it there."""
+        path, _ = QtWidgets.QFileDialog.getSaveFileName(self.window, title, default, "PNG (*.png);;JPEG (*.jpg)")
         if path:
-            self.save_figure(path if Path(path).suffix else path + ".png")
+            save(path if Path(path).suffix else path + ".png")
 
     def save_camera(self, path: str | Path | None = None) -> bool:
         """The source view's camera as JSON, for gem-viewer --camera FILE.json."""
@@ -206,10 +209,7 @@ class FileActions:
         return True
 
     def screenshot_dialog(self) -> None:
-        path, _ = QtWidgets.QFileDialog.getSaveFileName(self.window, "Save a screenshot", "gem-viewer.png",
-                                                        "PNG (*.png);;JPEG (*.jpg)")
-        if path:
-            self.save_screenshot(path if Path(path).suffix else path + ".png")
+        self._image_dialog("Save a screenshot", "gem-viewer.png", self.save_screenshot)
 
     def load_parameters(self, path: str | Path | None = None) -> bool:
         if path is None:

@@ -74,8 +74,7 @@ def refined_map(frame: RigidFrame, mesh_m: Mesh, mesh_n: Mesh, bases: tuple[np.n
     graph_m, graph_n = edge_graph(mesh_m), edge_graph(mesh_n)
     consistent = fixed & (anchor_disagreement(graph_m, graph_n, mesh_m, mesh_n, mapping, fixed) <= GLOBAL_TOLERANCE)
     if consistent.sum() >= 3:  # fewer anchors do not fix a position on a surface
-        anchors = farthest_landmarks(graph_m, mesh_m, consistent)
-        coordinates_m = anchor_distances(graph_m, anchors, mesh_m)
+        anchors, coordinates_m = farthest_landmarks(graph_m, mesh_m, consistent)
         coordinates_n = anchor_distances(graph_n, mapping[anchors], mesh_n)
         start = mapping.copy()
         start[~consistent] = nearest_rows(coordinates_m[~consistent], coordinates_n, cancel)
@@ -84,32 +83,41 @@ def refined_map(frame: RigidFrame, mesh_m: Mesh, mesh_n: Mesh, bases: tuple[np.n
     return candidates[int(np.argmin(defects))]  # equal defects: the map refined from itself
 
 
-def farthest_landmarks(graph: sp.csr_matrix, mesh: Mesh, landmarks: np.ndarray, count: int = ANCHORS) -> np.ndarray:
-    """Up to `count` landmarks by farthest-point sampling of graph geodesics, from the landmark
-    nearest the centroid (a start that does not depend on the vertex order)."""
+def farthest_landmarks(graph: sp.csr_matrix, mesh: Mesh, landmarks: np.ndarray,
+                       count: int = ANCHORS) -> tuple[np.ndarray, np.ndarray]:
+    """(anchors, their anchor_distances): up to `count` landmarks by farthest-point sampling of
+    graph geodesics, from the landmark nearest the centroid (a start that does not depend on
+    the vertex order); the sampling's own searches are the distances."""
     candidates = np.flatnonzero(landmarks)
     chosen = [candidates[np.argmin(np.linalg.norm(mesh.vertices[candidates] - mesh.vertices.mean(axis=0), axis=1))]]
-    nearest = dijkstra(graph, directed=False, indices=chosen[0])
+    rows = [dijkstra(graph, directed=False, indices=chosen[0])]
+    nearest = rows[0]
     for _ in range(min(count, len(candidates)) - 1):
         chosen.append(candidates[np.argmax(nearest[candidates])])
-        nearest = np.minimum(nearest, dijkstra(graph, directed=False, indices=chosen[-1]))
-    return np.array(chosen)
+        rows.append(dijkstra(graph, directed=False, indices=chosen[-1]))
+        nearest = np.minimum(nearest, rows[-1])
+    return np.array(chosen), _in_area_units(np.array(rows).T, mesh)
 
 
 def anchor_distances(graph: sp.csr_matrix, anchors: np.ndarray, mesh: Mesh) -> np.ndarray:
-    """(n, anchors) graph geodesic distances of every vertex to the anchors, in units of
-    sqrt(area); unreachable vertices get a large finite distance (they match nothing near)."""
-    distances = dijkstra(graph, directed=False, indices=anchors).T / np.sqrt(mesh.area)
+    """(n, anchors) graph geodesic distances of every vertex to the anchors (_in_area_units)."""
+    return _in_area_units(dijkstra(graph, directed=False, indices=anchors).T, mesh)
+
+
+def _in_area_units(distances: np.ndarray, mesh: Mesh) -> np.ndarray:
+    """Distances in units of sqrt(area); unreachable vertices get a large finite distance (they
+    match nothing near)."""
+    distances = distances / np.sqrt(mesh.area)
     return np.where(np.isfinite(distances), distances, 1e3)
 
 
 def anchor_disagreement(graph_m: sp.csr_matrix, graph_n: sp.csr_matrix, mesh_m: Mesh, mesh_n: Mesh,
                         mapping: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
     """Per source vertex, the median over ANCHORS landmarks a of |d_M(v, a) - d_N(T v, T a)|."""
-    anchors = farthest_landmarks(graph_m, mesh_m, landmarks) if landmarks.any() else np.zeros(0, dtype=np.int64)
-    if len(anchors) == 0:
+    if not landmarks.any():
         return np.full(len(mapping), np.inf)
-    gaps = np.abs(anchor_distances(graph_m, anchors, mesh_m) - anchor_distances(graph_n, mapping[anchors], mesh_n)[mapping])
+    anchors, distances_m = farthest_landmarks(graph_m, mesh_m, landmarks)
+    gaps = np.abs(distances_m - anchor_distances(graph_n, mapping[anchors], mesh_n)[mapping])
     return np.median(gaps, axis=1)
 
 
