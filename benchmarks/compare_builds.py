@@ -39,7 +39,7 @@ from gem_viewer.bench.datasets import DATASETS, DatasetError, default_root, pars
 from gem_viewer.engine.errors import GemError  # noqa: E402
 from gem_viewer.engine.evaluate import GroundTruth, load_ground_truth  # noqa: E402
 from gem_viewer.engine.mesh import load_mesh  # noqa: E402
-from gem_viewer.engine.params import PRESETS  # noqa: E402
+from gem_viewer.engine.params import DEFAULT_PRESET, PRESETS  # noqa: E402
 from gem_viewer.samples import SAMPLE_PAIRS, sample_pair  # noqa: E402
 
 from results_file import write_newest_first  # noqa: E402
@@ -160,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("ref", metavar="REF", help="the frozen build: a commit, tag or branch")
     parser.add_argument("--pairs", nargs="+", default=DEFAULT_PAIRS, metavar="PAIR")
-    parser.add_argument("--preset", default="rigid-landmarks", choices=PRESETS, help="for pairs without @PRESET")
+    parser.add_argument("--preset", default=DEFAULT_PRESET, choices=PRESETS, help="for pairs without @PRESET")
     parser.add_argument("-n", type=int, default=3, help="cold runs of each build per pair (default 3)")
     parser.add_argument("--data-dir", type=Path, default=None,
                         help="dataset root (default $GEM_VIEWER_DATASETS, else ../shared/datasets)")

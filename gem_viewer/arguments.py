@@ -13,7 +13,8 @@ from .engine.atomic import check_output
 from .engine.correspondence import MapReading
 from .engine.errors import GemError, ParameterError
 from .engine.evaluate import GEODESICS, require_exact_geodesics
-from .engine.params import LANDMARK_TESTS, PRESETS, PROTOCOLS, TWO_HOP_TIES, GemParameters, parameters_from_file
+from .engine.parameter_table import DEFAULT_PRESET, PARAMETERS, PRESETS, Boolean, Constraint, Interval, Options
+from .engine.params import GemParameters, parameters_from_file
 
 
 class UsageError(GemError):
@@ -26,36 +27,26 @@ class ErrorRaisingParser(argparse.ArgumentParser):
 
 
 def add_parameter_arguments(parser: argparse.ArgumentParser) -> None:
-    """The 2D-GEM parameters, shared with gem-viewer and gem-bench."""
+    """The 2D-GEM parameters, one flag per row of the parameter table (gem-match, gem-batch,
+    gem-bench and gem-viewer)."""
     group = parser.add_argument_group("2D-GEM parameters (defaults: the preset's)")
     group.add_argument("--preset", choices=PRESETS,
-                       help="rigid-landmarks (the default: this project's method for near-isometric pairs, "
-                            "docs/rigid-landmarks.md), or the paper's isometric and non-isometric (section 5.5)")
+                       help=f"{DEFAULT_PRESET} (the default: this project's method for near-isometric pairs, "
+                            f"docs/rigid-landmarks.md), or the paper's {' and '.join(PRESETS[1:])} (section 5.5)")
     group.add_argument("--params", help="a parameters JSON file (as the app saves them); flags override it")
-    group.add_argument("--k", type=int, help="Laplacian eigenvectors per shape")
-    group.add_argument("--e", type=float, help="exponent of the 2D filter")
-    group.add_argument("--iterations", type=int, help="2D-GEM iterations")
-    group.add_argument("--thresholds", help="landmark-test thresholds a,b,... (the last repeats), or 'off'")
-    group.add_argument("--source-ball", type=int, help="geodesic neighbours per vertex on the shape mapped from")
-    group.add_argument("--target-ball", type=int, help="geodesic neighbours per vertex on the shape mapped to")
-    group.add_argument("--two-hop-rounds", type=int, help="rounds of the 2-hop step alone before iteration 1")
-    group.add_argument("--landmark-test", choices=LANDMARK_TESTS,
-                       help="'lmd' (the paper's) or 'rigid' (local rigid-fit residual, in edge lengths)")
-    group.add_argument("--two-hop-ties", choices=TWO_HOP_TIES,
-                       help="how the 2-hop step orders equal witness counts: 'index' (the paper's reference) or "
-                            "'nearest' (the target nearest to the current image: blind to vertex order)")
-    group.add_argument("--face-propagation", type=float, metavar="FRACTION",
-                       help="when this fraction of faces land on faces (shapes of one triangulation), each "
-                            "iteration ends by re-deriving the map face by face; 0: never (the paper's presets)")
-    group.add_argument("--refinement", type=float, metavar="EDGES",
-                       help="when the final map's local fits land farther than this (median, in edge lengths) from "
-                            "the nearest target vertex (shapes meshed apart), the map is refined with its landmarks "
-                            "fixed; 0: never (the paper's presets)")
-    group.add_argument("--rigid-neighbours", type=int, help="neighbours per local rigid fit")
-    group.add_argument("--rigid-passes", type=int, help="rigid re-placement passes after each landmark test (0: none)")
-    group.add_argument("--rigid-ball", type=int, help="geodesic neighbours in which the rigid fits find anchors")
-    group.add_argument("--protocol", choices=PROTOCOLS,
-                       help="'released-code' reproduces the authors' ground-truth use in the LMD (needs --gt identity)")
+    for parameter in PARAMETERS:
+        unit = f" ({parameter.unit})" if parameter.unit else ""
+        group.add_argument(parameter.flag, help=parameter.help + unit, **_flag_options(parameter.constraint))
+
+
+def _flag_options(constraint: Constraint) -> dict:
+    if isinstance(constraint, Interval):
+        return {"type": constraint.kind, "metavar": "N" if constraint.kind is int else "X"}
+    if isinstance(constraint, Options):
+        return {"choices": constraint.values}
+    if isinstance(constraint, Boolean):
+        return {"action": argparse.BooleanOptionalAction}
+    return {"metavar": "A,B,...|off"}  # thresholds, parsed by parse_thresholds
 
 
 def add_map_reading_arguments(parser: argparse.ArgumentParser, files: str) -> None:
@@ -90,20 +81,17 @@ def map_reading(args: argparse.Namespace) -> MapReading:
     return MapReading(args.index_base, args.map_var)
 
 
-def parameters_from_arguments(args: argparse.Namespace, default_preset: str = "rigid-landmarks") -> GemParameters:
+def parameters_from_arguments(args: argparse.Namespace, default_preset: str = DEFAULT_PRESET) -> GemParameters:
     if args.params:
         params = parameters_from_file(args.params)
         if args.preset:
             raise UsageError("give either --preset or --params, not both")
     else:
         params = GemParameters.preset(args.preset or default_preset)
-    overrides = {name: getattr(args, name) for name in ("k", "e", "iterations", "source_ball", "target_ball", "protocol",
-                                                        "two_hop_rounds", "landmark_test", "rigid_neighbours",
-                                                        "rigid_passes", "rigid_ball", "two_hop_ties",
-                                                        "face_propagation", "refinement")
-                 if getattr(args, name) is not None}
-    if args.thresholds is not None:
-        overrides["thresholds"] = parse_thresholds(args.thresholds)
+    overrides = {parameter.name: getattr(args, parameter.name) for parameter in PARAMETERS
+                 if getattr(args, parameter.name) is not None}
+    if "thresholds" in overrides:
+        overrides["thresholds"] = parse_thresholds(overrides["thresholds"])
     return replace(params, **overrides)  # validated again by GemParameters.__post_init__
 
 

@@ -1,13 +1,13 @@
-"""The parameter panel: widgets for GemParameters, validated by GemParameters itself.
+"""The parameter panel: one widget per row of the engine's parameter table, validated by GemParameters.
 
 The widgets accept values outside the valid ranges on purpose: the panel then shows
 the engine's ParameterError text and the window disables Run, instead of clamping
-silently. Ranges in tooltips repeat what the engine checks, for reading only.
+silently. Tooltips are the table's help, valid values and preset values.
 """
 
 from __future__ import annotations
 
-from dataclasses import fields, replace
+import math
 from typing import Callable
 
 import numpy as np
@@ -15,10 +15,13 @@ from PyQt5 import QtCore, QtWidgets
 
 from ..arguments import parse_thresholds
 from ..engine.errors import ParameterError
-from ..engine.params import LANDMARK_TESTS, PRESETS, PROTOCOLS, TWO_HOP_TIES, GemParameters
+from ..engine.parameter_table import DEFAULT_PRESET, PARAMETERS, PRESETS, Parameter, Thresholds
+from ..engine.params import GemParameters
 
 THRESHOLD_DECIMALS = 9  # schedule values are rounded so that a preset's list round-trips exactly
 SCHEDULE, LIST, OFF = "Schedule", "List", "LMD off"
+INT_SPIN_MAX, FLOAT_SPIN_MAX = 1_000_000, 10_000.0  # beyond every bound: the panel explains, never clamps
+SPECTRAL_FIELDS = ("k", "e")  # what only the spectral update uses
 
 
 class _SliderSpin(QtWidgets.QWidget):
@@ -59,20 +62,10 @@ class _SliderSpin(QtWidgets.QWidget):
         self.valueChanged.emit()
 
 
-def _int_spin(low: int, high: int, prefix: str = "", tooltip: str = "") -> QtWidgets.QSpinBox:
+def _int_spin(low: int, high: int) -> QtWidgets.QSpinBox:
     spin = QtWidgets.QSpinBox()
     spin.setRange(low, high)
     spin.setKeyboardTracking(False)
-    spin.setPrefix(prefix)
-    spin.setToolTip(tooltip)
-    return spin
-
-
-def _fraction_spin(tooltip: str) -> QtWidgets.QDoubleSpinBox:
-    """0 to 1 by 0.05, 0 shown as "off"."""
-    spin = _float_spin(0.0, 1.0, 2, 0.05)
-    spin.setSpecialValueText("off")
-    spin.setToolTip(tooltip)
     return spin
 
 
@@ -83,6 +76,52 @@ def _float_spin(low: float, high: float, decimals: int, step: float) -> QtWidget
     spin.setSingleStep(step)
     spin.setKeyboardTracking(False)
     return spin
+
+
+def _slider_scale(parameter: Parameter) -> int:
+    """Slider positions per unit: about a hundred positions over a float's usual range."""
+    if parameter.constraint.kind is int:
+        return 1
+    low, high = parameter.usual
+    return 10 ** math.ceil(math.log10(100 / (high - low)))
+
+
+def _number_spin(parameter: Parameter) -> QtWidgets.QAbstractSpinBox:
+    if parameter.widget == "fraction":  # 0 to 1 by 0.05, 0 shown as "off"
+        spin = _float_spin(0.0, 1.0, 2, 0.05)
+        spin.setSpecialValueText("off")
+        return spin
+    if parameter.constraint.kind is int:
+        return _int_spin(0, INT_SPIN_MAX)
+    scale = _slider_scale(parameter)
+    return _float_spin(0.0, FLOAT_SPIN_MAX, max(2, round(math.log10(scale))), 5 / scale)
+
+
+def field_widget(parameter: Parameter) -> QtWidgets.QWidget:
+    """The widget of a parameter's kind (the thresholds' composite is the panel's own)."""
+    tooltip = parameter.describe()
+    if parameter.widget == "slider":
+        return _SliderSpin(_number_spin(parameter), parameter.usual, _slider_scale(parameter), tooltip)
+    if parameter.widget == "choice":
+        widget = QtWidgets.QComboBox()
+        widget.addItems(parameter.constraint.values)
+    elif parameter.widget == "check":
+        widget = QtWidgets.QCheckBox(parameter.label)
+    else:
+        widget = _number_spin(parameter)
+    widget.setToolTip(tooltip)
+    return widget
+
+
+def panel_rows() -> list[tuple[str, tuple[Parameter, ...]]]:
+    """The panel's form rows, (label, parameters): neighbours of one group share a row."""
+    rows: list[tuple[str, tuple[Parameter, ...]]] = []
+    for parameter in PARAMETERS:
+        if parameter.group and rows and rows[-1][0] == parameter.group:
+            rows[-1] = (parameter.group, rows[-1][1] + (parameter,))
+        else:
+            rows.append((parameter.group or ("" if parameter.widget == "check" else parameter.label), (parameter,)))
+    return rows
 
 
 def schedule(start: float, end: float, steps: int) -> tuple[float, ...]:
@@ -99,111 +138,36 @@ def nearest_preset(params: GemParameters, shown: str) -> str:
     panel names it, "(modified)" when they are not exactly it, as `--preset isometric --iterations 3`."""
     def differences(name: str) -> tuple[int, bool]:
         preset = GemParameters.preset(name)
-        return sum(getattr(params, field.name) != getattr(preset, field.name) for field in fields(GemParameters)), \
-            name != shown
+        changed = sum(getattr(params, parameter.name) != getattr(preset, parameter.name) for parameter in PARAMETERS)
+        return changed, name != shown
 
     return min(PRESETS, key=differences)
 
 
 class ParameterPanel(QtWidgets.QWidget):
-    """Every GemParameters field a user tunes; the others are kept as loaded."""
+    """A widget per GemParameters field (`fields`, also attributes by name), and the thresholds' schedule."""
 
     changed = QtCore.pyqtSignal()
 
     def __init__(self, parent: QtWidgets.QWidget | None = None):
         super().__init__(parent)
         self.pair_check: Callable[[GemParameters], None] | None = None
-        self._base = GemParameters.preset("rigid-landmarks")
         self._updating = False
 
         self.preset = QtWidgets.QComboBox()
         self.preset.addItems(PRESETS)
-        self.preset.setToolTip("rigid-landmarks: this project's method for near-isometric pairs (the default; "
-                               "docs/rigid-landmarks.md). isometric, non-isometric: the paper's parameters (section 5.5). "
-                               "Choosing one sets every field below.")
+        self.preset.setToolTip(f"{DEFAULT_PRESET}: this project's method for near-isometric pairs (the default; "
+                               f"docs/rigid-landmarks.md). {', '.join(PRESETS[1:])}: the paper's parameters "
+                               "(section 5.5). Choosing one sets every field below.")
         self.preset_state = QtWidgets.QLabel()
-        self.k = _SliderSpin(_int_spin(0, 100000), (1, 1000), 1,
-                             "k: Laplacian eigenvectors per shape. Valid: an integer >= 1 and below the number "
-                             "of vertices of the smaller mesh. Isometric preset 500, non-isometric 10 (unused there: "
-                             "with the LMD off the spectral step never runs; rigid-landmarks: unused, no spectral "
-                             "step). "
-                             "Changing k computes new eigenvectors (cached per k).")
-        self.e = _SliderSpin(_float_spin(0.0, 1000.0, 2, 0.5), (0.1, 40.0), 10,
-                             "e: exponent of the 2D filter w = 1 / ((l^e - m^e)^2 + 1). Valid: a number > 0. "
-                             "See the Filter tab for what it does to the loaded eigenvalues. Changing e "
-                             "recomputes nothing.")
-        self.iterations = _SliderSpin(_int_spin(0, 100000), (0, 100), 1,
-                                      "Iterations of (2-hop step, landmark test, spectral update and/or rigid "
-                                      "re-placement), after the 2-hop warm-up. Valid: an integer >= 0.")
-        self.two_hop_rounds = _int_spin(0, 100000)
-        self.two_hop_rounds.setToolTip("Rounds of the 2-hop step alone between the SHOT map and iteration 1 "
-                                       "(rigid-landmarks: 60; the paper's presets: 0). Valid: an integer >= 0.")
-        self.landmark_test = QtWidgets.QComboBox()
-        self.landmark_test.addItems(LANDMARK_TESTS)
-        self.landmark_test.setToolTip("lmd: the paper's local mapping distortion (thresholds in LMD units). rigid: "
-                                      "the residual of a rigid fit of each vertex's nearest neighbours onto their "
-                                      "images, in mean edge lengths; a patch that slid by a vertex keeps its "
-                                      "distances (the LMD passes it) but fits no rigid motion.")
-        self.rigid_neighbours = _int_spin(0, 100000, "neighbours ", (
-            "Neighbours per rigid fit (test and re-placement). Valid: an integer >= 4 and below the ball."))
-        self.rigid_passes = _int_spin(0, 100000, "passes ", (
-            "At most this many re-placement passes per iteration: each non-landmark goes where the rigid fit of "
-            "its landmark neighbours carries it; surely placed vertices anchor the next pass. 0: none (the "
-            "paper). Needs the rigid test."))
-        self.rigid_ball = _int_spin(0, 100000, "ball ", (
-            "Geodesic neighbours of each source vertex among which the fits find their anchors. Valid: an "
-            "integer >= 5."))
-        self.two_hop_ties = QtWidgets.QComboBox()
-        self.two_hop_ties.addItems(TWO_HOP_TIES)
-        self.two_hop_ties.setToolTip("How the 2-hop step orders pairs of equal witness count. index: the paper's "
-                                     "reference (lowest source, then lowest target index). nearest: the target "
-                                     "vertex nearest to the current image first, which makes the map blind to "
-                                     "the target's vertex order (rigid-landmarks).")
-        self.face_propagation = _fraction_spin(
-            "Face propagation: when at least this fraction of the source's faces land on target faces (the shapes "
-            "share their triangulation, as FAUST's registrations and TOSCA's classes do), each iteration ends by "
-            "re-deriving the map from its largest such region, face by face, which puts back patches that slid by "
-            "a vertex. Where triangulations differ (SCAPE: 66-68% of faces even under the true map) nothing is "
-            "done. Valid: 0 (off, the paper's presets) to 1; rigid-landmarks: 0.9.")
-        self.refinement = _fraction_spin(
-            "Refinement of shapes meshed apart (edge lengths): when the final map's local rigid fits land farther "
-            "than this from the nearest target vertex (median), the shapes do not share their sampling, and the map "
-            "is refined with its landmarks fixed (ZoomOut, then rigid smoothing), many-to-one, as one more state. "
-            "Shapes of one template (SCAPE, FAUST, TOSCA) stay below it and keep their exact map. Valid: 0 (off, the "
-            "paper's presets) to 1; rigid-landmarks: 0.25.")
-        self.spectral = QtWidgets.QCheckBox("spectral update")
-        self.spectral.setToolTip("The paper's spectral update (eqs. 9, 10) re-matches the non-landmarks. Off: "
-                                 "the rigid re-placement alone does (no eigenvectors needed; on SCAPE tuning "
-                                 "pairs as accurate and several times faster).")
-
-        self.lmd_mode = QtWidgets.QComboBox()
-        self.lmd_mode.addItems([SCHEDULE, LIST, OFF])
-        self.lmd_mode.setToolTip("Landmark-test thresholds (LMD units, or edge lengths for the rigid test), one "
-                                 "per iteration, the last one repeating. Schedule: evenly spaced from start to "
-                                 "end; List: any values; LMD off: no test, every pair is a landmark.")
-        self.start = _float_spin(0.0, 1000.0, 3, 0.01)
-        self.end = _float_spin(0.0, 1000.0, 3, 0.01)
-        self.steps = _int_spin(0, 1000)
-        self.start.setPrefix("from ")
-        self.end.setPrefix("to ")
-        self.steps.setSuffix(" steps")
-        for spin, text in ((self.start, "first threshold"), (self.end, "last threshold"),
-                           (self.steps, "number of thresholds (the last repeats after them)")):
-            spin.setToolTip(f"LMD schedule: {text}. Valid thresholds: numbers > 0.")
-        self.threshold_list = QtWidgets.QLineEdit()
-        self.threshold_list.setToolTip("LMD thresholds separated by commas (the last repeats), or 'off'. "
-                                       "Valid: numbers > 0.")
-
-        self.source_ball = _int_spin(0, 100000, "source ", (
-            "Geodesic neighbours per vertex for the LMD on the shape mapped from (the one with fewer vertices). "
-            "Valid: an integer >= 2."))
-        self.target_ball = _int_spin(0, 100000, "target ", (
-            "Geodesic neighbours per vertex on the shape mapped to. Valid: an integer >= 2."))
-        self.protocol = QtWidgets.QComboBox()
-        self.protocol.addItems(PROTOCOLS)
-        self.protocol.setToolTip("honest: the LMD compares d_M(i, j) with d_N(T(i), T(j)). released-code: with "
-                                 "d_N(T(i), j) as the authors' code does, which uses the ground truth; it needs "
-                                 "identity ground truth (for comparison with the paper only).")
+        self.fields: dict[str, QtWidgets.QWidget] = {}
+        for parameter in PARAMETERS:
+            if parameter.widget == "thresholds":
+                widget = self._threshold_widgets(parameter)
+            else:
+                widget = field_widget(parameter)
+            self.fields[parameter.name] = widget
+            setattr(self, parameter.name, widget)
 
         self.problem = QtWidgets.QLabel()
         self.problem.setWordWrap(True)
@@ -216,51 +180,63 @@ class ParameterPanel(QtWidgets.QWidget):
         preset_row.addWidget(self.preset, 1)
         preset_row.addWidget(self.preset_state)
         form.addRow("Preset", preset_row)
-        form.addRow("k", self.k)
-        form.addRow("e", self.e)
-        form.addRow("Warm-up", self.two_hop_rounds)
-        form.addRow("2-hop ties", self.two_hop_ties)
-        form.addRow("Iterations", self.iterations)
-        form.addRow("Landmark test", self.landmark_test)
-        form.addRow("Thresholds", self.lmd_mode)
-        schedule_row = QtWidgets.QHBoxLayout()
-        for spin in (self.start, self.end, self.steps):
-            schedule_row.addWidget(spin, 1)
-        form.addRow("", schedule_row)
-        form.addRow("", self.threshold_list)
-        balls = QtWidgets.QHBoxLayout()
-        balls.addWidget(self.source_ball, 1)
-        balls.addWidget(self.target_ball, 1)
-        form.addRow("Balls", balls)
-        rigid_row = QtWidgets.QHBoxLayout()
-        for spin in (self.rigid_neighbours, self.rigid_passes, self.rigid_ball):
-            rigid_row.addWidget(spin, 1)
-        form.addRow("Rigid fits", rigid_row)
-        form.addRow("Face propagation", self.face_propagation)
-        form.addRow("Refinement", self.refinement)
-        form.addRow("", self.spectral)
-        form.addRow("Protocol", self.protocol)
+        for label, parameters in panel_rows():
+            if len(parameters) == 1:
+                form.addRow(label, self.fields[parameters[0].name])
+            else:
+                row = QtWidgets.QHBoxLayout()
+                for parameter in parameters:
+                    self.fields[parameter.name].setPrefix(f"{parameter.label} ")
+                    row.addWidget(self.fields[parameter.name], 1)
+                form.addRow(label, row)
+            if parameters[0].widget == "thresholds":
+                schedule_row = QtWidgets.QHBoxLayout()
+                for spin in (self.start, self.end, self.steps):
+                    schedule_row.addWidget(spin, 1)
+                form.addRow("", schedule_row)
+                form.addRow("", self.threshold_list)
         form.addRow(self.problem)
-        self._spectral_rows = [(form.labelForField(widget), widget, widget.toolTip()) for widget in (self.k, self.e)]
+        self._spectral_rows = [(form.labelForField(self.fields[name]), self.fields[name],
+                                self.fields[name].toolTip()) for name in SPECTRAL_FIELDS]
 
         self.preset.activated.connect(lambda index: self.set_parameters(GemParameters.preset(PRESETS[index])))
-        for widget in (self.k, self.e, self.iterations):
-            widget.valueChanged.connect(self._edited)
-        for spin in (self.start, self.end, self.steps, self.source_ball, self.target_ball, self.two_hop_rounds,
-                     self.rigid_neighbours, self.rigid_passes, self.rigid_ball, self.face_propagation,
-                     self.refinement):
+        for parameter in PARAMETERS:
+            widget = self.fields[parameter.name]
+            if parameter.widget == "choice":
+                widget.currentIndexChanged.connect(self._edited)
+            elif parameter.widget == "check":
+                widget.toggled.connect(self._edited)
+            elif parameter.widget != "thresholds":
+                widget.valueChanged.connect(self._edited)
+        for spin in (self.start, self.end, self.steps):
             spin.valueChanged.connect(self._edited)
-        self.protocol.currentIndexChanged.connect(self._edited)
-        self.landmark_test.currentIndexChanged.connect(self._edited)
-        self.two_hop_ties.currentIndexChanged.connect(self._edited)
-        self.spectral.toggled.connect(self._edited)
         self.lmd_mode.currentIndexChanged.connect(self._mode_changed)
         self.threshold_list.editingFinished.connect(self._list_edited)
-        self.set_parameters(self._base)
+        self.set_parameters(GemParameters.preset(DEFAULT_PRESET))
         self._mode_changed()
 
+    def _threshold_widgets(self, parameter: Parameter) -> QtWidgets.QComboBox:
+        """The thresholds as a schedule (start, end, steps), a list or off; returns the mode's combo box."""
+        valid = f"Valid: each {Thresholds.each.describe()}."
+        self.lmd_mode = QtWidgets.QComboBox()
+        self.lmd_mode.addItems([SCHEDULE, LIST, OFF])
+        self.lmd_mode.setToolTip(f"{parameter.describe()} Schedule: evenly spaced from start to end; List: any "
+                                 "values; LMD off: no test.")
+        self.start = _float_spin(0.0, FLOAT_SPIN_MAX, 3, 0.01)
+        self.end = _float_spin(0.0, FLOAT_SPIN_MAX, 3, 0.01)
+        self.steps = _int_spin(0, 1000)
+        self.start.setPrefix("from ")
+        self.end.setPrefix("to ")
+        self.steps.setSuffix(" steps")
+        for spin, text in ((self.start, "first threshold"), (self.end, "last threshold"),
+                           (self.steps, "number of thresholds (the last repeats after them)")):
+            spin.setToolTip(f"Schedule: {text}. {valid}")
+        self.threshold_list = QtWidgets.QLineEdit()
+        self.threshold_list.setToolTip(f"Thresholds separated by commas (the last repeats), or 'off'. {valid}")
+        return self.lmd_mode
+
     # ---------------------------------------------------------------- reading
-    def thresholds(self) -> tuple[float, ...] | None:
+    def shown_thresholds(self) -> tuple[float, ...] | None:
         mode = self.lmd_mode.currentText()
         if mode == OFF:
             return None
@@ -270,23 +246,25 @@ class ParameterPanel(QtWidgets.QWidget):
 
     def parameters(self) -> GemParameters:
         """The parameters the widgets show; raises ParameterError (the engine's message) if invalid."""
-        return replace(self._base, k=self.k.value(), e=float(self.e.value()), iterations=self.iterations.value(),
-                       thresholds=self.thresholds(), source_ball=self.source_ball.value(),
-                       target_ball=self.target_ball.value(), protocol=self.protocol.currentText(),
-                       two_hop_rounds=self.two_hop_rounds.value(), landmark_test=self.landmark_test.currentText(),
-                       rigid_neighbours=self.rigid_neighbours.value(), rigid_passes=self.rigid_passes.value(),
-                       rigid_ball=self.rigid_ball.value(), spectral=self.spectral.isChecked(),
-                       two_hop_ties=self.two_hop_ties.currentText(),
-                       face_propagation=float(self.face_propagation.value()),
-                       refinement=float(self.refinement.value()))
+        return GemParameters(**{parameter.name: self._value(parameter) for parameter in PARAMETERS})
+
+    def _value(self, parameter: Parameter):
+        widget = self.fields[parameter.name]
+        if parameter.widget == "thresholds":
+            return self.shown_thresholds()
+        if parameter.widget == "choice":
+            return widget.currentText()
+        if parameter.widget == "check":
+            return widget.isChecked()
+        return float(widget.value()) if parameter.constraint.kind is float else widget.value()
 
     def unused_spectral_reason(self) -> str | None:
         """Why k and e (and the eigenvalues) do nothing with these parameters, or None if they are used."""
         if self.lmd_mode.currentText() == OFF:
             return "unused: with the LMD off every pair is a landmark, so the spectral update never runs"
         if not self.spectral.isChecked():
-            return "unused: these parameters have no spectral step (spectral update off; rigid-landmarks " \
-                   "re-places the other vertices by rigid fits)"
+            return (f"unused: these parameters have no spectral step (spectral update off; {DEFAULT_PRESET} "
+                    "re-places the other vertices by rigid fits)")
         return None
 
     def problem_text(self) -> str:
@@ -309,15 +287,16 @@ class ParameterPanel(QtWidgets.QWidget):
     def set_parameters(self, params: GemParameters) -> None:
         self._updating = True
         try:
-            self._base = params
-            for name in ("k", "e", "iterations", "source_ball", "target_ball", "two_hop_rounds", "rigid_neighbours",
-                         "rigid_passes", "rigid_ball", "face_propagation", "refinement"):
-                getattr(self, name).setValue(getattr(params, name))
-            self.protocol.setCurrentText(params.protocol)
-            self.landmark_test.setCurrentText(params.landmark_test)
-            self.two_hop_ties.setCurrentText(params.two_hop_ties)
-            self.spectral.setChecked(params.spectral)
-            self._show_thresholds(params.thresholds)
+            for parameter in PARAMETERS:
+                widget, value = self.fields[parameter.name], getattr(params, parameter.name)
+                if parameter.widget == "thresholds":
+                    self._show_thresholds(value)
+                elif parameter.widget == "choice":
+                    widget.setCurrentText(value)
+                elif parameter.widget == "check":
+                    widget.setChecked(value)
+                else:
+                    widget.setValue(value)
         finally:
             self._updating = False
         self._edited()
@@ -353,7 +332,7 @@ class ParameterPanel(QtWidgets.QWidget):
         if self._updating:
             return
         if self.lmd_mode.currentText() == SCHEDULE:
-            self.threshold_list.setText(format_thresholds(self.thresholds()))
+            self.threshold_list.setText(format_thresholds(self.shown_thresholds()))
         reason = self.unused_spectral_reason()
         for label, widget, tooltip in self._spectral_rows:
             for part in (label, widget):

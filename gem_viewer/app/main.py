@@ -20,7 +20,7 @@ from ..engine.atomic import check_distinct_outputs
 from ..engine.correspondence import CORRESPONDENCE_EXTENSIONS
 from ..engine.errors import GemError
 from ..engine.memory import use_small_pages
-from ..engine.params import GemParameters
+from ..engine.params import DEFAULT_PRESET, GemParameters
 from ..samples import sample_pair
 from ..version import __version__
 from .display import DISPLAYS
@@ -87,7 +87,7 @@ def plan(args: argparse.Namespace) -> tuple[PairSpec, GemParameters, ScriptOptio
         raise UsageError("give both SOURCE and TARGET meshes, or neither (the sample pair)")
     if args.source:
         source, target, truth = Path(args.source), Path(args.target), args.gt
-        default_preset = "rigid-landmarks"
+        default_preset = DEFAULT_PRESET
     else:
         sample = sample_pair("creature")
         source, target = sample.source, sample.target

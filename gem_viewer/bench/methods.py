@@ -31,7 +31,7 @@ from ..engine.errors import ParameterError
 from ..engine.gem import IterationState, final_state, run_gem
 from ..engine.matching import greedy_dense
 from ..engine.memory import require
-from ..engine.params import GemParameters
+from ..engine.params import GemParameters, released_code_problem
 from ..engine.shape import Shape
 from ..engine.workers import one_blas_thread
 
@@ -61,8 +61,8 @@ def zoomout_available() -> bool:
 
 def skip_reason(method: str, identity: bool, n_source: int, n_target: int) -> str | None:
     """Why `method` does not run on a pair, or None when it does."""
-    if method == "gem-released" and not identity:
-        return "the released-code protocol uses the ground truth as the identity; this pair's is not"
+    if method == "gem-released":
+        return released_code_problem(identity, n_source, n_target)
     if method == "grampa":
         if max(n_source, n_target) > GRAMPA_MAX_VERTICES:
             return (f"above GRAMPA's limit of {GRAMPA_MAX_VERTICES} vertices (two dense O(n^3) "

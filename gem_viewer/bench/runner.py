@@ -28,7 +28,7 @@ from ..batch import connect, dashboard
 from ..engine.correspondence import provenance_header, write_correspondence
 from ..engine.evaluate import Evaluator, GroundTruth, summarize
 from ..engine.mesh import load_mesh
-from ..engine.params import GemParameters
+from ..engine.params import DEFAULT_PRESET, GemParameters
 from . import methods
 from .datasets import Pair
 from .shuffle import shuffled_mesh, shuffled_truth
@@ -49,7 +49,7 @@ class Plan:
 
     def parameters(self, method: str) -> GemParameters:
         if method == "gem-rigid":
-            return GemParameters.preset("rigid-landmarks")
+            return GemParameters.preset(DEFAULT_PRESET)
         return replace(self.gem_params, protocol="released-code" if method == "gem-released" else "honest")
 
 

@@ -22,6 +22,7 @@ from ..engine.correspondence import (CORRESPONDENCE_EXTENSIONS, provenance_heade
 from ..engine.evaluate import Evaluator, describe_mean_error, ground_truth_files, load_ground_truth, summarize
 from ..engine.gem import IterationState, Note, OperatorsReady, Stage, run_gem
 from ..engine.mesh import load_mesh
+from ..engine.params import DEFAULT_PRESET
 from ..engine.shape import Shape
 from ..engine.workers import available_cpus
 from ..arguments import (ErrorRaisingParser, UsageError, add_geodesics_argument, add_map_reading_arguments,
@@ -80,7 +81,7 @@ def _run(args: argparse.Namespace) -> int:
     else:
         if not (args.source and args.target):
             raise UsageError("give SOURCE and TARGET meshes, or --demo")
-        source_path, target_path, preset = Path(args.source), Path(args.target), "rigid-landmarks"
+        source_path, target_path, preset = Path(args.source), Path(args.target), DEFAULT_PRESET
     params = parameters_from_arguments(args, preset)
     geodesics = geodesics_choice(args)
     output = Path(args.output)

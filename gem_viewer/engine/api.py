@@ -12,7 +12,7 @@ from .errors import ParameterError
 from .gem import final_state, run_gem
 from .memory import small_pages
 from .mesh import load_mesh
-from .params import GemParameters
+from .params import DEFAULT_PRESET, GemParameters
 from .shape import Shape
 
 
@@ -30,7 +30,7 @@ def match(source, target, preset: str | None = None, **overrides) -> np.ndarray:
     if unknown:
         raise ParameterError(f"match() got unknown parameter {unknown[0]!r} (GemParameters has "
                              f"{', '.join(sorted(known))})")
-    params = GemParameters.preset(preset or "rigid-landmarks", **overrides)
+    params = GemParameters.preset(preset or DEFAULT_PRESET, **overrides)
     with small_pages():
         # stacklevel 4: the warning points at match's caller (through the lambda and final_state)
         final = final_state(run_gem(_shape(source), _shape(target), params),

@@ -40,7 +40,7 @@ from .geodesics import LocalGeodesics, edge_graph
 from .matching import exact_factors, fill_nearest_free, greedy_lowrank, greedy_sparse
 from .memory import require as require_memory
 from .mesh import Mesh, require_area
-from .params import GemParameters
+from .params import GemParameters, eigenvector_problem, released_code_problem
 from .propagation import HalfEdges, propagate_faces
 from .refine import K_END, refined_map
 from .rigid import RigidFrame
@@ -395,14 +395,11 @@ def check_run(params: GemParameters, n_source: int, n_target: int, *, identity_g
     (what `run_gem` checks first; the app calls it before offering Run)."""
     params.validate()
     smaller = min(n_source, n_target)
-    if params.spectral_step and params.k >= smaller:
-        raise ParameterError(f"k = {params.k} eigenvectors need meshes of more than {params.k} vertices; "
-                             f"{smaller_label} has {smaller}")
-    if params.protocol == "released-code":
-        if not identity_ground_truth or n_source != n_target:
-            raise ParameterError("the released-code protocol looks neighbours up by vertex index, which is the "
-                                 "ground truth only when it is the identity: it needs '--gt identity' and two "
-                                 "meshes with the same number of vertices")
+    problem = eigenvector_problem(params.k, smaller, smaller_label) if params.spectral_step else None
+    if problem is None and params.protocol == "released-code":
+        problem = released_code_problem(identity_ground_truth, n_source, n_target)
+    if problem is not None:
+        raise ParameterError(problem)
 
 
 def estimated_bytes(n_m: int, n_n: int, params: GemParameters) -> float:

@@ -24,6 +24,7 @@ from .atomic import atomic_open, input_problem
 from .errors import ParameterError
 from .geodesics import LocalGeodesics, local_geodesics
 from .mesh import as_mesh
+from .params import eigenvector_problem
 
 EIGEN_CACHE_VERSION = 4  # bump when the eigensolver's output or the entry's layout changes (4: checksum, COLAMD from 40k)
 # In memory, per operator, the results of this many parameter values (the current and the
@@ -87,9 +88,10 @@ class Shape:
         """The k smallest eigenpairs of the normalised graph Laplacian (values ascending)."""
         from .spectrum import normalized_laplacian, smallest_eigenpairs
 
-        if k >= self.n_vertices:
-            raise ParameterError(f"k = {k} eigenvectors need a mesh of more than {k} vertices; "
-                                 f"{self.mesh.label} has {self.n_vertices}")
+        problem = eigenvector_problem(k, self.n_vertices, self.mesh.label)
+        if problem is not None:
+            raise ParameterError(problem)
+
         def load_or_compute() -> tuple[np.ndarray, np.ndarray]:
             pair = self._load_eigen(k)
             if pair is None:

@@ -8,6 +8,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..engine.parameter_table import DEFAULT_PRESET
+
 # A source checkout keeps them in the top-level assets/ folder, a wheel in gem_viewer/assets.
 _CHECKOUT_ASSETS = Path(__file__).resolve().parents[2] / "assets"
 ASSETS_DIR = _CHECKOUT_ASSETS if _CHECKOUT_ASSETS.is_dir() else Path(__file__).resolve().parents[1] / "assets"
@@ -26,7 +28,7 @@ class SamplePair:
 
 SAMPLE_PAIRS: dict[str, SamplePair] = {
     "creature": SamplePair("creature", ASSETS_DIR / "creature_a.off", ASSETS_DIR / "creature_b.off",
-                           "identity", "rigid-landmarks"),
+                           "identity", DEFAULT_PRESET),
     "creature-glued": SamplePair("creature-glued", ASSETS_DIR / "creature_glued.off", ASSETS_DIR / "creature_a.off",
                                  ASSETS_DIR / "creature_glued_to_a.txt", "non-isometric"),
 }

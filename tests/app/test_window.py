@@ -13,13 +13,14 @@ from PyQt5 import QtCore, QtGui, QtWidgets
 
 from gem_viewer.app import colors
 from gem_viewer.app.display import PICKED
-from gem_viewer.app.controls import ParameterPanel
+from gem_viewer.app.controls import ParameterPanel, panel_rows
 from gem_viewer.app.engine_host import OperatorsReused
 from gem_viewer.app.jobs import PairSpec
 from gem_viewer.app.session import Job
 from gem_viewer.app.window import STAGE_CLOCK_MS, MainWindow
 from gem_viewer.engine.correspondence import read_correspondence, write_correspondence
 from gem_viewer.engine.gem import Stage
+from gem_viewer.engine.parameter_table import PARAMETERS
 from gem_viewer.engine.params import GemParameters
 from gem_viewer.samples import sample_pair
 from tests.catalogue import DEFAULT_PRESET_HANDLED, FILE_CASES, OUTPUT_CASES, REFUSED, case_ids, run_inputs
@@ -662,9 +663,15 @@ def test_an_export_that_would_destroy_or_fail_is_refused(finished_run, tmp_path,
         assert window.set_ground_truth("identity")
 
 
+# Every field away from the default: a widget that does not show or give back its field fails.
+EVERY_FIELD_EDITED = GemParameters(
+    k=77, e=3.5, iterations=7, thresholds=(0.4, 0.2), source_ball=31, target_ball=99, protocol="released-code",
+    shot_radius=0.07, shot_bins=12, shot_min_neighbors=4, two_hop_rounds=5, landmark_test="lmd", rigid_neighbours=9,
+    rigid_passes=3, rigid_ball=100, spectral=True, two_hop_ties="index", face_propagation=0.5, refinement=0.1)
+
+
 @pytest.mark.parametrize("params", [GemParameters(), GemParameters.preset("isometric"),
-                                    GemParameters.preset("non-isometric"),
-                                    GemParameters(face_propagation=0.5, two_hop_ties="index", rigid_passes=3)],
+                                    GemParameters.preset("non-isometric"), EVERY_FIELD_EDITED],
                          ids=["rigid-landmarks", "isometric", "non-isometric", "edited"])
 def test_the_parameter_panel_shows_every_parameter_and_gives_it_back(qapp, params):
     panel = ParameterPanel()
@@ -673,6 +680,17 @@ def test_the_parameter_panel_shows_every_parameter_and_gives_it_back(qapp, param
     assert panel.problem_text() == ""
     if params.face_propagation == 0:
         assert panel.face_propagation.text() == "off"
+
+
+def test_the_panel_has_one_widget_per_row_of_the_parameter_table(qapp):
+    names = [parameter.name for parameter in PARAMETERS]
+    assert all(getattr(EVERY_FIELD_EDITED, name) != getattr(GemParameters(), name) for name in names)
+    assert [parameter.name for _, row in panel_rows() for parameter in row] == names
+    panel = ParameterPanel()
+    assert list(panel.fields) == names
+    for parameter in PARAMETERS:  # tooltips: the table's help, valid values and presets
+        tooltip = panel.fields[parameter.name].toolTip()
+        assert parameter.help[1:] in tooltip and parameter.constraint.describe() in tooltip and "Presets:" in tooltip
 
 
 @pytest.mark.parametrize("params, shown", [
