@@ -1,6 +1,7 @@
 """The window's files: the open and save dialogs, exports, screenshots, parameter files and
 dropped files. Every failure goes to the window's `report_error` (a message box, or one
-line in a script) and leaves what is shown as it was; every write is atomic.
+line in a script) and leaves what is shown as it was; every write is atomic. The window is
+passed in as a `Viewer` (this module does not import window.py).
 """
 
 from __future__ import annotations
@@ -8,7 +9,7 @@ from __future__ import annotations
 import json
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING, Callable, Protocol
 
 import numpy as np
 from PyQt5 import QtCore, QtGui, QtWidgets
@@ -24,7 +25,9 @@ from .camera import camera_from_file
 from .script import FIGURE_SIZE
 
 if TYPE_CHECKING:
-    from .window import MainWindow
+    from .controls import ParameterPanel
+    from .session import Session
+    from .views import PairView
 
 IMAGE_FORMATS = {".png": "PNG", ".jpg": "JPG", ".jpeg": "JPG"}
 MESH_FILTER = "Meshes ({})".format(" ".join(f"*{ext}" for ext in MESH_EXTENSIONS))
@@ -33,8 +36,27 @@ MAP_FILES = "Correspondences (*.txt *.csv *.npy *.mat *.map);;All files (*)"
 TRUTH_FILES = "Ground truth (*.txt *.csv *.npy *.mat *.map *.vts);;All files (*)"
 
 
+class Viewer(Protocol):
+    """What the file actions need of the window (a QWidget: also their dialogs' parent)."""
+
+    session: Session
+    views: PairView
+    parameters: ParameterPanel
+
+    def open_pair(self, spec: PairSpec) -> None: ...
+    def open_map(self, path: str | Path) -> bool: ...
+    def open_comparison(self, path: str | Path) -> bool: ...
+    def set_ground_truth(self, spec: str | None, references: list[str] | None = None,
+                         vts: list[str] | None = None) -> bool: ...
+    def set_view(self, view: str | dict | None) -> None: ...
+    def redraw_now(self) -> None: ...
+    def report_error(self, title: str, message: str, status: int) -> None: ...
+    def statusBar(self) -> QtWidgets.QStatusBar: ...
+    def grab(self) -> QtGui.QPixmap: ...
+
+
 class FileActions:
-    def __init__(self, window: MainWindow):
+    def __init__(self, window: Viewer):
         self.window = window
 
     def open_meshes_dialog(self) -> None:
@@ -127,8 +149,7 @@ class FileActions:
     def grab_window(self) -> QtGui.QPixmap:
         """The window as it is now, with the 3D views rendered first (a grab alone shows the last frame),
         anti-aliased (too slow in software rendering to keep on while interacting)."""
-        self.window.redraw_timer.stop()
-        self.window._redraw()
+        self.window.redraw_now()
         self.window.views.set_anti_aliasing(True)
         try:
             self.window.views.render_now()
@@ -146,8 +167,7 @@ class FileActions:
         if self.window.session.pair is None:
             self.window.report_error("Figure", "open a pair first", 2)
             return False
-        self.window.redraw_timer.stop()
-        self.window._redraw()  # the shown map's colours, points and lines, not the last drawn ones
+        self.window.redraw_now()  # the shown map's colours, points and lines, not the last drawn ones
         pixels = np.ascontiguousarray(self.window.views.figure(size, transparent), dtype=np.uint8)
         image = QtGui.QImage(pixels.data, pixels.shape[1], pixels.shape[0], 4 * pixels.shape[1],
                              QtGui.QImage.Format_RGBA8888).copy()  # a copy: Qt does not own numpy's buffer

@@ -3,7 +3,8 @@
 for the measures the display and the accuracy plot need, saves, and quits.
 
 While a script ends the app, an error is one line on stderr and the exit status (2 for bad
-input), not a message box.
+input), not a message box. The script follows the Controller's jobs and asks the window (a
+`ScriptedViewer`: this module does not import window.py) for what is shown and saved.
 """
 
 from __future__ import annotations
@@ -11,12 +12,12 @@ from __future__ import annotations
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 from .session import Change
 
 if TYPE_CHECKING:
-    from .window import MainWindow
+    from .controller import Controller
 
 
 FIGURE_SIZE = (1600, 800)  # --figure: the two views side by side, each square
@@ -36,16 +37,34 @@ class ScriptOptions:
     exit_when_done: bool = False
 
 
+class Outputs(Protocol):
+    def save_screenshot(self, path: Path) -> bool: ...
+    def save_figure(self, path: Path, size: tuple[int, int], transparent: bool) -> bool: ...
+    def export_correspondence(self, path: Path) -> bool: ...
+
+
+class ScriptedViewer(Protocol):
+    """What a script needs of the window."""
+
+    files: Outputs
+
+    def set_display(self, key: str) -> bool: ...
+    def open_map(self, path: Path, header_parameters: bool = True) -> bool: ...
+    def open_comparison(self, path: Path) -> bool: ...
+    def start_run(self, start_map: bool = False) -> bool: ...
+    def exit_with(self, status: int) -> None: ...
+
+
 class Script:
     """Drives a window through one scripted session (see module docstring)."""
 
-    def __init__(self, window: MainWindow, options: ScriptOptions):
-        self.window, self.options = window, options
+    def __init__(self, controller: Controller, window: ScriptedViewer, options: ScriptOptions):
+        self.controller, self.window, self.options = controller, window, options
         self._waiting = False  # for the measures of the final map
         self._done = False
-        window.pair_loaded.connect(self._pair_loaded)
-        window.run_finished.connect(self._run_finished)
-        window.session.observe(self._changed)
+        controller.pair_loaded.connect(self._pair_loaded)
+        controller.run_finished.connect(self._run_finished)
+        controller.session.observe(self._changed)
 
     @property
     def reports_errors(self) -> bool:
@@ -56,8 +75,8 @@ class Script:
         self._done = True
         self.window.exit_with(status)
 
-    def _pair_loaded(self) -> None:
-        self.window.after_job(self._pair_ready)  # the loading job is still finishing
+    def _pair_loaded(self, _loaded) -> None:
+        self.controller.after_job(self._pair_ready)  # the loading job is still finishing
 
     def _pair_ready(self) -> None:
         window, options = self.window, self.options
@@ -83,10 +102,10 @@ class Script:
             self._finish()
 
     def _finish(self) -> None:
-        window = self.window
-        if not window.measures_ready():
+        window, controller = self.window, self.controller
+        if not controller.measures_ready():
             self._waiting = True  # the screenshot shows the final curves and colours
-            window.request_measures()
+            controller.request_measures()
             return
         self._waiting = False
         self._done = True

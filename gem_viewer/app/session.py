@@ -27,6 +27,21 @@ from . import colors
 from .jobs import ERROR_CAP, LoadedMeshes, PairSpec
 
 
+class Signal:
+    """Callbacks to call with an event's arguments, in the order they were connected (Qt-free, as
+    the model's listeners must be)."""
+
+    def __init__(self):
+        self._slots: list[Callable[..., None]] = []
+
+    def connect(self, slot: Callable[..., None]) -> None:
+        self._slots.append(slot)
+
+    def emit(self, *arguments) -> None:
+        for slot in self._slots:
+            slot(*arguments)
+
+
 class Change(enum.Enum):
     PAIR = "pair"              # new meshes (and everything shown on them)
     TRUTH = "truth"            # the ground truth (and so the errors) changed
@@ -98,6 +113,7 @@ class Session:
         self.shown = 0
         self.picked: int | None = None
         self.follow_latest = True
+        self.display = "colour"  # a display.DISPLAYS key: what the surfaces show
         self.comparison: Comparison | None = None
         self.map_reading = MapReading()  # how map and ground-truth files are read (File > Map index base)
         # Measures of the shown history by iteration, and of the comparison (key "comparison");
@@ -115,15 +131,14 @@ class Session:
         self.outcome: Outcome | None = None
         self.run_params: GemParameters | None = None
         self.run_has_state = False
-        self._listeners: list[Callable[[Change], None]] = []
+        self._changes = Signal()
 
     # ---------------------------------------------------------------- observing
     def observe(self, listener: Callable[[Change], None]) -> None:
-        self._listeners.append(listener)
+        self._changes.connect(listener)
 
     def _changed(self, change: Change) -> None:
-        for listener in self._listeners:
-            listener(change)
+        self._changes.emit(change)
 
     # ---------------------------------------------------------------- the pair and its truth
     def set_pair(self, loaded: LoadedMeshes) -> bool:
@@ -271,6 +286,14 @@ class Session:
             wanted.append(("comparison", self.comparison.correspondence, ERROR_CAP))
         return [(key, mapping, cap) for key, mapping, cap in wanted
                 if key not in self.errors or (cap is None and key not in self.complete_errors)]
+
+    def missing_measures(self) -> list[tuple[str, int | str, np.ndarray, float | None]]:
+        """What the display and the accuracy plot need and do not have: ("errors" or "distortion",
+        key, map, how far to search the errors)."""
+        wanted = [("errors", key, mapping, cap) for key, mapping, cap in self.missing_errors()]
+        if self.display == "distortion" and self.history and self.shown not in self.distortion:
+            wanted.append(("distortion", self.shown, self.state().correspondence, None))
+        return wanted
 
     def set_measure(self, kind: str, generation: int, key, values: np.ndarray, complete: bool = False) -> bool:
         """Store an answer ("errors" or "distortion"; `complete`: errors searched all the way);

@@ -1,20 +1,17 @@
-"""The main window: layout and wiring around a Session (session.py), which holds what is shown.
+"""The main window: it builds the widgets and draws what a Session (session.py) holds.
 
-Flow: jobs (loading, running, eigenvalues) run one at a time in a GeneratorWorker,
-whose QThread drives a generator: for a run, the relay of the engine's events from
-its process (engine_host.py). Each IterationState goes to the session, which
-announces the change; a single-shot QTimer draws the newest state at most every
-REDRAW_INTERVAL_MS (LIVE_REDRAW_INTERVAL_MS during a run), so a fast engine cannot flood the
-event loop nor take the CPU from the engine. Geodesic errors and
-distortions come from their own thread (MeasureThread). A run that fails or is
-cancelled leaves the last complete iteration on screen (and exportable). What each
-display draws is computed in display.py; the dialogs, exports and dropped files are in
-files.py; the scripted mode is script.py.
+What the viewer does is the Controller's (controller.py, no Qt): it runs the jobs (loading,
+running, eigenvalues) one at a time in a GeneratorWorker, whose QThread drives a generator (for
+a run, the relay of the engine's events from its process, engine_host.py), and has the measures
+computed in a MeasureThread. The window gives it those threads and a timer, and draws on the
+session's and the controller's announcements: a single-shot QTimer draws the newest state at most
+every REDRAW_INTERVAL_MS (LIVE_REDRAW_INTERVAL_MS during a run), so a fast engine cannot flood the
+event loop nor take the CPU from the engine. What each display draws is computed in display.py;
+the dialogs, exports and dropped files are in files.py; the scripted mode is script.py.
 """
 
 from __future__ import annotations
 
-import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -24,7 +21,7 @@ from PyQt5 import QtCore, QtGui, QtWidgets
 from ..engine.correspondence import MapReading, MapVariableError
 from ..engine.errors import GemError, describe_error
 from ..engine.evaluate import summarize
-from ..engine.gem import IterationState, Note, Stage, check_run
+from ..engine.gem import check_run
 from ..engine.params import GemParameters
 from ..samples import SAMPLE_PAIRS
 from .controls import ParameterPanel
@@ -32,23 +29,23 @@ from .colorbar import ColourBar
 from .camera import CAMERAS
 from .display import (DISPLAYS, MAX_MATCH_LINES, PICKED, colour_scale, describe_pick, iteration_text, landmark_points,
                       legend, match_line_pairs, mean_error_text, surface_colors)
-from .engine_host import OperatorsReused, ProcessEngine, ThreadEngine
+from .controller import Controller
+from .engine_host import ProcessEngine, ThreadEngine
 from .files import FileActions
-from .jobs import LoadedMeshes, PairSpec, Spectrum, load_pair
+from .jobs import LoadedMeshes, PairSpec
 from .plots import AccuracyPlot, FilterPlot
 from .script import Script, ScriptOptions
-from .session import Change, Job, Outcome, Session
+from .session import Change, Session
 from .views import PairView
-from .worker import GeneratorWorker, MeasureThread
+from .worker import MeasureThread, start_worker
 from . import colors
 
 # During a run drawing must leave the CPU to the engine (benchmarks/results/notes.md): the views
-# follow the newest state once a second, its geodesic errors every 5 s, and the stage label counts
-# seconds once a second in place of Qt's busy bar, which repaints ~30 times a second.
+# follow the newest state once a second, and the stage label counts seconds once a second in place
+# of Qt's busy bar, which repaints ~30 times a second.
 REDRAW_INTERVAL_MS = 40
 LIVE_REDRAW_INTERVAL_MS = 1000
 STAGE_CLOCK_MS = 1000
-LIVE_MEASURES_SECONDS = 5.0
 PLOT_ROW_HEIGHT = 260  # at most, the curves and the filter; the 3D views take the rest of the height
 
 
@@ -60,31 +57,32 @@ class MainWindow(QtWidgets.QMainWindow):
         super().__init__()
         self.session = Session()
         self.files = FileActions(self)
-        self.engine = ProcessEngine() if engine == "process" else ThreadEngine()
-        self.operators_reused: OperatorsReused | None = None  # of the last run
         self.exit_code = 0
         self.message_box: QtWidgets.QMessageBox | None = None
-        self._spectra: dict[int, Spectrum] = {}
-        self._job: GeneratorWorker | None = None
-        self._after_job = None
-        self._run_started = 0.0
-        self._measured_at = 0.0  # when the live measures were last asked for
-        self._first_iteration_at: float | None = None
-        self._stage_text, self._stage_shown, self._job_started = "", "", 0.0
+        self.stage_clock = QtCore.QTimer(self, interval=STAGE_CLOCK_MS)
+        measures = MeasureThread(self)
+        self.controller = controller = Controller(
+            self.session, ProcessEngine() if engine == "process" else ThreadEngine(), start_worker, measures,
+            self.stage_clock, lambda: self.parameters.parameters())
+        self.stage_clock.timeout.connect(controller.tick_stage)
+        measures.evaluated.connect(controller.measured)
+        controller.status_changed.connect(lambda text: self.stage_label.setText(text))
+        controller.progress_changed.connect(self._set_progress)
+        controller.spectrum_arrived.connect(lambda _: self._update_filter())
+        controller.pair_loaded.connect(self._show_pair)
+        controller.run_finished.connect(self.run_finished.emit)
+        controller.error.connect(self.report_error)
 
         self.setWindowTitle("gem-viewer")
         self.setAcceptDrops(True)
         self._build_views()
         self._build_panel()
         self._build_menus()
+        self.session.display = self.coloring.currentData()
         self.redraw_timer = QtCore.QTimer(self, singleShot=True, interval=REDRAW_INTERVAL_MS)
         self.redraw_timer.timeout.connect(self._redraw)
-        self.stage_clock = QtCore.QTimer(self, interval=STAGE_CLOCK_MS)
-        self.stage_clock.timeout.connect(self._tick_stage)
-        self.measures = MeasureThread(self)
-        self.measures.evaluated.connect(self._on_measure)
         self.session.observe(self._session_changed)
-        self.script = Script(self, script) if script is not None else None
+        self.script = Script(controller, self, script) if script is not None else None
         self._update_actions()
 
     # The session's state, under the names the window's users know.
@@ -92,10 +90,11 @@ class MainWindow(QtWidgets.QMainWindow):
     history = property(lambda self: self.session.history)
     history_params = property(lambda self: self.session.history_params)
     busy = property(lambda self: self.session.busy)
+    engine = property(lambda self: self.controller.engine)
 
     @property
     def display_key(self) -> str:
-        return self.coloring.currentData()
+        return self.session.display
 
     # ================================================================== layout
     def _build_views(self) -> None:
@@ -128,7 +127,7 @@ class MainWindow(QtWidgets.QMainWindow):
         history.addWidget(self.iteration_slider, 1)
         self.accuracy_plot = AccuracyPlot()
         self.filter_plot = FilterPlot()
-        self.filter_plot.compute_button.clicked.connect(self.compute_eigenvalues)
+        self.filter_plot.compute_button.clicked.connect(lambda: self.compute_eigenvalues())
         plot_row = QtWidgets.QWidget()
         plots = QtWidgets.QHBoxLayout(plot_row)
         plots.setContentsMargins(0, 0, 0, 0)
@@ -180,12 +179,12 @@ class MainWindow(QtWidgets.QMainWindow):
         self.run_button.setDefault(True)
         self.cancel_button = QtWidgets.QPushButton("Cancel")
         self.run_button.clicked.connect(lambda: self.start_run())
-        self.cancel_button.clicked.connect(self.cancel)
+        self.cancel_button.clicked.connect(self.controller.cancel)
         self.progress = QtWidgets.QProgressBar()
         self.progress.setRange(0, 1)
         self.progress.setValue(0)
         self.progress.setFormat("")
-        self.stage_label = QtWidgets.QLabel("ready")
+        self.stage_label = QtWidgets.QLabel(self.controller.status)
         self.stage_label.setWordWrap(True)
         self.refine_button = QtWidgets.QPushButton("Refine shown map with 2D-GEM")
         self.refine_button.setToolTip("Run 2D-GEM from the shown map (a file's or an iteration's) instead of SHOT.")
@@ -313,88 +312,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.session.map_reading = reading
         self.index_base_actions[reading.index_base].setChecked(True)
 
-    # ================================================================== jobs
-    def _start_job(self, job: Job, work) -> None:
-        worker = GeneratorWorker(work)
-        worker.yielded.connect(self._on_yielded)
-        worker.returned.connect(self._on_returned)
-        worker.errored.connect(self._on_errored)
-        worker.aborted.connect(self._on_aborted)
-        worker.finished.connect(self._on_job_finished)
-        self._job = worker
-        self.session.begin_job(job)
-        worker.start()
-
-    def cancel(self) -> None:
-        if self._job is not None:
-            self._job.quit()
-            self.session.cancelling()
-            self.stage_label.setText("cancelling…")
-
-    def after_job(self, action) -> None:
-        """Do `action` once the running job has ended (now if there is none)."""
-        if self._job is None:
-            action()
-        else:
-            self._after_job = action
-
-    def _when_idle(self, action) -> None:
-        """Do `action` now, or after the running job (which is cancelled) has stopped."""
-        running = self._job is not None
-        self.after_job(action)
-        if running:
-            self.cancel()
-
-    def _on_yielded(self, item) -> None:
-        if isinstance(item, Stage):
-            self._show_stage(item)
-        elif isinstance(item, Note):  # about the input: kept in the status bar, not overwritten by the next stage
-            self.session.add_note(item.text)
-        elif isinstance(item, Spectrum):
-            self._spectra[item.k] = item
-            self._update_filter()
-        elif isinstance(item, IterationState):
-            self._add_state(item)
-        elif isinstance(item, OperatorsReused):
-            self.operators_reused = item
-
-    def _on_returned(self, value) -> None:
-        self.session.job_ended(Outcome.RETURNED)
-        if isinstance(value, LoadedMeshes):
-            self._set_pair(value)
-
-    def _on_errored(self, error: BaseException) -> None:
-        self.session.job_ended(Outcome.ERRORED)
-        job = self.session.job
-        message, status = describe_error(error)
-        self.stage_label.setText(f"{job.value} failed")
-        self.report_error(f"{job.value.capitalize()} failed", message, status)
-        if job is Job.RUN:
-            self.run_finished.emit("failed")
-
-    def _on_aborted(self) -> None:
-        session = self.session
-        session.job_ended(Outcome.CANCELLED)
-        if session.job is Job.RUN:
-            self.stage_label.setText(f"cancelled; showing iteration {session.history[-1].iteration}"
-                                     if session.run_has_state else "cancelled")
-            self.run_finished.emit("cancelled")
-        else:
-            self.stage_label.setText("cancelled")
-
-    def _on_job_finished(self) -> None:
-        self._job.wait(5000)  # its thread is quitting: let it end before the worker is dropped
-        self._job = None
-        self.stage_clock.stop()  # a job that ends in a stage (the filter plot's eigenvalues) keeps its label
-        completed_run = self.session.job is Job.RUN and self.session.completed_run
-        self.session.end_job()
-        self._set_progress(1, 1 if completed_run else 0, None if completed_run else "")
-        if completed_run:
-            self._run_completed()
-        action, self._after_job = self._after_job, None
-        if action is not None:
-            action()
-
+    # ================================================================== the job's progress
     def _set_progress(self, maximum: int, value: int, text: str | None) -> None:
         """Set the progress bar (text None: keep it), repainted with the rest of the window:
         QProgressBar.setValue repaints at once, and beside the 3D views every repaint composes
@@ -405,22 +323,6 @@ class MainWindow(QtWidgets.QMainWindow):
         if text is not None:
             self.progress.setFormat(text)
         self.progress.setUpdatesEnabled(True)
-
-    def _show_stage(self, event: Stage) -> None:
-        self._set_progress(1, 0, event.name)  # preprocessing has no measurable fraction
-        self._stage_text, self._job_started = f"{event.name}: {event.detail}", time.perf_counter() - event.elapsed
-        self._stage_shown = self.stage_label.text()
-        self._tick_stage()
-        self.stage_clock.start()
-
-    def _tick_stage(self) -> None:
-        """The stage and the job's seconds so far; the clock stops once something else has
-        taken the label (the first iteration, a cancel, a failure) or the job ends."""
-        if self.stage_label.text() != self._stage_shown:
-            self.stage_clock.stop()
-            return
-        self._stage_shown = f"{self._stage_text} ({time.perf_counter() - self._job_started:.0f} s)"
-        self.stage_label.setText(self._stage_shown)
 
     def _show_status(self) -> None:
         """The ground truth, then what is unusual about the meshes and the last run."""
@@ -440,7 +342,7 @@ class MainWindow(QtWidgets.QMainWindow):
     def _update_actions(self) -> None:
         session = self.session
         problem = self.parameters.problem_text()
-        can_start = session.pair is not None and not session.busy and not problem
+        can_start = self.controller.can_start and not problem
         self.run_button.setEnabled(can_start)
         self.run_button.setToolTip(problem or "Run 2D-GEM with these parameters (operators already computed "
                                               "for these meshes are reused).")
@@ -466,7 +368,6 @@ class MainWindow(QtWidgets.QMainWindow):
         if change in (Change.PAIR, Change.TRUTH, Change.JOB):
             self._show_status()
         if change is Change.TRUTH:
-            self.measures.discard_pending()  # errors still being computed belong to the old truth
             self._update_pair_check()
         if change in (Change.PAIR, Change.TRUTH, Change.MAP, Change.COMPARISON, Change.JOB):
             self._update_actions()
@@ -475,20 +376,14 @@ class MainWindow(QtWidgets.QMainWindow):
             self.iteration_slider.setRange(0, max(0, len(self.session.history) - 1))
             self.iteration_slider.setValue(self.session.shown)
             self.iteration_slider.blockSignals(blocked)
-        if not self.session.busy:  # during a run the redraw asks for them; when a job ends, for its last map
-            self.request_measures()
         if change is not Change.JOB:
             self._schedule_redraw()
 
     # ================================================================== loading
     def open_pair(self, spec: PairSpec) -> None:
-        """Load two meshes (in the background); the current pair stays until they are read."""
-        spec = replace(spec, map_reading=self.session.map_reading)
-        self._when_idle(lambda: self._start_job(Job.LOADING, lambda cancel: load_pair(spec, cancel)))
+        self.controller.open_pair(spec)
 
-    def _set_pair(self, loaded: LoadedMeshes) -> None:
-        if not self.session.set_pair(loaded):
-            self._spectra.clear()
+    def _show_pair(self, loaded: LoadedMeshes) -> None:
         if loaded.spec.preset is not None:
             self.parameters.set_parameters(GemParameters.preset(loaded.spec.preset))
         self._update_pair_check()
@@ -496,7 +391,6 @@ class MainWindow(QtWidgets.QMainWindow):
         self.source_label.setText(f"Source: {loaded.source.name} ({loaded.source.n_vertices:,} vertices)")
         self.target_label.setText(f"Target: {loaded.target.name} ({loaded.target.n_vertices:,} vertices)")
         self.setWindowTitle(f"gem-viewer: {loaded.source.name} → {loaded.target.name}")
-        self.stage_label.setText("ready")
         if loaded.truth is None and DISPLAYS[self.display_key].needs_truth:
             self.set_display("colour")
         self._update_actions()
@@ -564,100 +458,23 @@ class MainWindow(QtWidgets.QMainWindow):
 
     # ================================================================== running
     def start_run(self, params: GemParameters | None = None, start_map: bool = False) -> bool:
-        """Run 2D-GEM from SHOT, or (start_map) from the shown map."""
-        session = self.session
-        if session.pair is None or session.busy:
+        """Run 2D-GEM (with the panel's parameters unless `params`) from SHOT, or (start_map) from the shown map."""
+        if not self.controller.can_start:
             return False
-        if params is None:
-            try:
-                params = self.parameters.parameters()
-            except GemError as error:
-                self.report_error("Invalid parameters", str(error), 2)
-                return False
-        pair = session.pair
-        start = session.state().correspondence if start_map and session.history else None
-        session.begin_run(params)
-        self._run_started = time.perf_counter()
-        self._first_iteration_at = None
-        self.measures.discard_pending()
-        self.operators_reused = None
-        self._start_job(Job.RUN, lambda cancel: self.engine.run(pair.source, pair.target, params,
-                                                                pair.identity_truth, start, cancel))
-        self.stage_label.setText("starting…")
-        return True
-
-    def _add_state(self, state: IterationState) -> None:
-        now = time.perf_counter()
-        if state.iteration == 0:
-            self._first_iteration_at = now
-        self._set_progress(max(1, state.n_iterations), state.iteration,
-                           f"iteration {state.iteration}/{state.n_iterations}")
-        remaining = state.n_iterations - state.iteration
-        if state.iteration > 0 and self._first_iteration_at is not None:
-            eta = (now - self._first_iteration_at) / state.iteration * remaining
-            self.stage_label.setText(f"iteration {state.iteration}/{state.n_iterations}, "
-                                     f"{state.n_landmarks:,} landmarks; ETA {eta:.0f} s "
-                                     f"(elapsed {now - self._run_started:.0f} s)")
-        else:
-            self.stage_label.setText(f"initial map ready; {state.n_iterations} iterations to go")
-        self.session.add_state(state)
-
-    def _run_completed(self) -> None:
-        final = self.session.history[-1]
-        self.stage_label.setText(f"done: {final.n_iterations} iterations in {final.elapsed:.1f} s, "
-                                 f"{final.n_landmarks:,} landmarks")
-        self.request_measures()
-        self.run_finished.emit("finished")
+        params = params if params is not None else self._panel_parameters()
+        return params is not None and self.controller.start_run(params, start_map)
 
     def compute_eigenvalues(self) -> None:
-        session = self.session
-        if session.pair is None or session.busy:
-            return
+        params = self._panel_parameters() if self.controller.can_start else None
+        if params is not None:
+            self.controller.compute_eigenvalues(params.k)
+
+    def _panel_parameters(self) -> GemParameters | None:
         try:
-            k = self.parameters.parameters().k
+            return self.parameters.parameters()
         except GemError as error:
             self.report_error("Invalid parameters", str(error), 2)
-            return
-        pair = session.pair
-        self._start_job(Job.EIGENVALUES, lambda cancel: self.engine.spectrum(pair.source, pair.target, k, cancel))
-
-    # ================================================================== measures (errors, distortion)
-    def _wanted_measures(self) -> list[tuple[str, object, np.ndarray, float | None]]:
-        session = self.session
-        wanted = [("errors", key, mapping, cap) for key, mapping, cap in session.missing_errors()]
-        if (self.display_key == "distortion" and session.history and session.shown not in session.distortion):
-            wanted.append(("distortion", session.shown, session.state().correspondence, None))
-        return wanted
-
-    def measures_ready(self) -> bool:
-        return not self._wanted_measures()
-
-    def request_measures(self) -> None:
-        """Ask for what the display and the accuracy plot need. During a run too: the shown map's,
-        and once the initial map's (the reference curve), so that only the last map's are left
-        when the run ends (the initial map's took 3 s of a core after a SCAPE run)."""
-        session = self.session
-        pair = session.pair
-        for kind, key, mapping, cap in self._wanted_measures():
-            slot = (kind, "comparison" if key == "comparison" else "shown" if key == session.shown else "other")
-            if kind == "errors":
-                self.measures.request(slot, kind, (session.generation, key, cap is None), pair.target, mapping,
-                                      pair.truth, cap)
-            else:
-                try:
-                    params = self.parameters.parameters()
-                except GemError:
-                    params = GemParameters()
-                self.measures.request(slot, kind, (session.generation, key, False), pair.source, pair.target,
-                                      mapping, params)
-
-    def _on_measure(self, kind: str, key, values) -> None:
-        generation, index, complete = key
-        if isinstance(values, BaseException):
-            if generation == self.session.generation:
-                self.report_error(f"{kind.capitalize()} not computed", describe_error(values)[0], 2)
-            return
-        self.session.set_measure(kind, generation, index, values, complete)
+            return None
 
     # ================================================================== drawing
     def _slider_moved(self, value: int) -> None:
@@ -687,7 +504,8 @@ class MainWindow(QtWidgets.QMainWindow):
         return True
 
     def _display_changed(self) -> None:
-        self.request_measures()
+        self.session.display = self.coloring.currentData()
+        self.controller.request_measures()
         self._schedule_redraw()
 
     def _schedule_redraw(self, *_) -> None:
@@ -695,14 +513,17 @@ class MainWindow(QtWidgets.QMainWindow):
             self.redraw_timer.setInterval(LIVE_REDRAW_INTERVAL_MS if self.session.busy else REDRAW_INTERVAL_MS)
             self.redraw_timer.start()
 
+    def redraw_now(self) -> None:
+        """Draw the shown map now (before a grab), not at the redraw timer's next tick."""
+        self.redraw_timer.stop()
+        self._redraw()
+
     def _redraw(self) -> None:
         """Draw the shown map: colours, landmarks, the picked vertex, labels and the accuracy plot."""
         session = self.session
         if session.pair is None:
             return
-        if session.busy and time.perf_counter() - self._measured_at >= LIVE_MEASURES_SECONDS:
-            self._measured_at = time.perf_counter()
-            self.request_measures()
+        self.controller.request_live_measures()
         self.views.set_colors(*surface_colors(session, self.display_key))
         self._draw_landmark_points()
         pick = describe_pick(session)
@@ -754,7 +575,7 @@ class MainWindow(QtWidgets.QMainWindow):
             params = self.parameters.parameters()
         except GemError:
             return
-        spectrum = self._spectrum_for(params.k)
+        spectrum = self.controller.spectrum_for(params.k)
         reason = self.parameters.unused_spectral_reason()
         if reason is not None:
             self.filter_plot.show_unused(reason)
@@ -762,11 +583,6 @@ class MainWindow(QtWidgets.QMainWindow):
             self.filter_plot.show_missing(params.k if self.session.pair is not None else None)
         else:
             self.filter_plot.show_filter(spectrum.source_values[:params.k], spectrum.target_values[:params.k], params.e)
-
-    def _spectrum_for(self, k: int) -> Spectrum | None:
-        """The eigenvalues for k, or the first k of a larger set already computed."""
-        larger = [other for other in self._spectra if other >= k]
-        return self._spectra[min(larger)] if larger else None
 
     # ================================================================== files (files.py)
     def dragEnterEvent(self, event: QtGui.QDragEnterEvent) -> None:
@@ -793,12 +609,7 @@ class MainWindow(QtWidgets.QMainWindow):
         QtCore.QTimer.singleShot(0, self.close)
 
     def closeEvent(self, event: QtGui.QCloseEvent) -> None:
-        if self._job is not None:
-            self._job.quit()
-            self._job.wait(10000)
-        self.measures.stop()
-        self.engine.close()
+        self.controller.close()
         self.redraw_timer.stop()
-        self.stage_clock.stop()
         self.views.close()
         super().closeEvent(event)

@@ -77,6 +77,16 @@ class GeneratorWorker(QtCore.QObject):
             self.finished.emit()
 
 
+def start_worker(job: Job, handlers) -> GeneratorWorker:
+    """Start `job` in a GeneratorWorker whose signals call `handlers`' methods of the same names
+    (a controller.Controller's), queued to the thread that called this: the GUI thread."""
+    worker = GeneratorWorker(job)
+    for name in ("yielded", "returned", "errored", "aborted", "finished"):
+        getattr(worker, name).connect(getattr(handlers, name))
+    worker.start()
+    return worker
+
+
 class MeasureThread(QtCore.QThread):
     """Geodesic errors and distortions of requested maps, newest request per slot (see module docstring)."""
 

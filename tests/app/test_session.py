@@ -60,7 +60,8 @@ def _watch(session):
 
 
 def test_the_session_and_displays_import_no_qt():
-    code = ("import sys, gem_viewer.app.session, gem_viewer.app.display, gem_viewer.app.script, "
+    code = ("import sys, gem_viewer.app.session, gem_viewer.app.controller, gem_viewer.app.display, "
+            "gem_viewer.app.script, "
             "gem_viewer.app.engine_host, gem_viewer.app.main; "
             "print(sorted(m for m in sys.modules if m.startswith(('PyQt5', 'vtk', 'pyvista'))))")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -65,8 +65,7 @@ def _run(qtbot, window, params=QUICK) -> str:
 
 
 def _flush(window):
-    window.redraw_timer.stop()
-    window._redraw()
+    window.redraw_now()
 
 
 def _ensure_sample_pair(qtbot, window):
@@ -92,7 +91,7 @@ def finished_run(qtbot, window):
     window.show_iteration(len(window.history) - 1)
     window.set_display("colour")
     # A geodesic error arriving later would redraw the views under a test that set their colours.
-    qtbot.waitUntil(window.measures_ready, timeout=30000)
+    qtbot.waitUntil(window.controller.measures_ready, timeout=30000)
     _flush(window)
     return window
 
@@ -159,7 +158,7 @@ def test_invalid_parameters_are_explained_with_the_engines_message(window):
 def test_a_rerun_with_another_e_reuses_the_operators(qtbot, finished_run):
     window = finished_run
     assert _run(qtbot, window, GemParameters.preset("isometric", k=30, iterations=3, e=2.0)) == "finished"
-    assert window.operators_reused == OperatorsReused(source=True, target=True)
+    assert window.controller.operators_reused == OperatorsReused(source=True, target=True)
 
 
 def test_cancel_stops_soon_and_keeps_the_last_complete_iteration(qtbot, window):
@@ -514,14 +513,14 @@ def _source_colors(window):
 
 
 def test_preprocessing_shows_its_stage_and_counts_seconds_without_a_busy_animation(qtbot, window):
-    window._show_stage(Stage("eigenvectors", "500 eigenvectors of the source", 0.0))
+    window.controller.yielded(Stage("eigenvectors", "500 eigenvectors of the source", 0.0))
     assert window.progress.maximum() == 1 and window.progress.format() == "eigenvectors"  # no animated busy bar
     assert window.stage_label.text() == "eigenvectors: 500 eigenvectors of the source (0 s)"
     qtbot.waitUntil(lambda: window.stage_label.text().endswith("(1 s)"), timeout=3 * STAGE_CLOCK_MS)
-    window.stage_label.setText("cancelling…")  # something else takes the label: the clock stops
+    window.controller._set_status("cancelling…")  # something else takes the label: the clock stops
     qtbot.wait(int(1.5 * STAGE_CLOCK_MS))
     assert window.stage_label.text() == "cancelling…" and not window.stage_clock.isActive()
-    window.stage_label.setText("ready")
+    window.controller._set_status("ready")
 
 
 def test_a_job_that_ends_in_a_stage_stops_the_stage_clock(qtbot, window):
@@ -543,7 +542,7 @@ def test_the_initial_maps_errors_are_asked_for_while_a_run_goes_on(qtbot, finish
     window.session.errors.pop(0)
     window.session.begin_job(Job.RUN)  # as while a run goes on
     try:
-        window.request_measures()
+        window.controller.request_measures()
         qtbot.waitUntil(lambda: 0 in window.session.errors, timeout=30000)
     finally:
         window.session.end_job()
