@@ -65,6 +65,32 @@ class Spectrum:
     target_values: np.ndarray
 
 
+def drive(job: Callable[[Callable[[], bool]], Iterator], cancel: Callable[[], bool], handlers) -> None:
+    """Run `job(cancel)` to its end, handing `handlers` each yielded item (`yielded`), then the
+    return value (`returned`), the error (`errored`) or the cancellation (`aborted`), and last
+    `finished()`: a controller.Controller's methods, or the signals of worker.GeneratorWorker."""
+    generator = None
+    try:
+        generator = job(cancel)
+        while True:
+            if cancel():
+                raise Cancelled("cancelled")
+            try:
+                item = next(generator)
+            except StopIteration as stop:
+                handlers.returned(stop.value)
+                break
+            handlers.yielded(item)
+    except Cancelled:
+        handlers.aborted()
+    except BaseException as error:  # reported to the handlers, which show it
+        handlers.errored(error)
+    finally:
+        if generator is not None:
+            generator.close()
+        handlers.finished()
+
+
 def load_pair(spec: PairSpec, cancel: Callable[[], bool]) -> Iterator[Stage]:
     started = time.perf_counter()
     meshes = []

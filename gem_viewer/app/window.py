@@ -127,7 +127,7 @@ class MainWindow(QtWidgets.QMainWindow):
         history.addWidget(self.iteration_slider, 1)
         self.accuracy_plot = AccuracyPlot()
         self.filter_plot = FilterPlot()
-        self.filter_plot.compute_button.clicked.connect(lambda: self.compute_eigenvalues())
+        self.filter_plot.compute_button.clicked.connect(self.compute_eigenvalues)
         plot_row = QtWidgets.QWidget()
         plots = QtWidgets.QHBoxLayout(plot_row)
         plots.setContentsMargins(0, 0, 0, 0)

@@ -15,14 +15,17 @@ engine is not followed by a growing queue.
 from __future__ import annotations
 
 import threading
+from types import SimpleNamespace
 from typing import Any, Callable, Generator
 
 from PyQt5 import QtCore
 
 from ..engine.errors import Cancelled
 from .engine_host import MEASURES_NICENESS, ProcessEngine
+from .jobs import drive
 
 Job = Callable[[Callable[[], bool]], Generator[Any, None, Any]]
+SIGNALS = ("yielded", "returned", "errored", "aborted", "finished")  # jobs.drive's handlers
 
 
 class GeneratorWorker(QtCore.QObject):
@@ -55,33 +58,15 @@ class GeneratorWorker(QtCore.QObject):
 
     @QtCore.pyqtSlot()
     def _work(self) -> None:
-        generator = None
-        try:
-            generator = self._job(self._abort.is_set)
-            while True:
-                if self._abort.is_set():
-                    raise Cancelled("cancelled")
-                try:
-                    item = next(generator)
-                except StopIteration as stop:
-                    self.returned.emit(stop.value)
-                    break
-                self.yielded.emit(item)
-        except Cancelled:
-            self.aborted.emit()
-        except BaseException as error:  # reported to the GUI thread, which shows it
-            self.errored.emit(error)
-        finally:
-            if generator is not None:
-                generator.close()
-            self.finished.emit()
+        signals = SimpleNamespace(**{name: getattr(self, name).emit for name in SIGNALS})
+        drive(self._job, self._abort.is_set, signals)
 
 
 def start_worker(job: Job, handlers) -> GeneratorWorker:
     """Start `job` in a GeneratorWorker whose signals call `handlers`' methods of the same names
     (a controller.Controller's), queued to the thread that called this: the GUI thread."""
     worker = GeneratorWorker(job)
-    for name in ("yielded", "returned", "errored", "aborted", "finished"):
+    for name in SIGNALS:
         getattr(worker, name).connect(getattr(handlers, name))
     worker.start()
     return worker

@@ -9,9 +9,8 @@ import pytest
 
 from gem_viewer.app.controller import LIVE_MEASURES_SECONDS, Controller
 from gem_viewer.app.engine_host import ThreadEngine
-from gem_viewer.app.jobs import PairSpec
+from gem_viewer.app.jobs import PairSpec, drive
 from gem_viewer.app.session import Job, Outcome, Session, opened_map_state
-from gem_viewer.engine.errors import Cancelled
 from gem_viewer.engine.gem import Stage
 from gem_viewer.engine.params import GemParameters
 from gem_viewer.samples import sample_pair
@@ -39,25 +38,7 @@ class Workers:
 
     def run(self) -> None:
         (work, handlers), self.job = self.job, None
-        generator = None
-        try:
-            generator = work(lambda: self._stop)
-            while True:
-                if self._stop:
-                    raise Cancelled("cancelled")
-                try:
-                    handlers.yielded(next(generator))
-                except StopIteration as stop:
-                    handlers.returned(stop.value)
-                    break
-        except Cancelled:
-            handlers.aborted()
-        except Exception as error:
-            handlers.errored(error)
-        finally:
-            if generator is not None:
-                generator.close()
-            handlers.finished()
+        drive(work, lambda: self._stop, handlers)
 
 
 class Measures:
