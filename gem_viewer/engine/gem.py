@@ -21,7 +21,9 @@ This project's additions (GemParameters, docs/rigid-landmarks.md), all off in th
 (rigid.py) in place of step 2; after step 3, `rigid_passes` passes that re-place the
 non-landmarks by rigid fits of their landmark neighbours; step 1's ties by position
 (`two_hop_ties = "nearest"`) instead of by index; at the end of each iteration, on shapes
-of one triangulation, the map re-derived face by face (`face_propagation`, propagation.py).
+of one triangulation, the map re-derived face by face (`face_propagation`, propagation.py);
+after SAMPLING_CHECK iterations of the rigid test, on shapes sampled apart, the iterations stop and
+the map is refined many-to-one (`refinement`, refine.py).
 """
 
 from __future__ import annotations
@@ -46,6 +48,11 @@ from .refine import K_END, refined_map
 from .rigid import RigidFrame
 from .shape import Shape
 from .workers import WORKERS, SideBySide
+
+# Rigid iterations after which the map's local fits tell shapes sampled apart (refined from there
+# on) from shapes that share their sampling; by then the latter's fits land on vertices (median
+# 0.22 edge lengths or less on SCAPE's distant pairs, 0.27-0.30 five iterations in).
+SAMPLING_CHECK = 20
 
 
 @dataclass(frozen=True)
@@ -238,6 +245,17 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
 
     half_edges_n = HalfEdges(shape_n.mesh.faces, shape_n.n_vertices) if params.face_propagation else None
     last_threshold = _Recurrence(clock)  # the iterations once the threshold stops changing
+    sampling_check = min(SAMPLING_CHECK, params.iterations) if rigid and params.refinement else None
+
+    def refinement(state: IterationState, mapping: np.ndarray) -> list[Event]:
+        """The refinement's stage and state when the map's local fits land between target vertices."""
+        gap = frame.sampling_gap(mapping, params.rigid_neighbours, cancel=check_cancel)
+        if gap <= params.refinement:
+            return []
+        return [stage("refinement", f"the local fits land {gap:.2f} edge lengths from the nearest target vertex "
+                                    "(median): the shapes are sampled apart, the map is refined"),
+                refined_state(source, target, state, params, clock, check_cancel)]
+
     for iteration in range(1, params.iterations + 1):
         timings = {}
         started = time.perf_counter()
@@ -280,6 +298,11 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
             timings["face propagation"] = time.perf_counter() - started
         state = output.state(params.two_hop_rounds + iteration, mapping, landmarks, lmd, threshold, timings)
         yield state
+        if iteration == sampling_check:
+            refined = refinement(state, mapping)
+            yield from refined
+            if refined:  # more iterations would not make a map between surfaces sampled apart exact
+                return
         # Once the threshold stops changing, an iteration is a function of the map it starts
         # from (TOPKIDS settles into a cycle of period 2, FAUST's maps after the face
         # propagation into a fixed point).
@@ -288,13 +311,9 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
             for state, mapping in last_threshold.continued(params.two_hop_rounds + iteration,
                                                            params.two_hop_rounds + params.iterations):
                 yield state
+            if sampling_check is not None and iteration < sampling_check:  # checked on the cycle's last map
+                yield from refinement(state, mapping)
             break
-    if rigid and params.refinement:
-        gap = frame.sampling_gap(mapping, params.rigid_neighbours, cancel=check_cancel)
-        if gap > params.refinement:
-            yield stage("refinement", f"the local fits land {gap:.2f} edge lengths from the nearest target vertex "
-                                      "(median): the shapes are sampled apart, the map is refined")
-            yield refined_state(source, target, state, params, clock, check_cancel)
 
 
 def refined_state(source: Shape, target: Shape, final: IterationState, params: GemParameters, clock: float,

@@ -76,11 +76,12 @@ class GemParameters:
         of the same orientation (the shapes share their triangulation), each iteration ends
         by re-deriving the map from its largest such region, face by face (propagation.py);
         0: never, as in the paper.
-    refinement: with the rigid test, when the final map's local fits carry the source vertices
-        farther than this (the median, in mean target edge lengths) from the nearest target
-        vertex, the shapes are sampled apart (most vertices have no exact counterpart) and the
-        map is refined with the landmarks fixed (refine.py: spectral upsampling, then rigid
-        smoothing), many-to-one, as a last state; 0: never, as in the paper.
+    refinement: with the rigid test, when after 20 of its iterations (gem.SAMPLING_CHECK, or the
+        last) the map's local fits carry the source vertices farther than this (the median, in
+        mean target edge lengths) from the nearest target vertex, the shapes are sampled apart
+        (most vertices have no exact counterpart): the iterations stop and the map is refined
+        with the landmarks fixed (refine.py: spectral upsampling, then rigid smoothing),
+        many-to-one, as a last state; 0: never, as in the paper.
     """
 
     k: int = 500
