@@ -226,9 +226,9 @@ PARAMETERS = (
               "faces (shapes of one triangulation), each iteration ends by re-deriving the map face by face",
               unit="fraction of faces", widget="fraction", label="Face propagation"),
     # At most 1: beyond half an edge no fit could land.
-    Parameter("refinement", Interval(float, 0, 1), (0.25, 0.0, 0.0), "when the final map's local fits land farther "
-              "than this from the nearest target vertex (shapes meshed apart), the map is refined with its "
-              "landmarks fixed, many-to-one", unit="median, in mean edge lengths", widget="fraction",
+    Parameter("refinement", Interval(float, 0, 1), (0.25, 0.0, 0.0), "when, after 20 rigid iterations, the map's "
+              "local fits land farther than this from the nearest target vertex (shapes meshed apart), the "
+              "iterations stop and the map is refined with its landmarks fixed, many-to-one", unit="median, in mean edge lengths", widget="fraction",
               label="Refinement"),
 )
 BY_NAME = {parameter.name: parameter for parameter in PARAMETERS}
