@@ -203,8 +203,8 @@ class _Batch:
         for pair, source, target in runnable:
             smaller, larger = (pair.source, pair.target) if source.n_vertices <= target.n_vertices \
                 else (pair.target, pair.source)
-            roles.setdefault(smaller, set()).add("smaller")
-            roles.setdefault(larger, set()).add("larger")
+            roles.setdefault(smaller, set()).add("m")  # the roles of engine.plan
+            roles.setdefault(larger, set()).add("n")
         shapes, users, futures = {}, {}, {}
         # Earlier pairs first, each with its shapes, so that workers finish pairs (and free
         # their shapes) instead of preprocessing every mesh before the first pair.

@@ -19,6 +19,7 @@ from ..engine.gem import final_state, run_gem
 from ..engine.memory import use_small_pages
 from ..engine.mesh import load_mesh
 from ..engine.params import GemParameters
+from ..engine.plan import prepare, preprocessing_plan
 from ..engine.shape import Shape
 from ..engine.workers import one_blas_thread
 from .pairs import BatchPair
@@ -42,27 +43,15 @@ def inspect_mesh(path: Path) -> MeshInfo | str:
 
 
 def prepare_shape(path: Path, params: dict, roles: tuple[str, ...]) -> Shape:
-    """The mesh with every operator its pairs need, computed once for all of them. `roles`:
-    "smaller" (the shape a pair maps from) and/or "larger". Mirrors run_gem's preprocessing;
-    an operator missed here is computed by the pair itself, which costs time, not correctness."""
+    """The mesh with every operator its pairs' plans need (engine.plan; `roles`: "m" where a pair
+    maps from it, "n" where one maps into it), computed once for all of them. What a plan may
+    need only later (the refinement's) is left to the pair that needs it."""
     p = GemParameters.from_dict(params)
-    test_on = p.thresholds is not None
     use_small_pages()  # a worker process is the batch's: see memory.use_small_pages
     with one_blas_thread():
         shape = Shape(load_mesh(path))
-        shape.descriptors(p.shot_radius, p.shot_bins, p.shot_min_neighbors)
-        shape.two_ring
-        if test_on and p.spectral:
-            shape.eigenpairs(p.k)
-        if test_on and p.landmark_test == "rigid":
-            if "smaller" in roles:  # the rigid fits use the source's neighbourhoods only
-                shape.geodesic_balls(p.rigid_ball)
-        elif test_on:
-            if "smaller" in roles:
-                shape.geodesic_balls(p.source_ball)
-                shape.vertex_areas
-            if "larger" in roles:
-                shape.geodesic_balls(p.target_ball)
+        for role in roles:
+            prepare(shape, preprocessing_plan(p, role))
     return shape
 
 

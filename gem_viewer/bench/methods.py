@@ -32,6 +32,7 @@ from ..engine.gem import IterationState, final_state, run_gem
 from ..engine.matching import greedy_dense
 from ..engine.memory import require
 from ..engine.params import GemParameters
+from ..engine.plan import PreprocessingPlan, preprocessing_plan
 from ..engine.shape import Shape
 from ..engine.workers import one_blas_thread
 
@@ -99,10 +100,10 @@ def run_shot(source: Shape, target: Shape, params: GemParameters, with_rounds: b
 def _two_hop_rounds(source: Shape, target: Shape, params: GemParameters, rounds: int,
                     start_map: np.ndarray | None, peak_memory: PeakMemory) -> tuple[Output, Output]:
     """2D-GEM with the LMD off, i.e. `rounds` 2-hop steps from the SHOT map (or `start_map`):
-    the Outputs of iteration 0 and of the last iteration. Without the LMD neither the eigenpairs
-    nor the protocol play a part (k = 1 fits any mesh).
+    the Outputs of iteration 0 and of the last iteration. Without the LMD the plan needs neither
+    eigenpairs nor geodesics (engine.plan), and the protocol plays no part.
     """
-    baseline = replace(params, k=1, iterations=rounds, thresholds=None, protocol="honest", two_hop_rounds=0)
+    baseline = replace(params, iterations=rounds, thresholds=None, protocol="honest", two_hop_rounds=0)
     outputs = []
     for event in run_gem(source, target, baseline, start_map=start_map):
         if isinstance(event, IterationState) and event.iteration in (0, rounds):
@@ -120,18 +121,21 @@ def _filled_note(state: IterationState) -> list[str]:
 def run_gem_method(source: Shape, target: Shape, params: GemParameters, identity: bool,
                    shot_map: np.ndarray | None, shot_seconds: float, peak_memory: PeakMemory) -> Output:
     """2D-GEM, from the shared SHOT map when given (its seconds are then added)."""
-    if params.thresholds is None:
-        notes = ["LMD off: no eigenpairs or geodesics needed"]
-    elif not params.spectral:
-        notes = ["no spectral step: no eigenpairs needed"]
-    else:
-        cached = source.has_eigenpairs(params.k) and target.has_eigenpairs(params.k)
-        notes = ["eigenpairs read from the disk cache" if cached else "eigenpairs computed"]
+    notes = [_eigenpairs_note(preprocessing_plan(params, "m"), source, target)]
     if shot_map is not None:
         notes.append(f"starts from the shared SHOT map; seconds include its {shot_seconds:.1f} s")
     final = final_state(run_gem(source, target, params, identity_ground_truth=identity, start_map=shot_map))
     seconds = final.elapsed + (shot_seconds if shot_map is not None else 0.0)
     return Output(final.correspondence, seconds, peak_memory(), notes + _filled_note(final))
+
+
+def _eigenpairs_note(plan: PreprocessingPlan, source: Shape, target: Shape) -> str:
+    """What the run's seconds hold of the eigenpairs (both shapes' plans ask for the same k)."""
+    if plan.eigenpairs is None:
+        unneeded = "eigenpairs" if plan.geodesic_balls else "eigenpairs or geodesics"
+        return f"no {unneeded} needed"
+    cached = source.has_eigenpairs(plan.eigenpairs) and target.has_eigenpairs(plan.eigenpairs)
+    return "eigenpairs read from the disk cache" if cached else "eigenpairs computed"
 
 
 def grampa_scores(target_adjacency, source_adjacency=None) -> np.ndarray:

@@ -41,8 +41,9 @@ from .matching import exact_factors, fill_nearest_free, greedy_lowrank, greedy_s
 from .memory import require as require_memory
 from .mesh import Mesh, require_area
 from .params import GemParameters
+from .plan import ROLES, estimated_bytes, preprocessing_plan
 from .propagation import HalfEdges, propagate_faces
-from .refine import K_END, refined_map
+from .refine import refined_map
 from .rigid import RigidFrame
 from .shape import Shape
 from .workers import WORKERS, SideBySide
@@ -152,9 +153,9 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
     def note(text: str) -> Note:
         return Note(text, time.perf_counter() - clock)
 
+    plan_m, plan_n = (preprocessing_plan(params, role) for role in ROLES)
     lmd_on = params.thresholds is not None
-    rigid = lmd_on and params.landmark_test == "rigid"
-    spectral = params.spectral_step
+    rigid, spectral = plan_m.rigid_frame, plan_m.eigenpairs is not None
     for problem in dict.fromkeys(shape.cache_problem for shape in (source, target) if shape.cache_problem):
         yield note(problem)
     if swapped:
@@ -164,22 +165,19 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
     # The two shapes' operators are independent: they are computed side by side, and each
     # stage waits for its own results only.
     with SideBySide(check_cancel) as workers:
-        shapes = (shape_m, shape_n)
+        planned = ((shape_m, plan_m), (shape_n, plan_n))
         if start_map is None:
             yield stage("descriptors", "SHOT descriptors")
-            shot = [workers.submit(lambda cancel, shape=shape: shape.descriptors(
-                params.shot_radius, params.shot_bins, params.shot_min_neighbors, cancel=cancel)) for shape in shapes]
+            shot = [workers.submit(lambda cancel, shape=shape, plan=plan: shape.descriptors(
+                *plan.descriptors, cancel=cancel)) for shape, plan in planned]
         two_ring_m, two_ring_n = shape_m.two_ring, shape_n.two_ring  # before the eigensolver reads the adjacency
-        if spectral:
-            eigen = [workers.submit(lambda cancel, shape=shape: shape.eigenpairs(params.k, cancel=cancel))
-                     for shape in shapes]
-        if lmd_on:
-            # The larger balls first, so that the smaller ones fill the other core at the end;
-            # the rigid test needs the source's neighbourhoods only.
-            wanted = [(shape_m, params.rigid_ball)] if rigid else [(shape_n, params.target_ball),
-                                                                   (shape_m, params.source_ball)]
-            balls = [workers.submit(lambda cancel, shape=shape, size=size: shape.geodesic_balls(size, cancel=cancel))
-                     for shape, size in wanted]
+        eigen = [workers.submit(lambda cancel, shape=shape, plan=plan: shape.eigenpairs(plan.eigenpairs, cancel=cancel))
+                 for shape, plan in planned if plan.eigenpairs]
+        # The larger balls first (n's on a tie), so that the smaller ones fill the other core at the end.
+        wanted = sorted(((shape, plan) for shape, plan in planned[::-1] if plan.geodesic_balls),
+                        key=lambda item: -item[1].geodesic_balls)
+        balls = {plan.role: workers.submit(lambda cancel, shape=shape, size=plan.geodesic_balls:
+                                           shape.geodesic_balls(size, cancel=cancel)) for shape, plan in wanted}
         mapping, initial_seconds = start_map, 0.0
         if start_map is None:
             descriptor_m, descriptor_n = (workers.result(future) for future in shot)
@@ -191,11 +189,11 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
         if spectral:
             for role, future in zip(("source", "target"), eigen):
                 shape = shape_m if role == "source" else shape_n
-                yield stage("eigenvectors", f"{params.k} eigenvectors of the {role if not swapped else _other(role)} "
-                                            f"({shape.n_vertices} vertices)")
+                yield stage("eigenvectors", f"{plan_m.eigenpairs} eigenvectors of the "
+                                            f"{role if not swapped else _other(role)} ({shape.n_vertices} vertices)")
                 workers.result(future)
-            values_n, vectors_n = shape_n.eigenpairs(params.k)
-            values_m, vectors_m = shape_m.eigenpairs(params.k)
+            values_n, vectors_n = shape_n.eigenpairs(plan_n.eigenpairs)
+            values_m, vectors_m = shape_m.eigenpairs(plan_m.eigenpairs)
             weights = filter_weights(values_n, values_m, params.e)
         if lmd_on:
             target_scale = lmd_scale(shape_m, shape_n)
@@ -204,9 +202,9 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
                            "target distances are rescaled to the source's size for the LMD")
             yield stage("geodesics", "local geodesic distances")
             if rigid:
-                frame = RigidFrame(shape_m.mesh, shape_n.mesh, workers.result(balls[0]))
+                frame = RigidFrame(shape_m.mesh, shape_n.mesh, workers.result(balls["m"]))
             else:
-                balls_n, balls_m = (workers.result(future) for future in balls)
+                balls_n, balls_m = workers.result(balls["n"]), workers.result(balls["m"])
                 areas_m = shape_m.vertex_areas
     yield OperatorsReady(time.perf_counter() - clock)
     output = _Output(shape_m, shape_n, swapped, params.two_hop_rounds + params.iterations, clock)
@@ -236,7 +234,7 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
                 yield state
             break
 
-    half_edges_n = HalfEdges(shape_n.mesh.faces, shape_n.n_vertices) if params.face_propagation else None
+    half_edges_n = HalfEdges(shape_n.mesh.faces, shape_n.n_vertices) if plan_n.half_edges else None
     last_threshold = _Recurrence(clock)  # the iterations once the threshold stops changing
     for iteration in range(1, params.iterations + 1):
         timings = {}
@@ -289,21 +287,22 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
                                                            params.two_hop_rounds + params.iterations):
                 yield state
             break
-    if rigid and params.refinement:
+    refinement = plan_m.may_need("surface_basis")
+    if refinement is not None:
         gap = frame.sampling_gap(mapping, params.rigid_neighbours, cancel=check_cancel)
         if gap > params.refinement:
             yield stage("refinement", f"the local fits land {gap:.2f} edge lengths from the nearest target vertex "
                                       "(median): the shapes are sampled apart, the map is refined")
-            yield refined_state(source, target, state, params, clock, check_cancel)
+            yield refined_state(source, target, state, params, refinement.size, clock, check_cancel)
 
 
-def refined_state(source: Shape, target: Shape, final: IterationState, params: GemParameters, clock: float,
-                  cancel: Callable[[], bool] | None = None) -> IterationState:
-    """The final map refined with the landmarks it holds (refine.py), in the caller's direction,
-    many-to-one: numbered one after the last iteration."""
+def refined_state(source: Shape, target: Shape, final: IterationState, params: GemParameters, basis_size: int,
+                  clock: float, cancel: Callable[[], bool] | None = None) -> IterationState:
+    """The final map refined with the landmarks it holds (refine.py) in bases of `basis_size`
+    functions, in the caller's direction, many-to-one: numbered one after the last iteration."""
     started = time.perf_counter()
     with SideBySide(cancel or (lambda: False)) as workers:
-        bases = [workers.submit(lambda cancel, shape=shape: shape.surface_basis(K_END, cancel=cancel))
+        bases = [workers.submit(lambda cancel, shape=shape: shape.surface_basis(basis_size, cancel=cancel))
                  for shape in (source, target)]
         balls = workers.submit(lambda cancel: source.geodesic_balls(params.rigid_ball, cancel=cancel))
         (basis_m, mass_m), (basis_n, _) = (workers.result(future) for future in bases)
@@ -403,41 +402,6 @@ def check_run(params: GemParameters, n_source: int, n_target: int, *, identity_g
             raise ParameterError("the released-code protocol looks neighbours up by vertex index, which is the "
                                  "ground truth only when it is the identity: it needs '--gt identity' and two "
                                  "meshes with the same number of vertices")
-
-
-def estimated_bytes(n_m: int, n_n: int, params: GemParameters) -> float:
-    """Peak memory of a run, from what each step keeps per vertex (all linear in n:
-    no step holds an n x n matrix): eigenvectors and the eigensolvers' bases, SHOT,
-    geodesic balls, the 2-hop scores, greedy candidates, plus the greedy's workspace and
-    the score blocks its parallel first pass has in flight."""
-    from .matching import BLOCK_BYTES, WORKSPACE_BYTES
-
-    larger = max(n_m, n_n)
-    # Both eigensolvers' bases at once: the shapes are preprocessed side by side.
-    eigen = 8 * (2 * params.k + 500) * (n_m + n_n) if params.spectral_step else 0
-    shot = 8 * 32 * (params.shot_bins + 1) * (n_m + n_n)
-    if params.thresholds is None:
-        balls = 0
-    elif params.landmark_test == "rigid":  # the source's balls and where each vertex is in them, its positions,
-        from .rigid import CHUNK, MEMO_PASSES, SNAP_CANDIDATES, Placements  # the target's k-d tree, one fit
-        balls = 24 * params.rigid_ball * n_m + 64 * (n_m + n_n) + 24 * CHUNK * (params.rigid_ball + 16 * params.rigid_neighbours) \
-            + 24 * SNAP_CANDIDATES * n_m
-        # chunk; the fits of a pass, of the pass before and of the first passes kept for the next iteration
-        balls += (2 + MEMO_PASSES) * Placements.bytes_per_vertex(params.rigid_neighbours) * n_m
-    else:
-        balls = 16 * (params.source_ball * n_m + params.target_ball * n_n)
-    per_vertex = 2400 + 512  # 2-hop scores (~150 per column) and greedy candidates
-    # Workspaces that are never held at once: the geodesic balls' batches (WORKERS per shape, the
-    # shapes side by side) while preprocessing, the greedy's later.
-    workspace = WORKSPACE_BYTES + WORKERS * BLOCK_BYTES
-    if params.thresholds is not None:
-        from .geodesics import batch_workspace_bytes
-
-        # The rigid test computes the source's balls alone (issue 23: its balls of 3000 once peaked at 3x the guess).
-        batches = (batch_workspace_bytes(n_m, params.rigid_ball) if params.landmark_test == "rigid" else
-                   batch_workspace_bytes(n_m, params.source_ball) + batch_workspace_bytes(n_n, params.target_ball))
-        workspace = max(workspace, WORKERS * batches)
-    return eigen + shot + balls + per_vertex * larger + workspace
 
 
 def lmd_scale(shape_m: Shape, shape_n: Shape) -> float:

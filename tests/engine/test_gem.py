@@ -201,7 +201,7 @@ def test_a_target_at_another_scale_matches_as_well(sample_shapes):
 
 def test_a_run_that_cannot_fit_in_memory_is_refused_before_it_starts(sample_shapes, monkeypatch):
     from gem_viewer.engine.errors import MemoryLimitError
-    from gem_viewer.engine.gem import estimated_bytes
+    from gem_viewer.engine.plan import estimated_bytes
 
     params = GemParameters.preset("isometric")
     needed = estimated_bytes(sample_shapes[0].n_vertices, sample_shapes[1].n_vertices, params)

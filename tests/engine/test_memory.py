@@ -75,7 +75,7 @@ def test_the_geodesic_balls_peak_within_the_guards_count_of_them():
 def test_the_rigid_tests_balls_peak_within_the_guards_estimate_of_the_run():
     import tracemalloc
 
-    from gem_viewer.engine.gem import estimated_bytes
+    from gem_viewer.engine.plan import estimated_bytes
     from gem_viewer.engine.geodesics import local_geodesics
     from gem_viewer.engine.mesh import load_mesh
     from gem_viewer.engine.params import GemParameters

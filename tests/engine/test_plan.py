@@ -1,0 +1,138 @@
+"""preprocessing_plan says what run_gem computes of each shape, and the memory estimate reads it."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+
+from gem_viewer.engine import gem, plan
+from gem_viewer.engine.gem import OperatorsReady, Stage, run_gem
+from gem_viewer.engine.mesh import load_mesh
+from gem_viewer.engine.params import GemParameters
+from gem_viewer.engine.plan import estimated_bytes, preprocessing_plan
+from gem_viewer.engine.shape import Shape
+from gem_viewer.samples import ASSETS_DIR
+
+RECORDED_METHODS = ("descriptors", "eigenpairs", "geodesic_balls", "surface_basis")
+
+
+class Recorder:
+    """The operators computed of each mesh during a run, by monkeypatching their builders."""
+
+    def __init__(self, monkeypatch):
+        self.calls: set[tuple[int, str, object]] = set()  # (id of the mesh, operator, size)
+        self.refining = False
+        for name in RECORDED_METHODS:
+            monkeypatch.setattr(Shape, name, self._method(name, getattr(Shape, name)))
+        frame, half_edges, edge_graph = gem.RigidFrame, gem.HalfEdges, gem.edge_graph
+
+        def rigid_frame(mesh_m, mesh_n, balls):
+            if not self.refining:  # the refinement's own frame is made of the balls it asks for
+                self.calls.add((id(mesh_m), "rigid_frame", None))
+            return frame(mesh_m, mesh_n, balls)
+
+        def edges(faces, n_vertices):
+            self.calls.add((id(faces), "half_edges", None))
+            return half_edges(faces, n_vertices)
+
+        def graph(mesh):
+            self.calls.add((id(mesh), "edge_graph", None))
+            return edge_graph(mesh)
+
+        monkeypatch.setattr(gem, "RigidFrame", rigid_frame)
+        monkeypatch.setattr(gem, "HalfEdges", edges)
+        monkeypatch.setattr(gem, "edge_graph", graph)
+
+    def _method(self, name, method):
+        def recording(shape, *args, **keywords):
+            size = args if name == "descriptors" else args[0]
+            self.calls.add((id(shape.mesh), name, size))
+            return method(shape, *args, **keywords)
+        return recording
+
+    def of(self, shape: Shape) -> set[tuple[str, object]]:
+        keys = {id(shape.mesh), id(shape.mesh.faces)}
+        found = {(name, size) for key, name, size in self.calls if key in keys}
+        # cached properties land in the instance's __dict__ when computed
+        return found | {(name, None) for name in ("two_ring", "vertex_areas") if name in vars(shape)}
+
+
+def _planned(shape_plan: plan.PreprocessingPlan) -> set[tuple[str, object]]:
+    needed = {("descriptors", shape_plan.descriptors), ("eigenpairs", shape_plan.eigenpairs),
+              ("geodesic_balls", shape_plan.geodesic_balls)}
+    needed = {(name, size) for name, size in needed if size is not None}
+    flags = ("two_ring", "vertex_areas", "rigid_frame", "half_edges")
+    return needed | {(name, None) for name in flags if getattr(shape_plan, name)}
+
+
+# (source, target, preset, overrides): each operator of the plans on the bundled meshes (small balls
+# and k to stay quick); the last pair maps a larger source (the run is swapped) and is refined.
+CASES = [
+    ("creature_a", "creature_b", "isometric", {"k": 30, "iterations": 1, "source_ball": 10, "target_ball": 20}),
+    ("creature_glued", "creature_a", "non-isometric", {"iterations": 2}),
+    ("creature_a", "creature_b", "rigid-landmarks", {"two_hop_rounds": 1, "iterations": 1, "rigid_ball": 30}),
+    ("creature_a", "creature_glued", "rigid-landmarks",
+     {"two_hop_rounds": 1, "iterations": 1, "rigid_ball": 30, "refinement": 0.001}),
+]
+
+
+@pytest.mark.parametrize("source_name, target_name, preset, overrides", CASES)
+def test_the_plan_is_what_run_gem_computes(monkeypatch, source_name, target_name, preset, overrides):
+    source, target = (Shape(load_mesh(ASSETS_DIR / f"{name}.off"), None) for name in (source_name, target_name))
+    params = GemParameters.preset(preset, **overrides)
+    swapped = source.n_vertices > target.n_vertices
+    shapes = dict(zip(plan.ROLES, (target, source) if swapped else (source, target)))
+    plans = {role: preprocessing_plan(params, role) for role in plan.ROLES}
+    recorder = Recorder(monkeypatch)
+    for event in run_gem(source, target, params):
+        if isinstance(event, OperatorsReady):  # the preprocessing: the plans, but the half edges made after the warm-up
+            for role, shape in shapes.items():
+                assert recorder.of(shape) == _planned(plans[role]) - {("half_edges", None)}
+        recorder.refining |= isinstance(event, Stage) and event.name == "refinement"
+
+    assert recorder.refining == ("refinement" in overrides)
+    # What the plans say is known only once the run has started, as it happened on this pair.
+    happened = {"edge_graph"} if swapped else set()
+    if recorder.refining:
+        happened |= {"surface_basis", "geodesic_balls"} if swapped else {"surface_basis"}
+    for role, shape in shapes.items():
+        later = {(entry.operator, entry.size) for entry in plans[role].later if entry.operator in happened}
+        assert recorder.of(shape) == _planned(plans[role]) | later
+    assert plans["n"].may_need("edge_graph") is not None  # for any pair: it depends on the sizes
+
+
+def test_no_spectral_step_needs_no_eigenpairs_and_the_estimate_counts_none():
+    n = 5000
+    for preset in ("rigid-landmarks", "non-isometric"):
+        params = GemParameters.preset(preset)
+        assert all(preprocessing_plan(params, role).eigenpairs is None for role in plan.ROLES)
+        assert estimated_bytes(n, n, replace(params, k=5)) == estimated_bytes(n, n, replace(params, k=50_000))
+    isometric = GemParameters.preset("isometric")
+    assert [preprocessing_plan(isometric, role).eigenpairs for role in plan.ROLES] == [500, 500]
+    assert estimated_bytes(n, n, isometric) > estimated_bytes(n, n, replace(isometric, spectral=False))
+
+
+def test_the_memory_estimate_reads_the_plan(monkeypatch):
+    n = 5000
+    isometric = GemParameters.preset("isometric")
+    without_spectral = estimated_bytes(n, n, replace(isometric, spectral=False))
+    planned = plan.preprocessing_plan
+    monkeypatch.setattr(plan, "preprocessing_plan",
+                        lambda params, role: replace(planned(params, role), eigenpairs=None))
+    assert estimated_bytes(n, n, isometric) == without_spectral
+
+
+def test_what_may_be_needed_later_is_said_and_counted():
+    rigid = GemParameters.preset("rigid-landmarks")
+    plan_m, plan_n = (preprocessing_plan(rigid, role) for role in plan.ROLES)
+    assert plan_m.rigid_frame and plan_m.geodesic_balls == rigid.rigid_ball and plan_n.geodesic_balls is None
+    refinement = plan_m.may_need("surface_basis")
+    assert refinement is not None and "after the iterations" in refinement.reason
+    assert plan_n.may_need("geodesic_balls").size == rigid.rigid_ball  # on the caller's source, swapped
+    assert plan_m.may_need("geodesic_balls") is None  # m's own balls serve
+    never = replace(rigid, refinement=0.0)
+    assert preprocessing_plan(never, "m").may_need("surface_basis") is None
+    assert estimated_bytes(5000, 5000, rigid) > estimated_bytes(5000, 5000, never)
+    with pytest.raises(ValueError, match="role"):
+        preprocessing_plan(rigid, "source")
