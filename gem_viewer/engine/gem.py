@@ -46,7 +46,7 @@ from .propagation import HalfEdges, propagate_faces
 from .refine import refined_map
 from .rigid import RigidFrame
 from .shape import Shape
-from .workers import WORKERS, SideBySide
+from .workers import SideBySide
 
 
 @dataclass(frozen=True)

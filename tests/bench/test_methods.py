@@ -10,7 +10,10 @@ from gem_viewer.engine.errors import ParameterError
 from gem_viewer.engine.evaluate import Evaluator, GroundTruth, summarize
 from gem_viewer.engine.matching import greedy_dense
 from gem_viewer.engine.params import GemParameters
+from gem_viewer.engine.shape import Shape
 from gem_viewer.samples import sample_pair
+
+from ..plan_recorder import Recorder
 
 
 def random_graph(rng, n, density=0.15):
@@ -92,3 +95,22 @@ def test_joint_evaluation_equals_one_map_at_a_time(sample_shapes):
         alone = summarize(Evaluator(target_mesh).errors(mapping, truth))
         assert summary["accuracy_at_0"] == alone["accuracy_at_0"] and summary["curve"] == alone["curve"]
         assert summary["mean_error"] == pytest.approx(alone["mean_error"], rel=1e-12)
+
+
+def test_the_shot_baselines_compute_no_eigenpairs_or_geodesics_whatever_the_preset(monkeypatch, sample_shapes):
+    source, target = (Shape(shape.mesh, None) for shape in sample_shapes)
+    recorder = Recorder(monkeypatch)
+    methods.run_shot(source, target, GemParameters.preset("isometric"), False, lambda: 0.0)
+    computed = {name for shape in (source, target) for name, _ in recorder.of(shape)}
+    assert computed == {"descriptors", "two_ring"}
+
+
+@pytest.mark.parametrize("preset, note", [("rigid-landmarks", "no eigenpairs needed"),
+                                          ("non-isometric", "no eigenpairs or geodesics needed"),
+                                          ("isometric", "eigenpairs computed")])
+def test_gems_note_says_what_its_plan_needs(sample_shapes, preset, note):
+    source, target = (Shape(shape.mesh, None) for shape in sample_shapes)
+    params = GemParameters.preset(preset, k=20, iterations=1, two_hop_rounds=0, rigid_ball=30, source_ball=10,
+                                  target_ball=20)
+    output = methods.run_gem_method(source, target, params, True, None, 0.0, lambda: 0.0)
+    assert output.notes[0] == note

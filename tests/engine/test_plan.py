@@ -6,7 +6,7 @@ from dataclasses import replace
 
 import pytest
 
-from gem_viewer.engine import gem, plan
+from gem_viewer.engine import plan
 from gem_viewer.engine.gem import OperatorsReady, Stage, run_gem
 from gem_viewer.engine.mesh import load_mesh
 from gem_viewer.engine.params import GemParameters
@@ -14,57 +14,7 @@ from gem_viewer.engine.plan import estimated_bytes, preprocessing_plan
 from gem_viewer.engine.shape import Shape
 from gem_viewer.samples import ASSETS_DIR
 
-RECORDED_METHODS = ("descriptors", "eigenpairs", "geodesic_balls", "surface_basis")
-
-
-class Recorder:
-    """The operators computed of each mesh during a run, by monkeypatching their builders."""
-
-    def __init__(self, monkeypatch):
-        self.calls: set[tuple[int, str, object]] = set()  # (id of the mesh, operator, size)
-        self.refining = False
-        for name in RECORDED_METHODS:
-            monkeypatch.setattr(Shape, name, self._method(name, getattr(Shape, name)))
-        frame, half_edges, edge_graph = gem.RigidFrame, gem.HalfEdges, gem.edge_graph
-
-        def rigid_frame(mesh_m, mesh_n, balls):
-            if not self.refining:  # the refinement's own frame is made of the balls it asks for
-                self.calls.add((id(mesh_m), "rigid_frame", None))
-            return frame(mesh_m, mesh_n, balls)
-
-        def edges(faces, n_vertices):
-            self.calls.add((id(faces), "half_edges", None))
-            return half_edges(faces, n_vertices)
-
-        def graph(mesh):
-            self.calls.add((id(mesh), "edge_graph", None))
-            return edge_graph(mesh)
-
-        monkeypatch.setattr(gem, "RigidFrame", rigid_frame)
-        monkeypatch.setattr(gem, "HalfEdges", edges)
-        monkeypatch.setattr(gem, "edge_graph", graph)
-
-    def _method(self, name, method):
-        def recording(shape, *args, **keywords):
-            size = args if name == "descriptors" else args[0]
-            self.calls.add((id(shape.mesh), name, size))
-            return method(shape, *args, **keywords)
-        return recording
-
-    def of(self, shape: Shape) -> set[tuple[str, object]]:
-        keys = {id(shape.mesh), id(shape.mesh.faces)}
-        found = {(name, size) for key, name, size in self.calls if key in keys}
-        # cached properties land in the instance's __dict__ when computed
-        return found | {(name, None) for name in ("two_ring", "vertex_areas") if name in vars(shape)}
-
-
-def _planned(shape_plan: plan.PreprocessingPlan) -> set[tuple[str, object]]:
-    needed = {("descriptors", shape_plan.descriptors), ("eigenpairs", shape_plan.eigenpairs),
-              ("geodesic_balls", shape_plan.geodesic_balls)}
-    needed = {(name, size) for name, size in needed if size is not None}
-    flags = ("two_ring", "vertex_areas", "rigid_frame", "half_edges")
-    return needed | {(name, None) for name in flags if getattr(shape_plan, name)}
-
+from ..plan_recorder import Recorder, planned
 
 # (source, target, preset, overrides): each operator of the plans on the bundled meshes (small balls
 # and k to stay quick); the last pair maps a larger source (the run is swapped) and is refined.
@@ -88,7 +38,7 @@ def test_the_plan_is_what_run_gem_computes(monkeypatch, source_name, target_name
     for event in run_gem(source, target, params):
         if isinstance(event, OperatorsReady):  # the preprocessing: the plans, but the half edges made after the warm-up
             for role, shape in shapes.items():
-                assert recorder.of(shape) == _planned(plans[role]) - {("half_edges", None)}
+                assert recorder.of(shape) == planned(plans[role]) - {("half_edges", None)}
         recorder.refining |= isinstance(event, Stage) and event.name == "refinement"
 
     assert recorder.refining == ("refinement" in overrides)
@@ -98,7 +48,7 @@ def test_the_plan_is_what_run_gem_computes(monkeypatch, source_name, target_name
         happened |= {"surface_basis", "geodesic_balls"} if swapped else {"surface_basis"}
     for role, shape in shapes.items():
         later = {(entry.operator, entry.size) for entry in plans[role].later if entry.operator in happened}
-        assert recorder.of(shape) == _planned(plans[role]) | later
+        assert recorder.of(shape) == planned(plans[role]) | later
     assert plans["n"].may_need("edge_graph") is not None  # for any pair: it depends on the sizes
 
 
