@@ -48,26 +48,26 @@ def preprocessing_plan(params: GemParameters, role: str) -> PreprocessingPlan:
     """The operators shape `role` ("m" or "n", see ROLES) of a run with `params` needs."""
     if role not in ROLES:
         raise ValueError(f"role must be one of {ROLES}, got {role!r}")
-    source = role == "m"
+    on_m = role == "m"
     lmd = params.thresholds is not None and params.landmark_test == "lmd"
     rigid = params.thresholds is not None and params.landmark_test == "rigid"
     if lmd:
-        balls = params.source_ball if source else params.target_ball
+        balls = params.source_ball if on_m else params.target_ball
     else:
-        balls = params.rigid_ball if rigid and source else None
+        balls = params.rigid_ball if rigid and on_m else None
     later = []
-    if not source:
+    if not on_m:
         later.append(Later("edge_graph", None, f"to fill the source vertices left over, when {SWAPPED}"))
     if rigid and params.refinement:
         refined = (f"the refinement, if the final map's rigid fits land more than {params.refinement:g} edge lengths "
                    "(median) from the nearest target vertex (shapes sampled apart): known after the iterations")
         later.append(Later("surface_basis", K_END, refined))
-        if not source:  # m's own balls are the ones the refinement reads when m is the caller's source
+        if not on_m:  # m's own balls are the ones the refinement reads when m is the caller's source
             later.append(Later("geodesic_balls", params.rigid_ball, f"{refined}, on the caller's source, when {SWAPPED}"))
     return PreprocessingPlan(
         role=role, descriptors=(params.shot_radius, params.shot_bins, params.shot_min_neighbors), two_ring=True,
-        eigenpairs=params.k if params.spectral_step else None, geodesic_balls=balls, vertex_areas=lmd and source,
-        rigid_frame=rigid and source, half_edges=bool(params.face_propagation) and not source, later=tuple(later))
+        eigenpairs=params.k if params.spectral_step else None, geodesic_balls=balls, vertex_areas=lmd and on_m,
+        rigid_frame=rigid and on_m, half_edges=bool(params.face_propagation) and not on_m, later=tuple(later))
 
 
 def prepare(shape: Shape, plan: PreprocessingPlan) -> None:
@@ -86,19 +86,19 @@ def prepare(shape: Shape, plan: PreprocessingPlan) -> None:
 
 def estimated_bytes(n_m: int, n_n: int, params: GemParameters) -> float:
     """Peak memory of a run, from what each step keeps per vertex (all linear in n: no step
-    holds an n x n matrix): what the two shapes' plans need, and may need later, plus the
-    2-hop scores, the greedy's candidates and workspace and the score blocks its parallel
-    first pass has in flight."""
+    holds an n x n matrix): what the two shapes' plans need, held throughout, plus the larger of
+    the iterations' 2-hop scores and greedy candidates and what the plans may need after them
+    (the refinement), plus the largest workspace."""
     from .geodesics import batch_workspace_bytes
     from .matching import BLOCK_BYTES, WORKSPACE_BYTES
     from .workers import WORKERS
 
-    plans = [(preprocessing_plan(params, role), n) for role, n in zip(ROLES, (n_m, n_n))]
-    held = (2400 + 512) * max(n_m, n_n)  # 2-hop scores (~150 per column) and greedy candidates
+    held, iterations, after = 0.0, (2400 + 512) * max(n_m, n_n), 0.0  # 2-hop scores: ~150 per column
     # Workspaces that are never held at once: the geodesic balls' batches (WORKERS per shape, the
-    # shapes side by side) while preprocessing, the greedy's later.
-    batches = 0.0
-    for plan, n in plans:
+    # shapes side by side) while preprocessing, the greedy's later, the later balls' batches.
+    batches, later_batches = 0.0, 0.0
+    for role, n in zip(ROLES, (n_m, n_n)):
+        plan = preprocessing_plan(params, role)
         held += 8 * 32 * (plan.descriptors[1] + 1) * n
         if plan.eigenpairs:
             held += _eigensolver_bytes(plan.eigenpairs, n)
@@ -108,14 +108,14 @@ def estimated_bytes(n_m: int, n_n: int, params: GemParameters) -> float:
             held += 16 * plan.geodesic_balls * n
         if plan.geodesic_balls:
             batches += batch_workspace_bytes(n, plan.geodesic_balls)
-        for later in plan.later:
+        for later in plan.later:  # an edge graph is a few entries per vertex: within the iterations' allowance
             if later.operator == "surface_basis":
-                held += _eigensolver_bytes(later.size, n)
-            elif later.operator == "geodesic_balls":  # the refinement's frame on them
-                held += 24 * later.size * n
-                batches = max(batches, batch_workspace_bytes(n, later.size))
-            # (an edge graph is a few entries per vertex: within the per-vertex allowance)
-    return held + max(WORKSPACE_BYTES + WORKERS * BLOCK_BYTES, WORKERS * batches)
+                after += _eigensolver_bytes(later.size, n)
+            elif later.operator == "geodesic_balls":  # with the refinement's rigid frame on them
+                after += 24 * later.size * n
+                later_batches = max(later_batches, batch_workspace_bytes(n, later.size))
+    workspace = max(WORKSPACE_BYTES + WORKERS * BLOCK_BYTES, WORKERS * batches, WORKERS * later_batches)
+    return held + max(iterations, after) + workspace
 
 
 def _eigensolver_bytes(k: int, n: int) -> float:
