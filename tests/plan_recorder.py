@@ -13,7 +13,7 @@ class Recorder:
 
     def __init__(self, monkeypatch):
         self.calls: set[tuple[int, str, object]] = set()  # (id of the mesh, operator, size)
-        self.refining = False
+        self.refining = False  # whether run_gem refined the map (its own frame is then not the plan's)
         for name in RECORDED_METHODS:
             monkeypatch.setattr(Shape, name, self._method(name, getattr(Shape, name)))
         frame, half_edges, edge_graph = gem.RigidFrame, gem.HalfEdges, gem.edge_graph
@@ -31,6 +31,13 @@ class Recorder:
             self.calls.add((id(mesh), "edge_graph", None))
             return edge_graph(mesh)
 
+        refined_state = gem.refined_state
+
+        def refining(*args, **keywords):
+            self.refining = True
+            return refined_state(*args, **keywords)
+
+        monkeypatch.setattr(gem, "refined_state", refining)
         monkeypatch.setattr(gem, "RigidFrame", rigid_frame)
         monkeypatch.setattr(gem, "HalfEdges", edges)
         monkeypatch.setattr(gem, "edge_graph", graph)

@@ -59,8 +59,9 @@ def preprocessing_plan(params: GemParameters, role: str) -> PreprocessingPlan:
     if not on_m:
         later.append(Later("edge_graph", None, f"to fill the source vertices left over, when {SWAPPED}"))
     if rigid and params.refinement:
-        refined = (f"the refinement, if the final map's rigid fits land more than {params.refinement:g} edge lengths "
-                   "(median) from the nearest target vertex (shapes sampled apart): known after the iterations")
+        refined = (f"the refinement, if the map's rigid fits land more than {params.refinement:g} edge lengths (median) "
+                   "from the nearest target vertex (shapes sampled apart): known after the first rigid iterations "
+                   "(gem.SAMPLING_CHECK)")
         later.append(Later("surface_basis", K_END, refined))
         if not on_m:  # m's own balls are the ones the refinement reads when m is the caller's source
             later.append(Later("geodesic_balls", params.rigid_ball, f"{refined}, on the caller's source, when {SWAPPED}"))

@@ -7,7 +7,7 @@ from dataclasses import replace
 import pytest
 
 from gem_viewer.engine import plan
-from gem_viewer.engine.gem import OperatorsReady, Stage, run_gem
+from gem_viewer.engine.gem import OperatorsReady, run_gem
 from gem_viewer.engine.mesh import load_mesh
 from gem_viewer.engine.params import GemParameters
 from gem_viewer.engine.plan import estimated_bytes, preprocessing_plan
@@ -39,7 +39,6 @@ def test_the_plan_is_what_run_gem_computes(monkeypatch, source_name, target_name
         if isinstance(event, OperatorsReady):  # the preprocessing: the plans, but the half edges made after the warm-up
             for role, shape in shapes.items():
                 assert recorder.of(shape) == planned(plans[role]) - {("half_edges", None)}
-        recorder.refining |= isinstance(event, Stage) and event.name == "refinement"
 
     assert recorder.refining == ("refinement" in overrides)
     # What the plans say is known only once the run has started, as it happened on this pair.
@@ -78,7 +77,7 @@ def test_what_may_be_needed_later_is_said_and_counted():
     plan_m, plan_n = (preprocessing_plan(rigid, role) for role in plan.ROLES)
     assert plan_m.rigid_frame and plan_m.geodesic_balls == rigid.rigid_ball and plan_n.geodesic_balls is None
     refinement = plan_m.may_need("surface_basis")
-    assert refinement is not None and "after the iterations" in refinement.reason
+    assert refinement is not None and "after the first rigid iterations" in refinement.reason
     assert plan_n.may_need("geodesic_balls").size == rigid.rigid_ball  # on the caller's source, swapped
     assert plan_m.may_need("geodesic_balls") is None  # m's own balls serve
     never = replace(rigid, refinement=0.0)
