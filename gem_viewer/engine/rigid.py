@@ -94,14 +94,13 @@ class RigidFrame:
             reach[start:start + CHUNK] = np.where(weights[:, -1], nearest[:, -1], self.neighbours.shape[1])
             enough = weights.sum(axis=1) >= MIN_ANCHORS
             rows, nearest, weights = rows[enough], nearest[enough], weights[enough].astype(np.float64)
-            chosen = np.maximum(np.take_along_axis(self.neighbours[rows], nearest, axis=1), 0)
+            chosen = np.maximum(self.neighbours[rows[:, None], nearest], 0)  # not the whole balls' rows
             points, images = self.source[chosen], self.target[mapping[chosen]]
-            _, _, rms = _rigid_motions(points, images, weights)
             at = np.flatnonzero(enough) + start
             fitted[at] = True
-            residual[at] = rms / self.unit
+            residual[at] = _rms(_rigid_motions(points, images, weights)[2], images, weights) / self.unit
             if place:
-                closeness = weights / np.maximum(np.take_along_axis(self.distances[rows], nearest, axis=1),
+                closeness = weights / np.maximum(self.distances[rows[:, None], nearest],
                                                  1e-12 * self.unit) ** DISTANCE_POWER
                 predicted[at] = self._carry(self.source[rows], points, images, closeness)
         return fitted, residual[fitted], predicted[fitted], reach
@@ -109,15 +108,16 @@ class RigidFrame:
     def _carry(self, vertex: np.ndarray, points: np.ndarray, images: np.ndarray, weights: np.ndarray) -> np.ndarray:
         """Where the weighted rigid motion of points -> images, corrected by the affine map that
         best fits what is left (ridge towards none), carries each vertex."""
-        rotation, translation, _ = _rigid_motions(points, images, weights)
+        rotation, translation, moved = _rigid_motions(points, images, weights)
         carried = np.einsum("mij,mj->mi", rotation, vertex) + translation
         # In edge lengths around the carried vertex: residual images ~ M @ moved points + b.
-        moved = (np.einsum("mij,mkj->mki", rotation, points) + translation[:, None] - carried[:, None]) / self.unit
+        moved = (moved - carried[:, None]) / self.unit
         left = (images - carried[:, None]) / self.unit
         design = np.concatenate([moved, np.ones(moved.shape[:2] + (1,))], axis=2)
         ridge = AFFINE_RIDGE * weights.sum(axis=1)[:, None, None] * np.diag([1.0, 1.0, 1.0, 0.0])
-        gram = np.einsum("mk,mki,mkj->mij", weights, design, design) + ridge
-        rhs = np.einsum("mk,mki,mkj->mij", weights, design, left) + ridge[:, :, :3]
+        normal = _weighted_products(weights, design, np.concatenate([design, left], axis=2))  # [gram | rhs]
+        gram = normal[:, :, :4] + ridge
+        rhs = normal[:, :, 4:] + ridge[:, :, :3]
         coefficients = np.linalg.solve(gram, rhs)
         return carried + coefficients[:, 3, :] * self.unit  # the vertex itself sits at 0: only b moves it
 
@@ -157,10 +157,21 @@ class RigidFrame:
     def _nearest_anchors(self, rows: np.ndarray, anchors: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
         """Per vertex of `rows`, the positions in its ball of its `size` nearest anchor neighbours,
         and whether each is one (False where it has fewer)."""
-        neighbours = self.neighbours[rows]
-        usable = (neighbours >= 0) & anchors[np.maximum(neighbours, 0)]
-        nearest = np.argsort(~usable, axis=1, kind="stable")[:, :size]
-        return nearest, np.take_along_axis(usable, nearest, axis=1)
+        usable = np.append(anchors, False)[self.neighbours[rows]]  # the padding (-1) reads the False appended
+        width = usable.shape[1]
+        size = min(size, width)
+        # What a stable argsort of ~usable would give (each row's usable positions in ball order,
+        # then the others), without the sort: the rank in that order of the positions that make
+        # a row's first `size`, scattered.
+        before = np.cumsum(usable, axis=1, dtype=np.int16)  # usable positions up to each one (MAX_BALL < 2^15)
+        count = before[:, -1].astype(np.int64)
+        row, position = np.divmod(np.flatnonzero(usable & (before <= size)), width)
+        others_row, others_position = np.divmod(np.flatnonzero(
+            ~usable & (np.arange(1, width + 1) - before <= (size - count)[:, None])), width)
+        nearest = np.empty((len(rows), size), dtype=np.int64)
+        nearest[row, before[row, position] - 1] = position
+        nearest[others_row, count[others_row] + others_position - before[others_row, others_position]] = others_position
+        return nearest, np.arange(size) < count[:, None]
 
     def balls_holding(self, vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Where `vertices` are in the balls: (the ball's vertex, the position in its ball), one per place."""
@@ -339,20 +350,48 @@ class Placements:
 
 def _rigid_motions(points: np.ndarray, images: np.ndarray, weights: np.ndarray):
     """Weighted least-squares rotations and translations (Kabsch) carrying each row's points
-    onto its images, (m, K, 3) each, with (m, K) weights; and each fit's weighted rms residual."""
+    onto its images, (m, K, 3) each, with (m, K) weights; and where they carry the points."""
     total = weights.sum(axis=1, keepdims=True)
     centre_p = np.einsum("mk,mki->mi", weights, points) / total
     centre_q = np.einsum("mk,mki->mi", weights, images) / total
     p = points - centre_p[:, None]
     q = images - centre_q[:, None]
-    covariance = np.einsum("mk,mki,mkj->mij", weights, p, q)
-    u, _, vt = np.linalg.svd(covariance)
+    u, _, vt = np.linalg.svd(_weighted_products(weights, p, q))
+    # The rotation V U^T as the transpose of U V^T: laid out as einsum laid it out, which the
+    # einsums that read it depend on (their loops, so their rounding).
     # A proper rotation: flip the last axis where the best orthogonal map is a reflection.
-    sign = np.sign(np.linalg.det(np.einsum("mji,mkj->mik", vt, u)))
+    sign = np.sign(np.linalg.det(_products(u, vt).transpose(0, 2, 1)))
     sign[sign == 0] = 1.0
     vt[:, 2, :] *= sign[:, None]
-    rotation = np.einsum("mji,mkj->mik", vt, u)
+    rotation = _products(u, vt).transpose(0, 2, 1)
     translation = centre_q - np.einsum("mij,mj->mi", rotation, centre_p)
-    moved = np.einsum("mij,mkj->mki", rotation, points) + translation[:, None]
-    rms = np.sqrt(np.einsum("mk,mk->m", weights, ((moved - images) ** 2).sum(axis=-1)) / total[:, 0])
-    return rotation, translation, rms
+    return rotation, translation, _products(points, rotation.transpose(0, 2, 1)) + translation[:, None]
+
+
+def _rms(moved: np.ndarray, images: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Each fit's weighted rms residual, from where `_rigid_motions` carries its points."""
+    return np.sqrt(np.einsum("mk,mk->m", weights, ((moved - images) ** 2).sum(axis=-1)) / weights.sum(axis=1))
+
+
+# The fits' sums over small axes (3 coordinates, K neighbours) as numpy's einsum forms them
+# (`np.einsum("mij,mjk->mik")`, `np.einsum("mk,mki,mkj->mij")`: from 0, in index order, each
+# term rounded), bit for bit, since the maps depend on their rounding; but with the long axis
+# (the fits) innermost: einsum loops over the short ones innermost, several times slower.
+
+def _products(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Per row m, the matrix product a[m] @ b[m] (summed over the middle axis in order)."""
+    a, b = (np.ascontiguousarray(np.moveaxis(factor, 0, -1)) for factor in (a, b))  # (I, J, m), (J, K, m)
+    total = np.zeros((a.shape[0], b.shape[1], a.shape[2]))
+    for j in range(a.shape[1]):
+        total += a[:, j, None] * b[j]
+    return np.ascontiguousarray(np.moveaxis(total, -1, 0))
+
+
+def _weighted_products(weights: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Per row m, sum over k of weights[m, k] a[m, k, i] b[m, k, j] (each term (w a) b, k in order)."""
+    weighted = np.ascontiguousarray(np.moveaxis(weights[:, :, None] * a, 0, -1))  # (K, I, m)
+    b = np.ascontiguousarray(np.moveaxis(b, 0, -1))  # (K, J, m)
+    total = np.zeros((a.shape[2], b.shape[1], len(weights)))
+    for k in range(len(b)):
+        total += weighted[k][:, None] * b[k]
+    return np.ascontiguousarray(np.moveaxis(total, -1, 0))
