@@ -20,6 +20,7 @@ indices as such: shuffling a mesh's vertices shuffles the result with them.
 
 from __future__ import annotations
 
+import copy
 from typing import Callable
 
 import numpy as np
@@ -198,7 +199,7 @@ class RigidFrame:
         Also returns which vertices were placed surely: a fit within `threshold` that lands
         within SURE_LANDING of the chosen vertex and folds none of its faces (read with
         `winding`, see `folds`), which anchor a next pass; and the fits, for `reuse` by a next
-        pass whose anchors include these with their images."""
+        pass whose anchors include these with their images (which may take them over in place)."""
         fixed = anchors | kept
         movable = np.flatnonzero(~fixed)
         fits = Placements.of(self, movable, mapping, anchors, size, reuse, cancel)
@@ -312,20 +313,31 @@ class Placements:
     def bytes_per_vertex(size: int) -> int:
         return 1 + 8 + 24 + 16 * SNAP_CANDIDATES + 8 + 1 + 17 * size
 
+    def continued(self, anchors: np.ndarray, pass_index: int) -> "Placements":
+        """These fits as the start of pass `pass_index`'s, on `anchors`: taken over in place when
+        no next iteration looks them up (MEMO_PASSES), else copied."""
+        fits = self if self.pass_index >= MEMO_PASSES else copy.copy(self)
+        if fits is not self:
+            for name in self._ARRAYS:
+                setattr(fits, name, getattr(self, name).copy())
+        fits.anchors, fits.pass_index = anchors.copy(), pass_index
+        return fits
+
     @classmethod
     def of(cls, frame: RigidFrame, movable: np.ndarray, mapping: np.ndarray, anchors: np.ndarray, size: int,
            reuse: "Placements | None", cancel: Callable[[], bool] | None) -> "Placements":
-        fits = cls(anchors, len(mapping), len(frame.target), size, 0 if reuse is None else reuse.pass_index + 1)
+        pass_index = 0 if reuse is None else reuse.pass_index + 1
         stale = movable
         if reuse is not None and not (reuse.anchors & ~anchors).any():
-            for name in cls._ARRAYS:
-                getattr(fits, name)[:] = getattr(reuse, name)
             ball, position = frame.balls_holding(np.flatnonzero(anchors & ~reuse.anchors))
             changed = np.zeros(len(mapping), dtype=bool)
             changed[ball[position < reuse.reach[ball]]] = True
             stale = movable[changed[movable]]
+            fits = reuse.continued(anchors, pass_index)
+        else:
+            fits = cls(anchors, len(mapping), len(frame.target), size, pass_index)
         nearest, weights = frame.nearest_anchors(stale, anchors, size)
-        images = mapping[np.maximum(np.take_along_axis(frame.neighbours[stale], nearest, axis=1), 0)]
+        images = mapping[np.maximum(frame.neighbours[stale[:, None], nearest], 0)]
         earlier = frame.placements.get(fits.pass_index)
         if earlier is not None:
             same = earlier.recorded[stale] & (earlier.read_at[stale] == nearest).all(axis=1) & \
