@@ -11,6 +11,7 @@ calls the controller's `yielded`, `returned`, `errored`, `aborted` and `finished
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import replace
 from typing import Any, Callable, Protocol
@@ -41,6 +42,15 @@ class Timer(Protocol):
     def stop(self) -> None: ...
 
 
+def _while_open(method: Callable) -> Callable:
+    """A thread's answer queued before the window closed is delivered after it: dropped there."""
+    @functools.wraps(method)
+    def guarded(self: "Controller", *arguments) -> None:
+        if not self._closed:
+            method(self, *arguments)
+    return guarded
+
+
 class Controller:
     def __init__(self, session: Session, engine, start_worker: Callable[[Callable, Controller], Worker],
                  measures: Measures, stage_clock: Timer, distortion_parameters: Callable[[], GemParameters],
@@ -63,6 +73,7 @@ class Controller:
         self._first_iteration_at: float | None = None
         self._measured_at = 0.0  # when the live measures were last asked for
         self._stage: tuple[str, float] | None = None  # the stage under way and when its job started
+        self._closed = False
         session.observe(self._session_changed)
 
     @property
@@ -122,6 +133,7 @@ class Controller:
             self.cancel()
 
     def close(self) -> None:
+        self._closed = True
         if self._worker is not None:
             self._worker.quit()
             self._worker.wait(10000)
@@ -130,6 +142,7 @@ class Controller:
         self._stage_clock.stop()
 
     # ---------------------------------------------------------------- what the job's thread sends
+    @_while_open
     def yielded(self, item) -> None:
         if isinstance(item, Stage):
             self._show_stage(item)
@@ -143,6 +156,7 @@ class Controller:
         elif isinstance(item, OperatorsReused):
             self.operators_reused = item
 
+    @_while_open
     def returned(self, value) -> None:
         self.session.job_ended(Outcome.RETURNED)
         if isinstance(value, LoadedMeshes):
@@ -151,6 +165,7 @@ class Controller:
             self._set_status("ready")
             self.pair_loaded.emit(value)
 
+    @_while_open
     def errored(self, error: BaseException) -> None:
         self.session.job_ended(Outcome.ERRORED)
         job = self.session.job
@@ -160,6 +175,7 @@ class Controller:
         if job is Job.RUN:
             self.run_finished.emit("failed")
 
+    @_while_open
     def aborted(self) -> None:
         session = self.session
         session.job_ended(Outcome.CANCELLED)
@@ -170,6 +186,7 @@ class Controller:
         else:
             self._set_status("cancelled")
 
+    @_while_open
     def finished(self) -> None:
         self._worker.wait(5000)  # its thread is quitting: let it end before the worker is dropped
         self._worker = None
@@ -264,6 +281,7 @@ class Controller:
             self._measured_at = self._clock()
             self.request_measures()
 
+    @_while_open
     def measured(self, kind: str, key, values) -> None:
         generation, index, complete = key
         if isinstance(values, BaseException):

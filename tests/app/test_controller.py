@@ -205,3 +205,17 @@ def test_measures_follow_the_display_a_run_and_the_answers_generation(viewer):
     controller.request_live_measures()
     assert len(measures.requests) - asked == 2 * len(session.missing_measures())
     session.end_job()
+
+
+def test_answers_queued_before_the_window_closed_change_nothing_after(viewer):
+    """The measure thread's and the worker's last signals can be delivered after closeEvent: once
+    closed, the controller drops them (the window's timers are gone by then)."""
+    controller, workers, measures, timer, _, heard = viewer
+    _open_sample(controller, workers)
+    session = controller.session
+    changes = []
+    session.observe(changes.append)
+    controller.close()
+    controller.measured("errors", (session.generation, "shown", True), np.zeros(session.pair.source.n_vertices))
+    controller.errored(ValueError("late"))
+    assert changes == [] and session.errors == {} and heard["errors"] == []
