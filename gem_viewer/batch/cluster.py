@@ -66,11 +66,15 @@ def _stderr_silenced() -> Iterator[None]:
 
 def silence_exit() -> None:
     """Send what the interpreter prints on its way out to /dev/null: after a Ctrl-C while the cluster
-    started, distributed's exit hook closes the half-made cluster with tracebacks."""
+    started, distributed's exit hook closes the half-made cluster with tracebacks. A KeyboardInterrupt
+    raised while it closes (the same Ctrl-C reached the processes it was starting) would end the
+    process by SIGINT instead of exit status 130: further SIGINTs are ignored from here on."""
+    import signal
     import sys
 
     sys.stderr.flush()
     os.dup2(os.open(os.devnull, os.O_WRONLY), 2)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def dashboard(client) -> str | None:

@@ -307,7 +307,7 @@ def test_ctrl_c_while_the_cluster_starts_prints_one_line(folder):
     time.sleep(0.5)
     os.killpg(process.pid, signal.SIGINT)
     _, rest = process.communicate(timeout=60)
-    assert first.endswith("to run\n") and process.returncode == 130
+    assert first.endswith("to run\n") and process.returncode == 130, rest
     assert rest.strip().splitlines()[-1] == "error: interrupted" and "Traceback" not in rest, rest
 
 
