@@ -208,7 +208,9 @@ def iteration_text(session: Session) -> str:
     kept, gained, lost = landmark_change(session).counts
     threshold = "LMD off" if session.history_params.thresholds is None else (
         f"threshold {state.threshold:g}" if state.threshold is not None else "initial map")
-    return (f"<b>Iteration {state.iteration}/{state.n_iterations}</b> · {threshold} · "
+    step = (f"<b>{state.after_iterations.capitalize()}</b> (after iteration {state.iteration - 1})"
+            if state.after_iterations else f"<b>Iteration {state.iteration}/{state.n_iterations}</b>")
+    return (f"{step} · {threshold} · "
             f"<b>{state.n_landmarks:,} landmarks</b> ({kept:,} kept, +{gained:,} gained, −{lost:,} lost){accuracy}")
 
 

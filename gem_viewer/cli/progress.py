@@ -11,8 +11,6 @@ from ..engine.gem import IterationState, Stage
 
 
 LOG_STEPS = 10  # in a log (not a terminal), a line every tenth of the rounds and iterations
-# The one state after the last iteration, by the step that made it (its timings' key).
-STATES_AFTER = {"settling": "settled map", "refinement": "refined map"}
 
 
 class ProgressBar:
@@ -42,9 +40,8 @@ class ProgressBar:
         per_iteration = (now - self.first_iteration_at) / done if self.first_iteration_at else 0.0
         eta = per_iteration * (total - done)
         warm_up = min(self.warm_up, total)
-        after_the_iterations = next((label for name, label in STATES_AFTER.items() if name in event.timings), None)
-        if after_the_iterations:
-            step = after_the_iterations
+        if event.after_iterations:
+            step = event.after_iterations
         elif done <= warm_up:
             step = f"warm-up round {done}/{warm_up}"
         else:

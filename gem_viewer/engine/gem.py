@@ -60,6 +60,9 @@ SAMPLING_CHECK = 20
 # (multi-resolution FAUST: 2.5k of the 5.7k the final map would pass); 5 because the
 # development pairs gained nothing after the third.
 SETTLING_PASSES = 5
+# The one state after the last iteration, by the step that made it (its timings' key), as the
+# progress line and the viewer name it.
+STEPS_AFTER_ITERATIONS = {"settling": "settled map", "refinement": "refined map"}
 
 
 @dataclass(frozen=True)
@@ -114,6 +117,12 @@ class IterationState:
     @property
     def n_landmarks(self) -> int:
         return int(self.landmarks.sum())
+
+    @property
+    def after_iterations(self) -> str | None:
+        """The name of the step after the last iteration that made this state ("settled map",
+        "refined map"), None for the initial map and the iterations."""
+        return next((label for step, label in STEPS_AFTER_ITERATIONS.items() if step in self.timings), None)
 
 
 Event = Union[Stage, Note, OperatorsReady, IterationState]

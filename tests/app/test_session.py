@@ -86,6 +86,18 @@ def test_a_run_fills_the_history_and_the_shown_iteration_follows_it(session, run
     assert "Iteration 0/2" in iteration_text(session)
 
 
+def test_the_state_after_the_iterations_is_named_by_its_step(session, loaded):
+    """The default's last state settles the map after the iterations: the line names it, not "Iteration 4/4"."""
+    params = GemParameters.preset("rigid-landmarks", two_hop_rounds=2, iterations=1)
+    events, _ = _drain(ThreadEngine().run(loaded.source, loaded.target, params, True, None, lambda: False))
+    session.begin_run(params)
+    for state in (event for event in events if isinstance(event, IterationState)):
+        session.add_state(state)
+    assert iteration_text(session).startswith("<b>Settled map</b> (after iteration 3)")
+    session.show_iteration(3)
+    assert iteration_text(session).startswith("<b>Iteration 3/3</b>")
+
+
 def test_a_new_run_replaces_the_map_only_when_its_first_state_arrives(session, run_states):
     _, states = run_states
     session.begin_run(QUICK)

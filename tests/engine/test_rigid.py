@@ -373,6 +373,7 @@ def test_the_last_state_settles_the_map_without_the_2_hop_step(flipped_pair):
     last_iteration, settled = states[-2:]
     assert (last_iteration.iteration, settled.iteration, settled.n_iterations) == (11, 12, 12)
     assert "settling" in settled.timings
+    assert (last_iteration.after_iterations, settled.after_iterations) == (None, "settled map")
     truth = np.arange(source.n_vertices)
     accuracy = [100 * np.mean(state.correspondence == truth) for state in (last_iteration, settled)]
     assert accuracy[1] > accuracy[0] + 2
