@@ -57,9 +57,16 @@ from .workers import SideBySide
 SAMPLING_CHECK = 20
 # Rounds of the rigid test and re-placement after the last iteration, without the 2-hop step that
 # starts each iteration: it moves ~6% of the vertices and the test then passes fewer landmarks
-# (multi-resolution FAUST: 2.5k of the 5.7k the final map would pass); 5 because the
-# development pairs gained nothing after the third.
-SETTLING_PASSES = 5
+# (multi-resolution FAUST: 2.5k of the 5.7k the final map would pass). Their thresholds, in multiples
+# of the last iteration's: the landing test (rigid.py, residuals_and_landing) already refuses a
+# vertex its neighbours do not carry onto its image, so a looser residual lets right vertices where
+# the skin stretches anchor the rest (the true map of multi-resolution FAUST 006 -> 007 lands on 98%
+# of the vertices of its worst region, but only 42% pass a residual of 0.3). On the development pairs
+# (multi-resolution FAUST 001 -> 002, ..., 009 -> 000; SCAPE mesh004 -> 027, 006 -> 026, 008 -> 023)
+# 1.5 and 2 with 20 rounds gave 92.0% exact on average where 1 and 1 with 5 gave 87.6; the maps
+# gain for ~15 rounds, then jitter by +-0.2 points without settling into a cycle.
+SETTLING_PASSES = 20
+SETTLING_TEST, SETTLING_PLACEMENT = 1.5, 2.0
 # The one state after the last iteration, by the step that made it (its timings' key), as the
 # progress line and the viewer name it.
 STEPS_AFTER_ITERATIONS = {"settling": "settled map", "refinement": "refined map"}
@@ -298,13 +305,15 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
 
     def settled(state: IterationState, mapping: np.ndarray) -> list[Event]:
         """The last map settled: up to SETTLING_PASSES rounds of the rigid test (with `on_image`)
-        and re-placement without the 2-hop step, until the map stops changing; one more state."""
-        threshold = params.threshold(params.iterations)
+        and re-placement without the 2-hop step, at thresholds SETTLING_TEST and SETTLING_PLACEMENT
+        times the last iteration's, until the map stops changing; one more state."""
+        last = params.threshold(params.iterations)
+        threshold = SETTLING_TEST * last
         timings = {}
         started = time.perf_counter()
         for _ in range(SETTLING_PASSES):
             lmd, landmarks, winding = rigid_landmarks(mapping, threshold, on_image=True)
-            settled_mapping = replaced(mapping, landmarks, threshold, winding, {})
+            settled_mapping = replaced(mapping, landmarks, SETTLING_PLACEMENT * last, winding, {})
             if np.array_equal(settled_mapping, mapping):
                 break
             mapping = settled_mapping

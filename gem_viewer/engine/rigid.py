@@ -62,7 +62,8 @@ class RigidFrame:
         self.unit = mesh_n.mean_edge_length
         self.faces = mesh_m.faces
         self.normals = mesh_n.vertex_normals
-        self._last_residuals = None  # (size, map, residuals, nearest mapped neighbours) of the last call
+        # Per `place`: (size, map, residuals, carried positions, nearest mapped neighbours) of the last call.
+        self._last_fits: dict[bool, tuple] = {}
         self.placements: dict[int, Placements] = {}  # the last Placements of each of the first MEMO_PASSES passes
         self.incidence = sp.csr_matrix((np.ones(self.faces.size), (self.faces.ravel(), np.repeat(
             np.arange(len(self.faces)), 3))), shape=(len(self.source), len(self.faces)))  # vertex x face
@@ -130,21 +131,34 @@ class RigidFrame:
         long as the same vertices are mapped, those neighbours stay the same, and the next call
         refits only the vertices one of whose neighbours has a new image (the 2-hop step moves
         ~6% of SCAPE's vertices per iteration: about half the vertices are refitted)."""
+        return self._mapped_fits(mapping, size, False, cancel)[0]
+
+    def _mapped_fits(self, mapping: np.ndarray, size: int, place: bool, cancel: Callable[[], bool] | None
+                     ) -> tuple[np.ndarray, np.ndarray | None]:
+        """(residuals, with `place` where each fit carries its vertex: nan where not fitted) of every
+        source vertex's fit of its `size` nearest mapped neighbours, refitting only the vertices
+        whose neighbours' images changed since the last call with the same `place` (`residuals`)."""
         mapped = mapping >= 0
         vertices = np.arange(len(mapping))
-        last = self._last_residuals
+        last = self._last_fits.get(place)
         if last is not None and last[0] == size and np.array_equal(last[1] >= 0, mapped):
-            _, last_mapping, last_result, chosen = last
+            _, last_mapping, last_residuals, last_carried, chosen = last
             vertices = vertices[(mapping != last_mapping)[chosen].any(axis=1)]
-            result = last_result.copy()
-            result[vertices] = np.inf
+            residuals = last_residuals.copy()
+            residuals[vertices] = np.inf
+            carried = None if last_carried is None else last_carried.copy()
         else:
             chosen = self._nearest_mapped(mapped, size)
-            result = np.full(len(mapping), np.inf)
-        fitted, residual, _, _ = self.fit(vertices, mapping, mapped, size, cancel=cancel)
-        result[vertices[fitted]] = residual
-        self._last_residuals = (size, mapping.copy(), result.copy(), chosen)
-        return result
+            residuals = np.full(len(mapping), np.inf)
+            carried = np.full((len(mapping), 3), np.nan) if place else None
+        fitted, residual, placed, _ = self.fit(vertices, mapping, mapped, size, place=place, cancel=cancel)
+        residuals[vertices[fitted]] = residual
+        if place:
+            carried[vertices] = np.nan
+            carried[vertices[fitted]] = placed
+        self._last_fits[place] = (size, mapping.copy(), residuals.copy(), None if carried is None else carried.copy(),
+                                  chosen)
+        return residuals, carried
 
     def nearest_anchors(self, vertices: np.ndarray, anchors: np.ndarray, size: int
                         ) -> tuple[np.ndarray, np.ndarray]:
@@ -236,36 +250,26 @@ class RigidFrame:
         sure[candidates[self.folded(updated, winding, candidates)]] = False
         return updated, sure, fits
 
-    def _placed_fits(self, mapping: np.ndarray, size: int, cancel: Callable[[], bool] | None = None
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The fit of each source vertex's `size` nearest mapped neighbours: (the vertices that
-        could be fitted, their residuals, where the fits carry them)."""
-        vertices = np.arange(len(mapping))
-        fitted, residual, carried, _ = self.fit(vertices, mapping, mapping >= 0, size, place=True, cancel=cancel)
-        return vertices[fitted], residual, carried
-
     def sampling_gap(self, mapping: np.ndarray, size: int, cancel: Callable[[], bool] | None = None) -> float:
         """The median distance, in edge lengths, from where the fit of each source vertex's `size`
         nearest neighbours carries it to the nearest target vertex. Shapes that share their
         sampling (one template in two poses, or a mesh and its refinement) put those points on
         vertices wherever the map is right; shapes meshed apart put them between vertices."""
-        fitted, _, carried = self._placed_fits(mapping, size, cancel)
-        return float(np.median(self.tree.query(carried)[0]) / self.unit) if len(fitted) else 0.0
+        carried = self._mapped_fits(mapping, size, True, cancel)[1]
+        carried = carried[~np.isnan(carried[:, 0])]
+        return float(np.median(self.tree.query(carried)[0]) / self.unit) if len(carried) else 0.0
 
     def residuals_and_landing(self, mapping: np.ndarray, size: int, cancel: Callable[[], bool] | None = None
                               ) -> tuple[np.ndarray, np.ndarray]:
         """`residuals`, and per source vertex whether the same fit of its neighbours carries it
-        within SURE_LANDING of its own image, from one fit. The residual reads the neighbours
-        only; a vertex slid off a right neighbourhood (a re-placement snapped to the wrong one of
-        two close target vertices) passes it but does not land on its image."""
-        fitted, residual, carried = self._placed_fits(mapping, size, cancel)
-        residuals = np.full(len(mapping), np.inf)
-        residuals[fitted] = residual
-        mapped = mapping[fitted] >= 0
-        lands = np.zeros(len(mapping), dtype=bool)
-        lands[fitted[mapped]] = np.linalg.norm(self.target[mapping[fitted[mapped]]] - carried[mapped],
-                                               axis=1) < SURE_LANDING * self.unit
-        return residuals, lands
+        within SURE_LANDING of its own image, from one fit (refitted as `residuals` is). The
+        residual reads the neighbours only; a vertex slid off a right neighbourhood (a
+        re-placement snapped to the wrong one of two close target vertices) passes it but does
+        not land on its image."""
+        residuals, carried = self._mapped_fits(mapping, size, True, cancel)
+        with np.errstate(invalid="ignore"):  # nan where not fitted: does not land
+            lands = np.linalg.norm(self.target[mapping] - carried, axis=1) < SURE_LANDING * self.unit
+        return residuals, lands & (mapping >= 0)
 
     def folds(self, mapping: np.ndarray) -> tuple[int, np.ndarray]:
         """The map's winding and the source vertices it folds (`folded`), every face read once.

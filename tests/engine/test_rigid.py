@@ -356,8 +356,10 @@ def test_a_vertex_slid_off_right_neighbours_passes_the_residual_but_does_not_lan
     slid, vertex = identity.copy(), 100
     slid[vertex] = sample_shapes[0].adjacency.indices[sample_shapes[0].adjacency.indptr[vertex]]
     assert frame.residuals(slid, 8)[vertex] < 1e-6
-    residuals, lands = frame.residuals_and_landing(slid, 8)
+    residuals, lands = frame.residuals_and_landing(slid, 8)  # refits only around the slid vertex
     assert np.array_equal(residuals, frame.residuals(slid, 8))
+    fresh = RigidFrame(mesh, mesh, local_geodesics(mesh, 30)).residuals_and_landing(slid, 8)
+    assert np.array_equal(residuals, fresh[0]) and np.array_equal(lands, fresh[1])
     assert not lands[vertex]
     assert lands[frame.neighbours[vertex, 20:]].all()  # vertices further out fit around it
 
