@@ -196,7 +196,9 @@ class Controller:
         self.progress_changed.emit(1, 1 if completed_run else 0, None if completed_run else "")
         if completed_run:
             final = self.session.history[-1]
-            self._set_status(f"done: {final.n_iterations} iterations in {final.elapsed:.1f} s, "
+            iterations = final.iteration - 1 if final.after_iterations else final.iteration
+            then = f" and the {final.after_iterations}" if final.after_iterations else ""
+            self._set_status(f"done: {iterations} iterations{then} in {final.elapsed:.1f} s, "
                              f"{final.n_landmarks:,} landmarks")
             self.request_measures()
             self.run_finished.emit("finished")
@@ -208,12 +210,12 @@ class Controller:
         now = self._clock()
         if state.iteration == 0:
             self._first_iteration_at = now
-        self.progress_changed.emit(max(1, state.n_iterations), state.iteration,
-                                   f"iteration {state.iteration}/{state.n_iterations}")
+        step = state.after_iterations or f"iteration {state.iteration}/{state.n_iterations}"
+        self.progress_changed.emit(max(1, state.n_iterations), state.iteration, step)
         remaining = state.n_iterations - state.iteration
         if state.iteration > 0 and self._first_iteration_at is not None:
             eta = (now - self._first_iteration_at) / state.iteration * remaining
-            self._set_status(f"iteration {state.iteration}/{state.n_iterations}, "
+            self._set_status(f"{step}, "
                              f"{state.n_landmarks:,} landmarks; ETA {eta:.0f} s "
                              f"(elapsed {now - self._run_started:.0f} s)")
         else:

@@ -131,7 +131,7 @@ class FileActions:
         except GemError as error:
             self.window.report_error("Export failed", str(error), 2)
             return False
-        self.window.statusBar().showMessage(f"wrote {path} (iteration {state.iteration})")
+        self.window.statusBar().showMessage(f"wrote {path} ({state.name})")
         return True
 
     def export_dialog(self) -> None:
@@ -140,7 +140,7 @@ class FileActions:
             return
         filters = ";;".join(MAP_FILTERS.values())
         path, chosen = QtWidgets.QFileDialog.getSaveFileName(
-            self.window, f"Export the map of iteration {state.iteration}", "correspondence.txt", filters)
+            self.window, f"Export the map of {state.name}", "correspondence.txt", filters)
         if path:
             if Path(path).suffix.lower() not in CORRESPONDENCE_EXTENSIONS:
                 path += next(ext for ext, text in MAP_FILTERS.items() if text == chosen)

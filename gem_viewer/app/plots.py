@@ -230,15 +230,14 @@ class AccuracyPlot(QtWidgets.QWidget):
         self.by_iteration.set_series([])
 
     def show_accuracy(self, exact_by_iteration: list[float], shown: int, shown_curve: list[float] | None,
-                      initial_curve: list[float] | None, compared: tuple[str, list[float]] | None = None,
-                      name: str | None = None, mean_error: str = "", counted: str = "vertices",
+                      initial_curve: list[float] | None, compared: tuple[str, list[float]] | None,
+                      name: str, mean_error: str = "", counted: str = "vertices",
                       iterations: bool = True) -> None:
         """Fractions in [0, 1]; a curve is None while its geodesic errors are being computed;
-        `compared`: the second map's label and curve; `name`: the shown map's (default: its iteration);
+        `compared`: the second map's label and curve; `name`: the shown map's ("iteration 12", "settled map");
         `mean_error`: what to say of its mean geodesic error; `counted`: what the fractions count
         ("vertices", or "ground-truth points" for .vts ground truth, where a vertex may have several);
         `iterations`: False for a map from a file, which has none to plot (the right chart says so)."""
-        name = name or f"iteration {shown}"
         self.curve.ylabel = f"% of {counted} within"
         percent = 100 * np.asarray(exact_by_iteration, dtype=float)
         curves = []

@@ -186,7 +186,7 @@ class Session:
         """Keep the shown map as the second one (to compare the next run or file with)."""
         state = self.state()
         if state is not None:
-            label = self.map_label + (f", iteration {state.iteration}" if self.history_params is not None else "")
+            label = self.map_label + (f", {state.name}" if self.history_params is not None else "")
             self._set_comparison(Comparison(label, state.correspondence))
 
     def clear_comparison(self) -> None:

@@ -559,7 +559,7 @@ class MainWindow(QtWidgets.QMainWindow):
         curve = lambda key: (summarize(session.errors[key])["curve"]  # noqa: E731
                              if key in session.errors else None)
         compared = curve("comparison")
-        name = None if session.history_params is not None else session.map_label
+        name = session.state().name if session.history_params is not None else session.map_label
         self.accuracy_plot.show_accuracy(
             session.exact, session.shown, curve(session.shown), curve(0),
             (session.comparison.label, compared) if compared is not None else None, name,

@@ -131,6 +131,11 @@ class IterationState:
         "refined map"), None for the initial map and the iterations."""
         return next((label for step, label in STEPS_AFTER_ITERATIONS.items() if step in self.timings), None)
 
+    @property
+    def name(self) -> str:
+        """What the state is called where it is shown: "iteration 12", "settled map", "refined map"."""
+        return self.after_iterations or f"iteration {self.iteration}"
+
 
 Event = Union[Stage, Note, OperatorsReady, IterationState]
 

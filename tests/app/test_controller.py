@@ -100,6 +100,19 @@ def _open_sample(controller, workers):
     workers.run()
 
 
+def test_a_run_that_settles_its_map_says_so_in_its_progress_and_at_its_end(viewer):
+    controller, workers, _, _, _, heard = viewer
+    _open_sample(controller, workers)
+    params = GemParameters.preset("rigid-landmarks", two_hop_rounds=2, iterations=1)
+    assert controller.start_run(params)
+    workers.run()
+    final = controller.session.history[-1]
+    assert final.after_iterations == "settled map"
+    assert any(text.startswith("settled map, ") for text in heard["status"])
+    assert heard["status"][-1] == (f"done: 3 iterations and the settled map in {final.elapsed:.1f} s, "
+                                   f"{final.n_landmarks:,} landmarks")
+
+
 def test_a_loaded_pair_then_a_run_are_followed_to_their_end(viewer):
     controller, workers, measures, timer, _, heard = viewer
     _open_sample(controller, workers)
