@@ -24,6 +24,7 @@ def run_command(build_parser: Callable[[], argparse.ArgumentParser],
     try:
         return run(build_parser().parse_args(argv))
     except KeyboardInterrupt:
+        _forget_the_interruption()
         print("error: interrupted", file=sys.stderr)
         return 130
     except Terminated:
@@ -36,6 +37,14 @@ def run_command(build_parser: Callable[[], argparse.ArgumentParser],
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+
+
+def _forget_the_interruption() -> None:
+    """CPython marks a KeyboardInterrupt that ends a string `exec` (a namedtuple or a dataclass made
+    while a module imports: a Ctrl-C as gem-batch imports distributed) as unhandled, even once caught;
+    under `python -m` the process then ends by SIGINT (status -2), not with the status returned. Each
+    string `exec` clears the mark as it starts: this one, which runs nothing, does."""
+    exec("", {})
 
 
 class Terminated(BaseException):

@@ -181,6 +181,27 @@ def test_ctrl_c_while_a_command_imports_is_one_line_and_exit_130():
         assert (script, result.returncode, result.stderr) == (script, 130, "error: interrupted\n")
 
 
+# A Ctrl-C inside a string exec (a namedtuple made while distributed imports), run as `python -m`.
+INTERRUPTED_EXEC = """
+import argparse, sys
+from gem_viewer.cli.common import run_command
+
+def run(args):
+    exec("raise KeyboardInterrupt", {})
+
+sys.exit(run_command(argparse.ArgumentParser, run, []))
+"""
+
+
+def test_ctrl_c_inside_a_string_exec_still_exits_130_under_python_m(tmp_path):
+    """CPython ends a `python -m` run by SIGINT (-2) once a KeyboardInterrupt ended a string exec, caught or
+    not; gem-batch's Ctrl-C test met it when the Ctrl-C landed in distributed's import."""
+    (tmp_path / "interrupted_exec.py").write_text(INTERRUPTED_EXEC)
+    result = subprocess.run([sys.executable, "-m", "interrupted_exec"], capture_output=True, text=True, cwd=tmp_path,
+                            env={**os.environ, "PYTHONPATH": str(Path(__file__).parents[2])}, timeout=60)
+    assert (result.returncode, result.stderr) == (130, "error: interrupted\n")
+
+
 def test_the_console_script_ends_without_teardown_but_with_its_outputs_and_lines(tmp_path):
     """gem-match ends by os._exit once its files are written (cli/launch.end_process): the map,
     the report, the lines on stderr and the exit status are all there, a handler registered at
