@@ -51,8 +51,16 @@ _FIRST_SLICE = 40  # eigenvalues of the pilot slice that measures the density
 _SLICE = 160  # eigenvalues aimed at per later slice
 _SHIFT_POSITION = 0.6  # shift at this fraction of the predicted slice width
 _TOL = 1e-11  # bound on ||L v - lambda v|| / ||L|| for a pair to be accepted
-_BELOW_FIRST = 1e-5  # first shift: this fraction of ||L|| below zero
-_RECOUNT_GAP = 1e-6  # the inertia count is taken this fraction of ||L|| below the k-th value
+_BELOW_FIRST = 1e-5  # first shift: this fraction of the spectrum's scale below zero
+_RECOUNT_GAP = 1e-6  # the inertia count is taken this fraction of the spectrum's scale below the k-th value
+# The spectrum's scale is ||L||, unless a few rows dominate it: at most this many times the median
+# diagonal entry. A remeshed scan's sliver triangles (multi-resolution FAUST 8000/tr_reg_001: an
+# angle of 1e-5 degrees) give a cotangent Laplacian a few rows ~1e6 times the median, and the
+# first shift 1e-5 ||L|| below zero then lies ~15 median entries below the wanted eigenvalues,
+# which shift-invert no longer separates (nor, in smaller bases, at -0.2 median entries: a first
+# slice that converges nothing is retried closer to zero). The meshes of the datasets read 26 to
+# 1.4e4 (the normalised graph Laplacian: 2): their shifts, and their eigenpairs, are what they were.
+_SCALE_OVER_MEDIAN = 2e4
 _MAX_RETRIES = 4  # slices that lock nothing, or recounts that disagree, before giving up
 _SEED = 2022
 # From this size on, SuperLU orders with COLAMD instead of minimum degree on A^T + A. On the
@@ -200,7 +208,8 @@ class _Slicer:
         self.k = k
         self.limit = limit
         self.check = check
-        self.norm = _norm_bound(lap)
+        self.norm = _norm_bound(lap)  # the residuals' bound
+        self.scale = min(self.norm, _SCALE_OVER_MEDIAN * float(np.median(np.abs(lap.diagonal())))) or self.norm
         self.rng = np.random.default_rng(_SEED)
         # A slice's basis: ~2-3x its eigenvalues converge them; tight gaps need more.
         self.max_basis = 4 * max(min(k, _SLICE), _FIRST_SLICE) + 8 * _BLOCK
@@ -210,22 +219,24 @@ class _Slicer:
 
     def run(self):
         lo = None  # every eigenvalue <= lo is locked
-        sigma = -_BELOW_FIRST * self.norm
+        sigma = -_BELOW_FIRST * self.scale
         target = min(self.k, _FIRST_SLICE)
         failures = 0
         while self.nlock < self.k and (self.limit is None or lo is None or lo < self.limit):
             new = self._slice(sigma, target, lo, None)
             above = new if lo is None else new[new > lo]
             if not len(above):
-                # Nothing converged above the locked range: bring the shift closer to it.
+                # Nothing converged above the locked range (in the first slice: nothing at all): bring
+                # the shift closer to it (to zero).
                 failures += 1
-                if failures > _MAX_RETRIES or lo is None:
+                if failures > _MAX_RETRIES:
                     raise RuntimeError("the Lanczos eigensolver did not converge")
-                sigma = lo + (sigma - lo) / 4
+                floor = 0.0 if lo is None else lo
+                sigma = floor + (sigma - floor) / 4
                 continue
             failures = 0
             start = above[0] if lo is None else lo
-            width = max(above[-1] - start, 1e-9 * self.norm)
+            width = max(above[-1] - start, 1e-9 * self.scale)
             lo = above[-1]
             target = min(_SLICE, self.k - self.nlock)
             # The measured density predicts where the next `target` eigenvalues end.
@@ -249,7 +260,7 @@ class _Slicer:
             if self.nlock < self.k:
                 return  # stopped at `limit`: only values below it are used, all of them found
             kth = self.values.max()
-            point = kth - _RECOUNT_GAP * self.norm
+            point = kth - _RECOUNT_GAP * self.scale
             _, below = self._factor(point, count=True)
             if below is None:
                 return  # the factorisation pivoted, no inertia: keep what Lanczos found

@@ -18,17 +18,40 @@ from gem_viewer.engine.shape import Shape
 from ..conftest import dataset
 
 
-def test_surface_basis_solves_the_generalised_problem(sample_shapes):
-    mesh = sample_shapes[0].mesh
-    vectors, mass = surface_basis(mesh, 30)
+def _solved_generalised_problem(mesh, k: int, residual_tolerance: float = 1e-6) -> np.ndarray:
+    """surface_basis(mesh, k) checked as W phi = lambda M phi: mass-orthonormal, ascending from the
+    constant function, residuals within `residual_tolerance` of the largest |W phi|; its eigenvalues."""
+    vectors, mass = surface_basis(mesh, k)
     assert mass.sum() == pytest.approx(1.0, rel=1e-9)
-    np.testing.assert_allclose(vectors.T @ (mass[:, None] * vectors), np.eye(30), atol=1e-8)
+    np.testing.assert_allclose(vectors.T @ (mass[:, None] * vectors), np.eye(k), atol=1e-8)
     stiffness = cotangent_stiffness(mesh) / mesh.area
     values = np.einsum("ij,ij->j", vectors, stiffness @ vectors)
     assert np.all(np.diff(values) >= -1e-9) and abs(values[0]) < 1e-8
     residual = stiffness @ vectors - (mass[:, None] * vectors) * values
-    assert np.abs(residual).max() < 1e-6 * np.abs(stiffness @ vectors).max()
+    assert np.abs(residual).max() < residual_tolerance * np.abs(stiffness @ vectors).max()
     assert np.ptp(vectors[:, 0]) < 1e-8  # the constant function first
+    return values
+
+
+def test_surface_basis_solves_the_generalised_problem(sample_shapes):
+    _solved_generalised_problem(sample_shapes[0].mesh, 30)
+
+
+def test_surface_basis_of_a_remesh_with_sliver_triangles():
+    """Multi-resolution FAUST 8000/tr_reg_001 has a face of 7e-7 times the mean area: a few rows of its
+    cotangent Laplacian are ~1e6 times the median one. The eigensolver's shifts, scaled by the norm,
+    found nothing there ("did not converge", and gem-match onto it failed); its eigenvalues are
+    scipy's. Pairs are accepted within 1e-11 ||L||, and ||L|| is ~1e6 typical rows here: a looser
+    residual than on a mesh without slivers."""
+    from scipy.sparse.linalg import eigsh
+    import scipy.sparse as sp
+
+    mesh = load_mesh(dataset("FAUST_multires", "8000", "tr_reg_001.off"))
+    values = _solved_generalised_problem(mesh, 60, residual_tolerance=1e-3)
+    _, mass = surface_basis(mesh, 2)
+    reference = eigsh((cotangent_stiffness(mesh) / mesh.area).tocsc(), k=60, M=sp.diags(mass).tocsc(), sigma=-1e-2,
+                      return_eigenvectors=False)
+    np.testing.assert_allclose(values[1:], np.sort(reference)[1:], rtol=1e-6)
 
 
 def test_spectral_upsampling_smooths_a_jittered_map_and_keeps_fixed_pairs(sample_shapes):
