@@ -196,9 +196,8 @@ class Controller:
         self.progress_changed.emit(1, 1 if completed_run else 0, None if completed_run else "")
         if completed_run:
             final = self.session.history[-1]
-            iterations = final.iteration - 1 if final.after_iterations else final.iteration
             then = f" and the {final.after_iterations}" if final.after_iterations else ""
-            self._set_status(f"done: {iterations} iterations{then} in {final.elapsed:.1f} s, "
+            self._set_status(f"done: {final.last_iteration} iterations{then} in {final.elapsed:.1f} s, "
                              f"{final.n_landmarks:,} landmarks")
             self.request_measures()
             self.run_finished.emit("finished")

@@ -208,7 +208,7 @@ def iteration_text(session: Session) -> str:
     kept, gained, lost = landmark_change(session).counts
     threshold = "LMD off" if session.history_params.thresholds is None else (
         f"threshold {state.threshold:g}" if state.threshold is not None else "initial map")
-    step = (f"<b>{state.after_iterations.capitalize()}</b> (after iteration {state.iteration - 1})"
+    step = (f"<b>{state.after_iterations.capitalize()}</b> (after iteration {state.last_iteration})"
             if state.after_iterations else f"<b>Iteration {state.iteration}/{state.n_iterations}</b>")
     return (f"{step} · {threshold} · "
             f"<b>{state.n_landmarks:,} landmarks</b> ({kept:,} kept, +{gained:,} gained, −{lost:,} lost){accuracy}")

@@ -132,6 +132,12 @@ class IterationState:
         return next((label for step, label in STEPS_AFTER_ITERATIONS.items() if step in self.timings), None)
 
     @property
+    def last_iteration(self) -> int:
+        """The last iteration this state comes from: its own number, or for the state after the
+        iterations the one before it."""
+        return self.iteration - 1 if self.after_iterations else self.iteration
+
+    @property
     def name(self) -> str:
         """What the state is called where it is shown: "iteration 12", "settled map", "refined map"."""
         return self.after_iterations or f"iteration {self.iteration}"

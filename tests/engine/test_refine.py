@@ -18,9 +18,10 @@ from gem_viewer.engine.shape import Shape
 from ..conftest import dataset
 
 
-def _solved_generalised_problem(mesh, k: int, residual_tolerance: float = 1e-6) -> np.ndarray:
+def _solved_generalised_problem(mesh, k: int, residual_tolerance: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
     """surface_basis(mesh, k) checked as W phi = lambda M phi: mass-orthonormal, ascending from the
-    constant function, residuals within `residual_tolerance` of the largest |W phi|; its eigenvalues."""
+    constant function, residuals within `residual_tolerance` of the largest |W phi|; (its eigenvalues,
+    the mass)."""
     vectors, mass = surface_basis(mesh, k)
     assert mass.sum() == pytest.approx(1.0, rel=1e-9)
     np.testing.assert_allclose(vectors.T @ (mass[:, None] * vectors), np.eye(k), atol=1e-8)
@@ -30,7 +31,7 @@ def _solved_generalised_problem(mesh, k: int, residual_tolerance: float = 1e-6) 
     residual = stiffness @ vectors - (mass[:, None] * vectors) * values
     assert np.abs(residual).max() < residual_tolerance * np.abs(stiffness @ vectors).max()
     assert np.ptp(vectors[:, 0]) < 1e-8  # the constant function first
-    return values
+    return values, mass
 
 
 def test_surface_basis_solves_the_generalised_problem(sample_shapes):
@@ -47,8 +48,7 @@ def test_surface_basis_of_a_remesh_with_sliver_triangles():
     import scipy.sparse as sp
 
     mesh = load_mesh(dataset("FAUST_multires", "8000", "tr_reg_001.off"))
-    values = _solved_generalised_problem(mesh, 60, residual_tolerance=1e-3)
-    _, mass = surface_basis(mesh, 2)
+    values, mass = _solved_generalised_problem(mesh, 60, residual_tolerance=1e-3)
     reference = eigsh((cotangent_stiffness(mesh) / mesh.area).tocsc(), k=60, M=sp.diags(mass).tocsc(), sigma=-1e-2,
                       return_eigenvectors=False)
     np.testing.assert_allclose(values[1:], np.sort(reference)[1:], rtol=1e-6)
