@@ -274,6 +274,7 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
                 yield state
             break
 
+    warm_up_state = state  # the map before any landmark test: the refinement's start where its own result is mirrored
     half_edges_n = HalfEdges(shape_n.mesh.faces, shape_n.n_vertices) if plan_n.half_edges else None
     last_threshold = _Recurrence(clock)  # the iterations once the threshold stops changing
     refined_basis = plan_m.may_need("surface_basis")  # the refinement's: the plan says whether it may come
@@ -286,7 +287,8 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
             return []
         return [stage("refinement", f"the local fits land {gap:.2f} edge lengths from the nearest target vertex "
                                     "(median): the shapes are sampled apart, the map is refined"),
-                refined_state(source, target, state, params, refined_basis.size, clock, check_cancel)]
+                refined_state(source, target, state, params, refined_basis.size, clock, check_cancel,
+                              before_landmarks=np.asarray(warm_up_state.correspondence))]
 
     def rigid_landmarks(mapping: np.ndarray, threshold: float, on_image: bool = False
                         ) -> tuple[np.ndarray, np.ndarray, int]:
@@ -388,9 +390,12 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
 
 
 def refined_state(source: Shape, target: Shape, final: IterationState, params: GemParameters, basis_size: int,
-                  clock: float, cancel: Callable[[], bool] | None = None) -> IterationState:
+                  clock: float, cancel: Callable[[], bool] | None = None,
+                  before_landmarks: np.ndarray | None = None) -> IterationState:
     """The final map refined with the landmarks it holds (refine.py) in bases of `basis_size`
-    functions, in the caller's direction, many-to-one: numbered one after the last iteration."""
+    functions, in the caller's direction, many-to-one: numbered one after the last iteration.
+    `before_landmarks` (the caller's direction): refine.refined_map's start where its result is
+    mirrored in part."""
     started = time.perf_counter()
     with SideBySide(cancel or (lambda: False)) as workers:
         bases = [workers.submit(lambda cancel, shape=shape: shape.surface_basis(basis_size, cancel=cancel))
@@ -403,7 +408,8 @@ def refined_state(source: Shape, target: Shape, final: IterationState, params: G
             return basis_m, mass_m, basis_n
 
         mapping, held = refined_map(frame, source.mesh, target.mesh, computed_bases, target.adjacency,
-                                    np.asarray(final.correspondence), final.landmarks & ~final.filled, cancel)
+                                    np.asarray(final.correspondence), final.landmarks & ~final.filled, cancel,
+                                    before_landmarks)
     mapping.setflags(write=False)
     no_fill = np.zeros(len(mapping), dtype=bool)
     no_fill.setflags(write=False)

@@ -25,6 +25,12 @@ refined from a start in which every vertex but the consistent landmarks is place
 vertex whose distances to the anchors' images are nearest its own (geodesic coordinates). Of
 the two refined maps the one whose functional map is nearer orthogonal (an isometry's is
 orthogonal; misplaced regions make it shrink some functions and double others) is kept.
+An isometry does not see a mirror image, so neither test refuses a map that is mirrored in part
+(a left-right flip of a region: its faces land turned over). Where more than MIRRORED of the kept
+map's faces face against its winding, the map the 2-hop warm-up reached before any landmark test
+is refined too, nothing held, and kept instead if fewer of its faces turn (remeshed FAUST 005 ->
+015: the rigid iterations spread a flipped region, 37% of the faces turned, mean error 31; the
+warm-up map refined: 3.5% turned, 1.9).
 
 The refined map is many-to-one, as a map between differently sampled surfaces is.
 Everything reads positions, areas and neighbourhoods only, never vertex indices as such;
@@ -56,17 +62,19 @@ NEAREST_BLOCK = 2048  # source rows per block of the nearest-neighbour products
 ANCHORS = 64  # landmarks whose geodesic distances test the others and place the rest
 GLOBAL_TOLERANCE = 0.08  # median disagreement of those distances (x sqrt(area)) beyond which a landmark is let go
 ORTHOGONALITY_SIZE = 30  # the functional map's size whose orthogonality ranks the two candidate maps
+MIRRORED = 0.25  # faces turned against the winding beyond which a refined map is taken as mirrored in part
 
 
 def refined_map(frame: RigidFrame, mesh_m: Mesh, mesh_n: Mesh,
                 bases: Callable[[], tuple[np.ndarray, np.ndarray, np.ndarray]], adjacency_n: sp.csr_matrix,
-                mapping: np.ndarray, fixed: np.ndarray,
-                cancel: Callable[[], bool] | None = None) -> tuple[np.ndarray, np.ndarray]:
+                mapping: np.ndarray, fixed: np.ndarray, cancel: Callable[[], bool] | None = None,
+                before_landmarks: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(refined map, the landmarks it held): the better of the map refined from itself with
     `fixed` held and the map refined from geodesic coordinates with its consistent landmarks
-    held (module docstring). `bases()` gives (basis_m, mass_m, basis_n) from surface_basis: it is
-    called once the second start, which needs no eigenfunctions, is computed (so that the caller's
-    workers can compute them meanwhile)."""
+    held; or, where that one is mirrored in part, `before_landmarks` refined with nothing held
+    if it turns fewer faces (module docstring). `bases()` gives (basis_m, mass_m, basis_n) from
+    surface_basis: it is called once the second start, which needs no eigenfunctions, is computed
+    (so that the caller's workers can compute them meanwhile)."""
     starts = [(mapping, fixed)]
     graph_m, graph_n = edge_graph(mesh_m), edge_graph(mesh_n)
     consistent = fixed & (anchor_disagreement(graph_m, graph_n, mesh_m, mesh_n, mapping, fixed) <= GLOBAL_TOLERANCE)
@@ -88,7 +96,13 @@ def refined_map(frame: RigidFrame, mesh_m: Mesh, mesh_n: Mesh,
         futures = [workers.submit(refined(start, held)) for start, held in starts]
         candidates = [(workers.result(future), held) for future, (_, held) in zip(futures, starts)]
     defects = [orthogonality_defect(basis_m, mass_m, basis_n, candidate) for candidate, _ in candidates]
-    return candidates[int(np.argmin(defects))]  # equal defects: the map refined from itself
+    kept, held = candidates[int(np.argmin(defects))]  # equal defects: the map refined from itself
+    turned = frame.turned_faces(kept)
+    if before_landmarks is None or turned <= MIRRORED:
+        return kept, held
+    nothing = np.zeros(len(mapping), dtype=bool)
+    unflipped = refined(before_landmarks, nothing)(cancel or (lambda: False))
+    return (unflipped, nothing) if frame.turned_faces(unflipped) < turned else (kept, held)
 
 
 def farthest_landmarks(graph: sp.csr_matrix, mesh: Mesh, landmarks: np.ndarray,

@@ -280,6 +280,16 @@ class RigidFrame:
         winding = -1 if 2 * np.count_nonzero(facing < 0) > np.count_nonzero(np.isfinite(facing)) else 1
         return winding, self.incidence @ (winding * facing <= 0) > 0
 
+    def turned_faces(self, mapping: np.ndarray) -> float:
+        """The fraction of the mapped faces whose image faces against most of the others (the
+        map's winding, as `folds` reads it; a degenerate image, two corners on one vertex, faces
+        neither way): a few percent where the map keeps the surface's orientation (either way
+        round), a third and more where a part of the shape is mapped mirror-wise, its faces
+        turned over."""
+        facing = self._facing(np.arange(len(self.faces)), mapping)
+        facing = facing[np.isfinite(facing)]
+        return min(np.count_nonzero(facing < 0), np.count_nonzero(facing > 0)) / max(1, len(facing))
+
     def folded(self, mapping: np.ndarray, winding: int, vertices: np.ndarray | None = None) -> np.ndarray:
         """Per source vertex (of `vertices`, default all): the map folds one of its faces, i.e.
         carries it onto a triangle that faces into the target. A right map folds almost none

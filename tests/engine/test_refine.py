@@ -10,7 +10,7 @@ from gem_viewer.engine.mesh import load_mesh
 from gem_viewer.engine.operators import cotangent_stiffness
 from gem_viewer.engine.params import GemParameters
 from gem_viewer.engine.geodesics import edge_graph
-from gem_viewer.engine.refine import (GLOBAL_TOLERANCE, anchor_disagreement, orthogonality_defect, refined_map,
+from gem_viewer.engine.refine import (GLOBAL_TOLERANCE, MIRRORED, anchor_disagreement, orthogonality_defect, refined_map,
                                      rigid_smoothing, spectral_upsampling, surface_basis)
 from gem_viewer.engine.rigid import RigidFrame
 from gem_viewer.engine.shape import Shape
@@ -149,3 +149,29 @@ def test_a_misplaced_region_is_let_go_and_placed_by_geodesic_coordinates(sample_
     assert np.median(distance) < 2 * target.mesh.mean_edge_length
     assert orthogonality_defect(basis_m, mass_m, basis_n, refined) < orthogonality_defect(basis_m, mass_m, basis_n,
                                                                                           misplaced)
+
+
+def test_a_mirrored_result_is_refined_again_from_the_map_before_the_landmarks(sample_shapes):
+    """A scrambled map with nothing held refines to a map whose faces land every which way (more
+    than MIRRORED turned against its winding); the map before the landmark tests (here the
+    truth) is then refined as well and kept, holding nothing."""
+    source, target = sample_shapes
+    truth = np.arange(source.n_vertices)
+    scrambled = np.random.default_rng(0).permutation(source.n_vertices)
+    nothing = np.zeros(source.n_vertices, dtype=bool)
+    basis_m, mass_m = source.surface_basis(60)
+    basis_n, _ = target.surface_basis(60)
+    frame = RigidFrame(source.mesh, target.mesh, source.geodesic_balls(120))
+
+    def refined(**before):
+        return refined_map(frame, source.mesh, target.mesh, lambda: (basis_m, mass_m, basis_n), target.adjacency,
+                           scrambled, nothing, **before)
+
+    def median_distance(mapping):
+        return np.median(np.linalg.norm(target.mesh.vertices[mapping] - target.mesh.vertices, axis=1))
+
+    alone, _ = refined()
+    assert frame.turned_faces(alone) > MIRRORED and median_distance(alone) > 10 * target.mesh.mean_edge_length
+    again, held = refined(before_landmarks=truth)
+    assert not held.any() and frame.turned_faces(again) < MIRRORED
+    assert median_distance(again) < target.mesh.mean_edge_length

@@ -225,6 +225,23 @@ def test_a_fold_is_seen_whichever_way_the_source_is_wound(sample_shapes):
         assert not frame.folded(partial, winding)[a]
 
 
+def test_turned_faces_count_a_region_mapped_mirror_wise_whichever_way_the_source_is_wound(sample_shapes):
+    """The identity onto a target whose faces in one region are wound the other way round: that
+    region's images face against the target there, as a region mapped mirror-wise would."""
+    source, target = sample_shapes
+    identity = np.arange(source.n_vertices)
+    faces = target.mesh.faces.copy()
+    centres = target.mesh.vertices[faces].mean(axis=1)
+    region = centres[:, 0] < np.quantile(centres[:, 0], 0.4)
+    faces[region] = faces[region][:, ::-1]
+    turned_target = mesh_from_arrays(target.mesh.vertices, faces)
+    for source_faces in (source.mesh.faces, source.mesh.faces[:, ::-1]):
+        source_mesh = mesh_from_arrays(source.mesh.vertices, source_faces)
+        assert RigidFrame(source_mesh, target.mesh, local_geodesics(source.mesh, 30)).turned_faces(identity) == 0
+        turned = RigidFrame(source_mesh, turned_target, local_geodesics(source.mesh, 30)).turned_faces(identity)
+        assert 0.35 < turned < 0.45  # the region's 40% of the faces, give or take those on its border
+
+
 def test_passes_that_reuse_the_previous_fits_place_as_a_full_refit(flipped_pair):
     """A pass refits only the vertices with a new anchor among their nearest (Placements); the
     passes must place every vertex exactly as passes that refit everything."""
