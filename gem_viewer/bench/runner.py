@@ -156,7 +156,12 @@ def submit_pair(client, plan: Plan, jobs: PairJobs, scratch: Path, maps_dir: Pat
     for name in ("gem", "gem-rigid", "gem-released"):
         if name in wanted:
             waited = (futures["gem"],) if name == "gem-released" and "gem" in futures else ()
-            futures[name] = submit(name, run_job_after, gem_shot, *waited, params=plan.parameters(name).to_dict())
+            params = plan.parameters(name)
+            # With nearest ties the 2-hop step starts from the SHOT map without the pairs that score 0
+            # (gem.without_zero_scores), which only the descriptors tell: that run computes its own, as
+            # gem-match does (from the shared map its maps differed: TOSCA_r david0 -> 1, 1.29 -> 1.44).
+            shot = gem_shot if params.two_hop_ties == "index" else None
+            futures[name] = submit(name, run_job_after, shot, *waited, params=params.to_dict())
     return client.submit(finish_pair, plan, jobs, futures, maps_dir,
                          key=f"evaluate-{token}-{uuid.uuid4().hex[:8]}", priority=priority)
 

@@ -9,7 +9,10 @@ import pytest
 from gem_viewer.bench.methods import METHODS, PYFM_METHODS, pyfm_available
 from gem_viewer.cli.bench import main
 from gem_viewer.engine.correspondence import read_correspondence
+from gem_viewer.engine.gem import final_state, run_gem
+from gem_viewer.engine.mesh import load_mesh
 from gem_viewer.engine.params import GemParameters
+from gem_viewer.engine.shape import Shape
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -41,6 +44,12 @@ def test_every_method_end_to_end(small_root, tmp_path, capsys):
     assert pair["methods"]["gem-released"]["notes"][0] == "eigenpairs read from the disk cache"
     assert "starts from the shared SHOT map" in pair["methods"]["gem"]["notes"][1]
     assert pair["methods"]["gem"]["seconds"] > pair["methods"]["shot"]["seconds"]
+    # The default's 2-hop ties read the SHOT scores (nearest ties): it computes its own SHOT map,
+    # so that its map is the one gem-match writes.
+    assert not any("shared SHOT map" in note for note in pair["methods"]["gem-rigid"]["notes"])
+    source, target = (Shape(load_mesh(small_root / "FAUST" / f"{name}.off")) for name in ("tr_reg_000", "tr_reg_001"))
+    default_map = final_state(run_gem(source, target, GemParameters())).correspondence
+    assert np.array_equal(read_correspondence(out / pair["methods"]["gem-rigid"]["map"]), default_map)
     table = (out / "results.md").read_text()
     for method in METHODS:
         assert f"| FAUST | {method} | " in table
