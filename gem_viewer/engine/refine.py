@@ -29,8 +29,8 @@ An isometry does not see a mirror image, so neither test refuses a map that is m
 (a left-right flip of a region: its faces land turned over). Where more than MIRRORED of the kept
 map's faces face against its winding, the map the 2-hop warm-up reached before any landmark test
 is refined too, nothing held, and kept instead if fewer of its faces turn (remeshed FAUST 005 ->
-015: the rigid iterations spread a flipped region, 37% of the faces turned, mean error 31; the
-warm-up map refined: 3.5% turned, 1.9).
+015: the rigid iterations spread a flipped region, 36% of the faces turned, mean error 30; the
+warm-up map refined: 3.5% turned, 1.8).
 
 The refined map is many-to-one, as a map between differently sampled surfaces is.
 Everything reads positions, areas and neighbourhoods only, never vertex indices as such;
