@@ -159,7 +159,7 @@ def submit_pair(client, plan: Plan, jobs: PairJobs, scratch: Path, maps_dir: Pat
             params = plan.parameters(name)
             # With nearest ties the 2-hop step starts from the SHOT map without the pairs that score 0
             # (gem.without_zero_scores), which only the descriptors tell: that run computes its own, as
-            # gem-match does (from the shared map its maps differed: TOSCA_r david0 -> 1, 1.29 -> 1.44).
+            # gem-match does (from the shared map TOSCA_r david0 -> 1 scored 1.44, gem-match's map 1.29).
             shot = gem_shot if params.two_hop_ties == "index" else None
             futures[name] = submit(name, run_job_after, shot, *waited, params=params.to_dict())
     return client.submit(finish_pair, plan, jobs, futures, maps_dir,
