@@ -55,6 +55,16 @@ from .workers import SideBySide
 # on) from shapes that share their sampling; by then the latter's fits land on vertices (median
 # 0.22 edge lengths or less on SCAPE's distant pairs, 0.27-0.30 five iterations in).
 SAMPLING_CHECK = 20
+# The gap is also read after each earlier iteration while it is more than SAMPLING_MARGIN above the
+# bound. Shapes that share their sampling bring it down there (SCAPE's distant pairs: 0.43 -> 0.25
+# in seven iterations, its lowest by 0.037 or more every two); shapes meshed apart hold it level
+# from the first (FAUST_r: +-0.01 an iteration). Where its lowest has not come down by
+# SAMPLING_STALL in SAMPLING_LEVEL iterations, from iteration SAMPLING_EARLIEST on, the map is
+# refined there: the later iterations would not bring it to vertices. Refined from iteration 8 the
+# maps of the dev pairs were as good as from 20 (mean error x100: 22 FAUST_r rows 2.05 against 2.06,
+# TOSCA_r cat0 -> 1 and david0 -> 1 1.94 against 1.92); from 4, FAUST_r's were better (1.95) but a
+# cat's worse (cat0 -> 1 2.97 against 2.46: the rigid iterations still improve cats' maps).
+SAMPLING_EARLIEST, SAMPLING_LEVEL, SAMPLING_STALL, SAMPLING_MARGIN = 8, 2, 0.01, 0.02
 # Rounds of the rigid test and re-placement after the last iteration, without the 2-hop step that
 # starts each iteration: it moves ~6% of the vertices and the test then passes fewer landmarks
 # (multi-resolution FAUST: 2.5k of the 5.7k the final map would pass). Their thresholds, in multiples
@@ -278,12 +288,15 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
     half_edges_n = HalfEdges(shape_n.mesh.faces, shape_n.n_vertices) if plan_n.half_edges else None
     last_threshold = _Recurrence(clock)  # the iterations once the threshold stops changing
     refined_basis = plan_m.may_need("surface_basis")  # the refinement's: the plan says whether it may come
-    sampling_check = min(SAMPLING_CHECK, params.iterations) if refined_basis is not None else None
+    watch = (_SamplingWatch(params.refinement, min(SAMPLING_CHECK, params.iterations))
+             if refined_basis is not None else None)
 
-    def refinement(state: IterationState, mapping: np.ndarray) -> list[Event]:
-        """The refinement's stage and state when the map's local fits land between target vertices."""
-        gap = frame.sampling_gap(mapping, params.rigid_neighbours, cancel=check_cancel)
-        if gap <= params.refinement:
+    def refinement(state: IterationState, mapping: np.ndarray, iteration: int) -> list[Event]:
+        """The refinement's stage and state when the sampling watch finds, after `iteration`, that
+        the map's local fits land between target vertices."""
+        gap = watch.sampled_apart(iteration, lambda: frame.sampling_gap(mapping, params.rigid_neighbours,
+                                                                         cancel=check_cancel))
+        if gap is None:
             return []
         return [stage("refinement", f"the local fits land {gap:.2f} edge lengths from the nearest target vertex "
                                     "(median): the shapes are sampled apart, the map is refined"),
@@ -366,8 +379,8 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
         mapping = replaced(mapping, landmarks, threshold, winding, timings)
         state = output.state(params.two_hop_rounds + iteration, mapping, landmarks, lmd, threshold, timings)
         yield state
-        if iteration == sampling_check:
-            refined = refinement(state, mapping)
+        if watch is not None:
+            refined = refinement(state, mapping, iteration)
             yield from refined
             if refined:  # more iterations would not make a map between surfaces sampled apart exact
                 return
@@ -379,8 +392,8 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
             for state, mapping in last_threshold.continued(params.two_hop_rounds + iteration,
                                                            params.two_hop_rounds + params.iterations):
                 yield state
-            if sampling_check is not None and iteration < sampling_check:  # checked on the cycle's last map
-                refined = refinement(state, mapping)
+            if watch is not None and iteration < watch.last:  # checked on the cycle's last map
+                refined = refinement(state, mapping, watch.last)
                 yield from refined
                 if refined:
                     return
@@ -416,6 +429,35 @@ def refined_state(source: Shape, target: Shape, final: IterationState, params: G
     held.setflags(write=False)
     return IterationState(final.iteration + 1, final.iteration + 1, mapping, no_fill, held, final.lmd,
                           None, {"refinement": time.perf_counter() - started}, time.perf_counter() - clock)
+
+
+class _SamplingWatch:
+    """When the map is found to land between target vertices (the shapes sampled apart): after
+    iteration `last` where the gap is above `bound`, or earlier where it stays level well above
+    it (SAMPLING_EARLIEST, SAMPLING_LEVEL, SAMPLING_STALL, SAMPLING_MARGIN)."""
+
+    def __init__(self, bound: float, last: int):
+        self.bound, self.last = bound, last
+        self.lowest: list[float] = []  # the lowest gap up to each iteration read, from the first
+        self.watching = True
+
+    def sampled_apart(self, iteration: int, gap: Callable[[], float]) -> float | None:
+        """The gap (`gap()` computes it) when the map is to be refined after `iteration`, else None."""
+        if iteration > self.last:
+            return None
+        if iteration == self.last:
+            value = gap()
+            return value if value > self.bound else None
+        if not self.watching:
+            return None
+        value = gap()
+        if value <= self.bound + SAMPLING_MARGIN:
+            self.watching = False  # near the bound: decided after `last`, as the level cannot tell
+            return None
+        self.lowest.append(min(value, self.lowest[-1]) if self.lowest else value)
+        level = (len(self.lowest) > SAMPLING_LEVEL
+                 and self.lowest[-1] > self.lowest[-1 - SAMPLING_LEVEL] - SAMPLING_STALL)
+        return value if iteration >= SAMPLING_EARLIEST and level else None
 
 
 class _Recurrence:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gem_viewer.engine.gem import IterationState, Stage, run_gem
+from gem_viewer.engine.gem import SAMPLING_CHECK, SAMPLING_EARLIEST, IterationState, Stage, _SamplingWatch, run_gem
 from gem_viewer.engine.mesh import load_mesh
 from gem_viewer.engine.operators import cotangent_stiffness
 from gem_viewer.engine.params import GemParameters
@@ -97,17 +97,52 @@ def test_exact_pairs_are_not_refined(sample_shapes):
     assert states[-1].iteration == states[-1].n_iterations
 
 
+# Gaps read after the first rigid iterations (edge lengths, median), measured: SCAPE mesh007 -> mesh033
+# (sharing its sampling, one of the slowest distant pairs) and FAUST_r tr_reg_000 -> tr_reg_001 (meshed apart).
+FALLING = [0.433, 0.388, 0.339, 0.304, 0.271, 0.259, 0.249, 0.241, 0.235, 0.234, 0.232, 0.230, 0.225]
+LEVEL = [0.328, 0.316, 0.307, 0.295, 0.296, 0.294, 0.299, 0.299, 0.302, 0.300, 0.296, 0.295, 0.301]
+
+
+def _decisions(gaps, bound=0.25, last=SAMPLING_CHECK):
+    """(iteration, gap) where the watch finds the shapes sampled apart, for a run whose gap after
+    each iteration is gaps[iteration - 1] (held at the last value), and the iterations it read."""
+    watch, read = _SamplingWatch(bound, last), []
+
+    def gap_after(iteration):
+        read.append(iteration)
+        return gaps[min(iteration, len(gaps)) - 1]
+
+    for iteration in range(1, last + 6):
+        found = watch.sampled_apart(iteration, lambda: gap_after(iteration))
+        if found is not None:
+            return (iteration, found), read
+    return None, read
+
+
+def test_a_level_gap_is_refined_early_and_a_falling_one_is_left_to_the_iterations():
+    # Its lowest fell by 0.021, 0.021, 0.012, 0.001 ... in two iterations: level, refined at the earliest.
+    assert _decisions(LEVEL)[0] == (SAMPLING_EARLIEST, LEVEL[SAMPLING_EARLIEST - 1])
+    found, read = _decisions(FALLING)
+    assert found is None and read == list(range(1, 7)) + [SAMPLING_CHECK]  # near the bound: read once more at the end
+    # A gap that falls until the end but stays above the bound is decided at the last iteration, as before.
+    steady = [0.6 - 0.012 * i for i in range(25)]
+    assert _decisions(steady)[0] == (SAMPLING_CHECK, steady[SAMPLING_CHECK - 1])
+    assert _decisions([0.2] * 5, bound=0.25)[0] is None
+
+
 @pytest.mark.dataset
 def test_a_remeshed_pair_is_refined_below_the_coarse_map():
-    """FAUST_r tr_reg_000 -> tr_reg_001 (remeshed apart), a short schedule to stay quick."""
+    """FAUST_r tr_reg_000 -> tr_reg_001 (remeshed apart), a short warm-up to stay quick: refined as soon
+    as the sampling gap is level, before the iteration of the last check."""
     folder = dataset("FAUST_r")
     source, target = (Shape(load_mesh(folder / f"{name}.off")) for name in ("tr_reg_000", "tr_reg_001"))
     points = [np.loadtxt(folder / "corres" / f"{name}.vts", dtype=np.int64) - 1 for name in ("tr_reg_000", "tr_reg_001")]
-    events = list(run_gem(source, target, GemParameters(two_hop_rounds=15, iterations=3)))
+    events = list(run_gem(source, target, GemParameters(two_hop_rounds=15, iterations=SAMPLING_CHECK)))
     states = [event for event in events if isinstance(event, IterationState)]
     assert "refinement" in [event.name for event in events if isinstance(event, Stage)]
     coarse, refined = states[-2], states[-1]
     assert refined.timings.keys() == {"refinement"} and refined.iteration == coarse.iteration + 1
+    assert coarse.iteration < 15 + SAMPLING_CHECK
     # The landmarks it held kept their images (the consistent ones among the coarse map's).
     assert np.array_equal(refined.correspondence[refined.landmarks], coarse.correspondence[refined.landmarks])
     assert not (refined.landmarks & ~coarse.landmarks).any()
