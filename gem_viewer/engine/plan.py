@@ -108,13 +108,13 @@ def estimated_bytes(n_m: int, n_n: int, params: GemParameters) -> float:
         elif plan.geodesic_balls:
             held += 16 * plan.geodesic_balls * n
         if plan.geodesic_balls:
-            batches += batch_workspace_bytes(n, plan.geodesic_balls)
+            batches += batch_workspace_bytes(n)
         for later in plan.later:  # an edge graph is a few entries per vertex: within the iterations' allowance
             if later.operator == "surface_basis":
                 after += _eigensolver_bytes(later.size, n)
             elif later.operator == "geodesic_balls":  # with the refinement's rigid frame on them
                 after += 24 * later.size * n
-                later_batches = max(later_batches, batch_workspace_bytes(n, later.size))
+                later_batches = max(later_batches, batch_workspace_bytes(n))
     workspace = max(WORKSPACE_BYTES + WORKERS * BLOCK_BYTES, WORKERS * batches, WORKERS * later_batches)
     return held + max(iterations, after) + workspace
 

@@ -67,3 +67,23 @@ def test_ball_size_is_validated(sample_shapes):
 
     with pytest.raises(ParameterError):
         local_geodesics(sample_shapes[0].mesh, 1)
+
+
+def test_balls_do_not_depend_on_batching_and_ties_go_to_the_lower_index(monkeypatch):
+    from gem_viewer.engine import geodesics
+
+    # A regular grid: many vertices at exactly equal distances from a source.
+    side = 24
+    grid = np.stack(np.meshgrid(np.arange(side, dtype=float), np.arange(side, dtype=float)), axis=-1).reshape(-1, 2)
+    vertices = np.column_stack([grid, np.zeros(len(grid))])
+    corner = (np.arange(side - 1)[:, None] * side + np.arange(side - 1)[None, :]).ravel()
+    faces = np.vstack([np.column_stack([corner, corner + 1, corner + side]),
+                       np.column_stack([corner + 1, corner + side + 1, corner + side])])
+    mesh = mesh_from_arrays(vertices, faces)
+    whole = local_geodesics(mesh, 40)
+    monkeypatch.setattr(geodesics, "BATCH_SOURCES", 7)
+    batched = local_geodesics(mesh, 40)
+    assert np.array_equal(whole.indices, batched.indices) and np.array_equal(whole.distances, batched.distances)
+    tied = whole.distances[:, 1:] == whole.distances[:, :-1]
+    assert tied.sum() > mesh.n_vertices  # the grid does tie
+    assert np.all(whole.indices[:, 1:][tied] > whole.indices[:, :-1][tied])

@@ -67,7 +67,7 @@ def test_the_geodesic_balls_peak_within_the_guards_count_of_them():
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
-    counted = 16 * size * mesh.n_vertices + WORKERS * batch_workspace_bytes(mesh.n_vertices, size)
+    counted = 16 * size * mesh.n_vertices + WORKERS * batch_workspace_bytes(mesh.n_vertices)
     assert counted / 2 <= peak <= 1.5 * counted
 
 

@@ -1,0 +1,163 @@
+"""The compiled loop of `geodesics.local_geodesics`: one source at a time, a bounded Dijkstra
+orders its nearest vertices, then the wavefront pass refines their distances.
+
+Compiled (numba) because both steps are sequential per source: a priority queue, then
+vertex by vertex in that order. Vectorised over a batch of sources in numpy the same steps
+were bound by the interpreter (~15 array operations per rank and batch); here each source
+runs in its own small working set and a batch releases the GIL, so two threads run side by side.
+Every distance is formed by the same floating-point operations in the same order as
+described in geodesics.py (no fast-math, no contraction into fused multiply-adds): the balls
+do not depend on how the sources are batched or on which thread runs them.
+
+Modules that only read balls do not import this one: numba is loaded when balls are computed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _push(keys, items, size, key, item):
+    """Binary min-heap insert into keys/items[:size]; returns the new size."""
+    at = size
+    while at > 0:
+        parent = (at - 1) >> 1
+        if keys[parent] <= key:
+            break
+        keys[at] = keys[parent]
+        items[at] = items[parent]
+        at = parent
+    keys[at] = key
+    items[at] = item
+    return size + 1
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _pop(keys, items, size):
+    """Remove the heap's smallest key: (key, item, new size)."""
+    key, item = keys[0], items[0]
+    size -= 1
+    if size > 0:
+        last_key, last_item = keys[size], items[size]
+        at = 0
+        while True:
+            child = 2 * at + 1
+            if child >= size:
+                break
+            if child + 1 < size and keys[child + 1] < keys[child]:
+                child += 1
+            if keys[child] >= last_key:
+                break
+            keys[at] = keys[child]
+            items[at] = items[child]
+            at = child
+        keys[at] = last_key
+        items[at] = last_item
+    return key, item, size
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _sort_pairs(values, vertices, count):
+    """Sort (values, vertices)[:count] by value, then vertex, in place (insertion sort: the
+    values arrive nearly in order)."""
+    for i in range(1, count):
+        value, vertex = values[i], vertices[i]
+        j = i - 1
+        while j >= 0 and (values[j] > value or (values[j] == value and vertices[j] > vertex)):
+            values[j + 1] = values[j]
+            vertices[j + 1] = vertices[j]
+            j -= 1
+        values[j + 1] = value
+        vertices[j + 1] = vertex
+
+
+@njit(cache=True, nogil=True)
+def nearest_geodesics(indptr, neighbours, lengths, corner_a, corner_b, length_a, length_b, base, x, y,
+                      half_inverse_base, sources, ranks, size, indices, distances):
+    """Fill rows `sources` of indices/distances ((n, size), preset to -1 / inf) with each source's
+    `size` nearest vertices and refined distances (geodesics.local_geodesics)."""
+    n = len(indptr) - 1
+    tentative = np.full(n, np.inf)
+    settled = np.zeros(n, dtype=np.bool_)
+    known = np.full(n, np.inf)
+    touched = np.empty(n, dtype=np.int64)
+    heap_keys = np.empty(len(neighbours) + 1)
+    heap_items = np.empty(len(neighbours) + 1, dtype=np.int64)
+    order = np.empty(n, dtype=np.int64)
+    order_distance = np.empty(n)
+    refined = np.empty(n)
+    for source in sources:
+        # Dijkstra, until the `ranks` nearest are settled and every vertex as near as the last of them.
+        tentative[source] = 0.0
+        touched[0] = source
+        n_touched = 1
+        heap = _push(heap_keys, heap_items, 0, 0.0, source)
+        count = 0
+        bound = np.inf
+        while heap:
+            distance, vertex, heap = _pop(heap_keys, heap_items, heap)
+            if settled[vertex] or distance > tentative[vertex]:
+                continue
+            if count >= ranks and distance > bound:
+                break
+            settled[vertex] = True
+            order[count] = vertex
+            order_distance[count] = distance
+            count += 1
+            if count == ranks:
+                bound = distance
+            for edge in range(indptr[vertex], indptr[vertex + 1]):
+                other = neighbours[edge]
+                through = distance + lengths[edge]
+                if through < tentative[other]:
+                    if tentative[other] == np.inf:
+                        touched[n_touched] = other
+                        n_touched += 1
+                    tentative[other] = through
+                    heap = _push(heap_keys, heap_items, heap, through, other)
+        _sort_pairs(order_distance, order, count)  # ties by vertex index
+        count = min(count, ranks)
+
+        # The wavefront pass, in that order, each vertex from its already-known neighbours.
+        known[source] = 0.0
+        refined[0] = 0.0
+        for rank in range(1, count):
+            vertex = order[rank]
+            best = np.inf
+            for slot in range(corner_a.shape[1]):
+                a, b = corner_a[vertex, slot], corner_b[vertex, slot]
+                if a < 0:  # padding: no triangle
+                    continue
+                distance_a, distance_b = known[a], known[b]
+                best = min(best, min(distance_a + length_a[vertex, slot], distance_b + length_b[vertex, slot]))
+                if distance_a == np.inf or distance_b == np.inf or not y[vertex, slot] > 0:
+                    continue
+                # The virtual source at distances distance_a, distance_b from the unfolded edge ab.
+                edge = base[vertex, slot]
+                px = (distance_a * distance_a - distance_b * distance_b + edge * edge) * half_inverse_base[vertex, slot]
+                h2 = distance_a * distance_a - px * px
+                if not h2 >= -1e-12 * distance_a * distance_a:
+                    continue
+                h = np.sqrt(max(h2, 0.0))
+                # The straight ray from the source (px, -h) to the vertex (x, y) must cross the edge ab.
+                dx = x[vertex, slot] - px
+                cross = px + dx * h / (y[vertex, slot] + h)
+                if not (cross >= 0 and cross <= edge):
+                    continue
+                dy = y[vertex, slot] + h
+                best = min(best, np.sqrt(dx * dx + dy * dy))
+            value = best if best < np.inf else order_distance[rank]
+            known[vertex] = value
+            refined[rank] = value
+
+        _sort_pairs(refined, order, count)  # the ball by refined distance, ties by vertex index
+        take = min(size, count)
+        indices[source, :take] = order[:take]
+        distances[source, :take] = refined[:take]
+        for at in range(n_touched):
+            tentative[touched[at]] = np.inf
+            settled[touched[at]] = False
+        for at in range(count):
+            known[order[at]] = np.inf
