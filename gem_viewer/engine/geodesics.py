@@ -9,7 +9,7 @@ known and places the virtual point source that has exactly those two distances
 (the update of exact window-propagation methods restricted to one window per
 triangle; a straight line on a planar patch comes out exact, where fast marching's
 plane-wave update does not). Edge updates cover the triangles the ray misses.
-Both run per source in compiled code (ball_kernel.py), sources in batches side by side.
+Both run per source in compiled code (kernels.py), sources in batches side by side.
 """
 
 from __future__ import annotations
@@ -133,7 +133,7 @@ def local_geodesics(mesh: Mesh, size: int, *, cancel: Callable[[], bool] | None 
     """
     if size < 2:
         raise ParameterError(f"a geodesic ball needs at least 2 vertices, got {size}")
-    from .ball_kernel import nearest_geodesics  # numba: loaded only where balls are computed
+    from .kernels import nearest_geodesics  # numba: loaded only where it runs
 
     n = mesh.n_vertices
     size = min(size, n)

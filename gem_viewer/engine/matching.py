@@ -36,7 +36,6 @@ WORKSPACE_BYTES = 12 * BLOCK_BYTES
 CANDIDATES_PER_ROW = 32
 REFRESH_ROWS = 256  # rows recomputed together when one runs out of candidates
 SAMPLE_PER_CANDIDATE = 32  # sampled columns per candidate when estimating a row's threshold
-ROUND_YIELD = 2000  # pairs scanned per pair taken beyond which rounds give way to one scan
 BAND_PER_PAIR = 4  # greedy_sparse's first band: about this many entries per pair there is to take
 BAND_SAMPLE_STRIDE = 64  # every this many-th pending entry is read to place a band's lowest score
 
@@ -75,9 +74,8 @@ def greedy_sparse(scores: sp.spmatrix, cancel: Callable[[], bool] | None = None,
     ranks before every entry of the next, so sorting each band orders the whole scan, and a
     next band keeps only the entries whose row and column are both still free (on a 2-hop
     step, ~10% of the entries form the first band and ~1% of the rest are left after it).
-    Within a band, pairs are taken in rounds of "locally dominant" pairs (the best remaining
-    pair of both its row and its column): under a strict order these are exactly the pairs
-    the sequential scan takes. The rows and columns left over only see zeros, which the
+    A band's sorted pairs are then scanned in order (`take_greedily`). The rows and columns
+    left over only see zeros, which the
     reference pairs in column-major order: the i-th free column with the i-th free row
     (with `pair_zeros` False they stay -1, for the caller to pair).
 
@@ -105,7 +103,8 @@ def greedy_sparse(scores: sp.spmatrix, cancel: Callable[[], bool] | None = None,
         band, pending = _highest_band(values, pending, BAND_PER_PAIR * min(n_rows, n_cols))
         rows, cols = all_rows[band], all_cols[band]
         order = _scan_order(values[band], rows, cols, tie_key, small_integers)
-        take_greedily(rows[order].astype(np.int64), cols[order], row_of_col, col_of_row, cancel)
+        take_greedily(rows[order], cols[order], row_of_col, col_of_row)
+        _check_cancel(cancel)
         pending = pending[(col_of_row[all_rows[pending]] < 0) & (row_of_col[all_cols[pending]] < 0)]
 
     if pair_zeros:
@@ -142,29 +141,13 @@ def _scan_order(values: np.ndarray, rows: np.ndarray, cols: np.ndarray,
     return order[np.argsort(-values[order].astype(np.int16), kind="stable")]
 
 
-def take_greedily(rows: np.ndarray, cols: np.ndarray, row_of_col: np.ndarray, col_of_row: np.ndarray,
-                   cancel: Callable[[], bool] | None) -> None:
-    """The reference's scan over pairs in order (`take_in_order`) when their rows and columns
-    are all free at the start, in place: rounds of locally dominant pairs while they take
-    many, then one sequential scan. `cancel` is polled between rounds."""
-    n_rows, n_cols = len(col_of_row), len(row_of_col)
-    rank = np.arange(len(rows))
-    while len(rows):
-        _check_cancel(cancel)
-        best_of_row = np.full(n_rows, len(rank), dtype=np.int64)
-        best_of_col = np.full(n_cols, len(rank), dtype=np.int64)
-        np.minimum.at(best_of_row, rows, rank)
-        np.minimum.at(best_of_col, cols, rank)
-        dominant = (best_of_row[rows] == rank) & (best_of_col[cols] == rank)
-        # A round costs a pass over the remaining pairs; once rounds take few pairs
-        # (long chains of dominance), one sequential scan of what is left is cheaper.
-        if dominant.sum() * ROUND_YIELD < len(rows):
-            take_in_order(rows, cols, row_of_col, col_of_row)
-            return
-        row_of_col[cols[dominant]] = rows[dominant]
-        col_of_row[rows[dominant]] = cols[dominant]
-        alive = (col_of_row[rows] < 0) & (row_of_col[cols] < 0)
-        rows, cols, rank = rows[alive], cols[alive], rank[alive]
+def take_greedily(rows: np.ndarray, cols: np.ndarray, row_of_col: np.ndarray, col_of_row: np.ndarray) -> None:
+    """The reference's scan over pairs in order: take a pair when its row and its column are
+    both still free (-1), in place (compiled: kernels.scan_in_order)."""
+    from .kernels import scan_in_order  # numba: loaded only where it runs
+
+    scan_in_order(np.ascontiguousarray(rows, dtype=np.int64), np.ascontiguousarray(cols, dtype=np.int64),
+                  row_of_col, col_of_row)
 
 
 def fill_nearest_free(row_of_col: np.ndarray, col_of_row: np.ndarray, wanted: np.ndarray,
@@ -182,18 +165,6 @@ def fill_nearest_free(row_of_col: np.ndarray, col_of_row: np.ndarray, wanted: np
         row_of_col[left[first]] = rows[first]
         col_of_row[rows[first]] = left[first]
         left = np.flatnonzero(row_of_col < 0)
-
-
-def take_in_order(rows: np.ndarray, cols: np.ndarray, row_of_col: np.ndarray, col_of_row: np.ndarray) -> None:
-    """The reference's scan over pairs already in order: take a pair when its row and its
-    column are both free (-1), in place. take_greedily ends with it when rounds stop paying off."""
-    row_used = (col_of_row >= 0).tolist()
-    col_used = (row_of_col >= 0).tolist()
-    for row, col in zip(rows.tolist(), cols.tolist()):
-        if not row_used[row] and not col_used[col]:
-            row_used[row] = col_used[col] = True
-            row_of_col[col] = row
-            col_of_row[row] = col
 
 
 def exact_factors(left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -234,7 +234,7 @@ class RigidFrame:
         updated[fixed] = mapping[fixed]
         col_of_row = np.full(len(self.target), -1, dtype=np.int64)
         col_of_row[mapping[fixed]] = np.flatnonzero(fixed)
-        take_greedily(rows[order], cols[order], updated, col_of_row, cancel)
+        take_greedily(rows[order], cols[order], updated, col_of_row)
         placed = updated[sources] >= 0
         landing = np.linalg.norm(self.target[updated[sources[placed]]] - predicted[placed], axis=1) / self.unit
         sure = np.zeros(len(mapping), dtype=bool)

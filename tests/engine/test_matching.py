@@ -5,7 +5,7 @@ import pytest
 import scipy.sparse as sp
 
 from gem_viewer.engine.matching import (exact_factors, greedy_dense, greedy_dense_reference, greedy_lowrank,
-                                        greedy_sparse, take_in_order)
+                                        greedy_sparse)
 
 
 def _is_partial_permutation(row_of_col, n_rows, n_cols):
@@ -79,7 +79,10 @@ def test_sparse_with_a_tie_key_equals_the_scan_in_its_order():
         rows, cols = np.nonzero(dense.T)[::-1]  # positive entries in column-major order
         order = np.lexsort((np.arange(len(rows)), key_table[rows, cols].astype(np.float32), -dense[rows, cols]))
         expected = np.full(n_cols, -1, dtype=np.int64)
-        take_in_order(rows[order], cols[order], expected, np.full(n_rows, -1, dtype=np.int64))
+        row_free = np.ones(n_rows, dtype=bool)
+        for row, col in zip(rows[order], cols[order]):  # the reference's scan, written out
+            if row_free[row] and expected[col] < 0:
+                row_free[row], expected[col] = False, row
         got = greedy_sparse(sp.csr_matrix(dense), tie_key=lambda r, c: key_table[r, c], pair_zeros=False)
         assert np.array_equal(got, expected)
 

@@ -1,15 +1,16 @@
-"""The compiled loop of `geodesics.local_geodesics`: one source at a time, a bounded Dijkstra
-orders its nearest vertices, then the wavefront pass refines their distances.
+"""The engine's compiled loops (numba): steps that are sequential by nature, which numpy could
+only vectorise over many rows at the interpreter's pace.
 
-Compiled (numba) because both steps are sequential per source: a priority queue, then
-vertex by vertex in that order. Vectorised over a batch of sources in numpy the same steps
-were bound by the interpreter (~15 array operations per rank and batch); here each source
-runs in its own small working set and a batch releases the GIL, so two threads run side by side.
-Every distance is formed by the same floating-point operations in the same order as
-described in geodesics.py (no fast-math, no contraction into fused multiply-adds): the balls
-do not depend on how the sources are batched or on which thread runs them.
+- `nearest_geodesics` (geodesics.local_geodesics): per source, a bounded Dijkstra orders its
+  nearest vertices, then the wavefront pass refines their distances. Numpy ran it over batches
+  of sources with ~15 array operations per rank; here each source runs in its own small
+  working set, and a batch releases the GIL, so two threads run side by side. Every distance is
+  formed by the same floating-point operations in the same order as geodesics.py describes (no
+  fast-math, no fused multiply-adds): the balls do not depend on batching or threads.
+- `scan_in_order` (matching.take_greedily): the greedy's scan of pairs in order.
 
-Modules that only read balls do not import this one: numba is loaded when balls are computed.
+The modules that call these import this one when they first need it, so that numba loads only
+in runs that compute.
 """
 
 from __future__ import annotations
@@ -71,6 +72,17 @@ def _sort_pairs(values, vertices, count):
             j -= 1
         values[j + 1] = value
         vertices[j + 1] = vertex
+
+
+@njit(cache=True, nogil=True)
+def scan_in_order(rows, cols, row_of_col, col_of_row):
+    """Take each pair (rows[i], cols[i]), in order, whose row and column are both still free
+    (-1 in col_of_row, row_of_col), in place."""
+    for at in range(len(rows)):
+        row, col = rows[at], cols[at]
+        if col_of_row[row] < 0 and row_of_col[col] < 0:
+            row_of_col[col] = row
+            col_of_row[row] = col
 
 
 @njit(cache=True, nogil=True)
