@@ -12,9 +12,10 @@ the landmarks (the pairs the rigid test accepted) held fixed throughout:
    for k growing from K_START to K_END. It repairs regions the map placed coarsely, since
    a few hundred low-frequency functions are carried along as a whole.
 2. Rigid smoothing: each other vertex is carried by the rigid motion (with the affine
-   correction) that fits its nearest geodesic neighbours onto their images, and snapped to
-   the nearest target vertex, a few times. It removes the spectral step's jitter where the
-   skin stretches, which isometric eigenfunctions do not follow.
+   correction) that fits its nearest geodesic neighbours onto their images, a few times, each
+   pass from the points the last one carried them to; then snapped to the nearest target
+   vertex. It removes the spectral step's jitter where the skin stretches, which isometric
+   eigenfunctions do not follow.
 
 Where the map placed whole regions wrongly (a limb on the other limb, a partial mirror flip),
 ZoomOut keeps them: the landmarks there pass the local rigid test. Long-range geodesics tell
@@ -57,7 +58,7 @@ K_START, K_END, K_STEP = 20, 150, 10  # the spectral upsampling's basis sizes
 K_GLOBAL = 40  # up to this size the nearest target is searched among all vertices, then near the image
 LOCAL_RINGS = 3
 SMOOTHING_NEIGHBOURS = 16  # neighbours per rigid smoothing fit
-SMOOTHING_PASSES = 3
+SMOOTHING_PASSES = 6  # continuous passes (rigid_smoothing); three snapped ones left FAUST_r dev rows 4% higher
 NEAREST_BLOCK = 2048  # source rows per block of the nearest-neighbour products
 ANCHORS = 64  # landmarks whose geodesic distances test the others and place the rest
 GLOBAL_TOLERANCE = 0.08  # median disagreement of those distances (x sqrt(area)) beyond which a landmark is let go
@@ -248,12 +249,17 @@ def _nearest_in_rings(query: np.ndarray, points: np.ndarray, rings: np.ndarray, 
 def rigid_smoothing(frame: RigidFrame, mapping: np.ndarray, fixed: np.ndarray,
                     cancel: Callable[[], bool] | None = None) -> np.ndarray:
     """SMOOTHING_PASSES passes carrying every vertex but the `fixed` ones by the fit of its
-    nearest neighbours' images, snapped to the nearest target vertex."""
+    nearest neighbours' images, then each snapped to the nearest target vertex. The passes fit
+    the points the previous pass carried the neighbours to, not their snapped vertices: a
+    snap between passes would feed each pass's rounding (up to half an edge) into the next."""
     movable = np.flatnonzero(~fixed)
     everyone = np.ones(len(mapping), dtype=bool)
+    positions = frame.target[mapping]
     for _ in range(SMOOTHING_PASSES):
         fitted, _, carried, _ = frame.fit(movable, mapping, everyone, SMOOTHING_NEIGHBOURS, place=True,
-                                          cancel=cancel)
-        mapping = mapping.copy()
-        mapping[movable[fitted]] = frame.tree.query(carried)[1]
+                                          cancel=cancel, positions=positions)
+        positions = positions.copy()
+        positions[movable[fitted]] = carried
+    mapping = mapping.copy()
+    mapping[movable[fitted]] = frame.tree.query(positions[movable[fitted]])[1]
     return mapping

@@ -75,14 +75,15 @@ class RigidFrame:
 
     def fit(self, vertices: np.ndarray, mapping: np.ndarray, anchors: np.ndarray, size: int, *,
             place: bool = False, cancel: Callable[[], bool] | None = None,
-            reads: tuple[np.ndarray, np.ndarray] | None = None
+            reads: tuple[np.ndarray, np.ndarray] | None = None, positions: np.ndarray | None = None
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Fit, for each of `vertices`, the rigid motion that carries its `size` nearest anchor
         neighbours onto their images. Returns (fitted: bool per vertex, residual of each fit in
         edge lengths, with `place` the position each fitted vertex is carried to: from a fit
         weighted by closeness, with the affine correction; and per vertex the position in its
         ball of the farthest anchor it read, the ball's width where it has fewer than `size`).
-        `reads`: the vertices' nearest anchors as `nearest_anchors` gives them, when known."""
+        `reads`: the vertices' nearest anchors as `nearest_anchors` gives them, when known.
+        `positions`: (n_source, 3) where each source vertex's image is, in place of its target vertex."""
         fitted = np.zeros(len(vertices), dtype=bool)
         residual = np.empty(len(vertices))
         predicted = np.empty((len(vertices), 3))
@@ -97,7 +98,8 @@ class RigidFrame:
             enough = weights.sum(axis=1) >= MIN_ANCHORS
             rows, nearest, weights = rows[enough], nearest[enough], weights[enough].astype(np.float64)
             chosen = np.maximum(self.neighbours[rows[:, None], nearest], 0)  # not the whole balls' rows
-            points, images = self.source[chosen], self.target[mapping[chosen]]
+            points = self.source[chosen]
+            images = self.target[mapping[chosen]] if positions is None else positions[chosen]
             at = np.flatnonzero(enough) + start
             fitted[at] = True
             residual[at] = _rms(_rigid_motions(points, images, weights)[2], images, weights) / self.unit
