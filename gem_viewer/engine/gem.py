@@ -229,6 +229,9 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
         balls = {plan.role: workers.submit(lambda cancel, shape=shape, size=plan.geodesic_balls:
                                            shape.geodesic_balls(size, cancel=cancel)) for shape, plan in wanted}
         mapping, initial_seconds = start_map, 0.0
+        from . import kernels  # the compiled loops: started here, while the workers compute
+
+        kernels.start()
         if start_map is None:
             descriptor_m, descriptor_n = (workers.result(future) for future in shot)
             # The initial map needs only the descriptors: it is computed here, beside the workers.

@@ -10,7 +10,7 @@ only vectorise over many rows at the interpreter's pace.
 - `scan_in_order` (matching.take_greedily): the greedy's scan of pairs in order.
 
 The modules that call these import this one when they first need it, so that numba loads only
-in runs that compute.
+in runs that compute; a run starts it (`start`) while its workers compute the descriptors.
 """
 
 from __future__ import annotations
@@ -72,6 +72,13 @@ def _sort_pairs(values, vertices, count):
             j -= 1
         values[j + 1] = value
         vertices[j + 1] = vertex
+
+
+def start() -> None:
+    """numba's start-up (0.3-0.7 s a process: its compiler's first use, whichever loop comes first;
+    the loops' machine code is read from the cache after the first run): one call of the smallest loop."""
+    empty = np.zeros(0, dtype=np.int64)
+    scan_in_order(empty, empty, empty, empty)
 
 
 @njit(cache=True, nogil=True)
