@@ -8,6 +8,7 @@ only vectorise over many rows at the interpreter's pace.
   formed by the same floating-point operations in the same order as geodesics.py describes (no
   fast-math, no fused multiply-adds): the balls do not depend on batching or threads.
 - `scan_in_order` (matching.take_greedily): the greedy's scan of pairs in order.
+- `nearest_anchors` (rigid.RigidFrame.nearest_anchors): each vertex's nearest anchors in its ball.
 
 The modules that call these import this one when they first need it, so that numba loads only
 in runs that compute; a run starts it (`start`) while its workers compute the descriptors.
@@ -90,6 +91,32 @@ def scan_in_order(rows, cols, row_of_col, col_of_row):
         if col_of_row[row] < 0 and row_of_col[col] < 0:
             row_of_col[col] = row
             col_of_row[row] = col
+
+
+@njit(cache=True, nogil=True)
+def nearest_anchors(neighbours, rows, anchors, size):
+    """Per vertex of `rows`: the positions in its ball (a row of `neighbours`, -1 padded) of its
+    first `size` anchors in ball order, then, where it has fewer, of its first other positions;
+    and whether each is an anchor."""
+    nearest = np.empty((len(rows), size), dtype=np.int64)
+    is_anchor = np.zeros((len(rows), size), dtype=np.bool_)
+    for at in range(len(rows)):
+        ball = neighbours[rows[at]]
+        filled = 0
+        for position in range(len(ball)):
+            if filled == size:
+                break
+            if ball[position] >= 0 and anchors[ball[position]]:
+                nearest[at, filled] = position
+                is_anchor[at, filled] = True
+                filled += 1
+        for position in range(len(ball)):
+            if filled == size:
+                break
+            if not (ball[position] >= 0 and anchors[ball[position]]):
+                nearest[at, filled] = position
+                filled += 1
+    return nearest, is_anchor
 
 
 @njit(cache=True, nogil=True)

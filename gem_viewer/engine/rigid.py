@@ -92,7 +92,7 @@ class RigidFrame:
             if cancel is not None and cancel():
                 raise Cancelled("cancelled")
             rows = vertices[start:start + CHUNK]
-            nearest, weights = (self._nearest_anchors(rows, anchors, size) if reads is None
+            nearest, weights = (self.nearest_anchors(rows, anchors, size) if reads is None
                                 else (reads[0][start:start + CHUNK], reads[1][start:start + CHUNK]))
             reach[start:start + CHUNK] = np.where(weights[:, -1], nearest[:, -1], self.neighbours.shape[1])
             enough = weights.sum(axis=1) >= MIN_ANCHORS
@@ -162,33 +162,13 @@ class RigidFrame:
                                   chosen)
         return residuals, carried
 
-    def nearest_anchors(self, vertices: np.ndarray, anchors: np.ndarray, size: int
-                        ) -> tuple[np.ndarray, np.ndarray]:
-        """`_nearest_anchors` of many vertices, CHUNK at a time (bounds the ball-wide temporaries)."""
-        parts = [self._nearest_anchors(vertices[start:start + CHUNK], anchors, size)
-                 for start in range(0, len(vertices), CHUNK)]
-        if not parts:
-            return np.zeros((0, size), dtype=np.int64), np.zeros((0, size), dtype=bool)
-        return np.concatenate([part[0] for part in parts]), np.concatenate([part[1] for part in parts])
+    def nearest_anchors(self, vertices: np.ndarray, anchors: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
+        """Per vertex of `vertices`, the positions in its ball of its `size` nearest anchor neighbours
+        (then, where it has fewer, its nearest other positions), and whether each is an anchor."""
+        from .kernels import nearest_anchors  # numba: loaded only where it runs
 
-    def _nearest_anchors(self, rows: np.ndarray, anchors: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
-        """Per vertex of `rows`, the positions in its ball of its `size` nearest anchor neighbours,
-        and whether each is one (False where it has fewer)."""
-        usable = np.append(anchors, False)[self.neighbours[rows]]  # the padding (-1) reads the False appended
-        width = usable.shape[1]
-        size = min(size, width)
-        # What a stable argsort of ~usable would give (each row's usable positions in ball order,
-        # then the others), without the sort: the rank in that order of the positions that make
-        # a row's first `size`, scattered.
-        before = np.cumsum(usable, axis=1, dtype=np.int16)  # usable positions up to each one (MAX_BALL < 2^15)
-        count = before[:, -1].astype(np.int64)
-        row, position = np.divmod(np.flatnonzero(usable & (before <= size)), width)
-        others_row, others_position = np.divmod(np.flatnonzero(
-            ~usable & (np.arange(1, width + 1) - before <= (size - count)[:, None])), width)
-        nearest = np.empty((len(rows), size), dtype=np.int64)
-        nearest[row, before[row, position] - 1] = position
-        nearest[others_row, count[others_row] + others_position - before[others_row, others_position]] = others_position
-        return nearest, np.arange(size) < count[:, None]
+        return nearest_anchors(self.neighbours, np.ascontiguousarray(vertices, dtype=np.int64),
+                               np.ascontiguousarray(anchors, dtype=np.bool_), min(size, self.neighbours.shape[1]))
 
     def balls_holding(self, vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Where `vertices` are in the balls: (the ball's vertex, the position in its ball), one per place."""
@@ -200,7 +180,7 @@ class RigidFrame:
     def _nearest_mapped(self, mapped: np.ndarray, size: int) -> np.ndarray:
         """Per source vertex, its `size` nearest mapped neighbours (itself where there are fewer)."""
         vertices = np.arange(len(mapped))
-        nearest, usable = self._nearest_anchors(vertices, mapped, size)
+        nearest, usable = self.nearest_anchors(vertices, mapped, size)
         return np.where(usable, np.take_along_axis(self.neighbours, nearest, axis=1), vertices[:, None])
 
     def replace(self, mapping: np.ndarray, anchors: np.ndarray, kept: np.ndarray, size: int, threshold: float,
