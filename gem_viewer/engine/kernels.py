@@ -16,48 +16,10 @@ in runs that compute; a run starts it (`start`) while its workers compute the de
 
 from __future__ import annotations
 
+import heapq
+
 import numpy as np
 from numba import njit
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _push(keys, items, size, key, item):
-    """Binary min-heap insert into keys/items[:size]; returns the new size."""
-    at = size
-    while at > 0:
-        parent = (at - 1) >> 1
-        if keys[parent] <= key:
-            break
-        keys[at] = keys[parent]
-        items[at] = items[parent]
-        at = parent
-    keys[at] = key
-    items[at] = item
-    return size + 1
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _pop(keys, items, size):
-    """Remove the heap's smallest key: (key, item, new size)."""
-    key, item = keys[0], items[0]
-    size -= 1
-    if size > 0:
-        last_key, last_item = keys[size], items[size]
-        at = 0
-        while True:
-            child = 2 * at + 1
-            if child >= size:
-                break
-            if child + 1 < size and keys[child + 1] < keys[child]:
-                child += 1
-            if keys[child] >= last_key:
-                break
-            keys[at] = keys[child]
-            items[at] = items[child]
-            at = child
-        keys[at] = last_key
-        items[at] = last_item
-    return key, item, size
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -129,8 +91,6 @@ def nearest_geodesics(indptr, neighbours, lengths, corner_a, corner_b, length_a,
     settled = np.zeros(n, dtype=np.bool_)
     known = np.full(n, np.inf)
     touched = np.empty(n, dtype=np.int64)
-    heap_keys = np.empty(len(neighbours) + 1)
-    heap_items = np.empty(len(neighbours) + 1, dtype=np.int64)
     order = np.empty(n, dtype=np.int64)
     order_distance = np.empty(n)
     refined = np.empty(n)
@@ -139,11 +99,11 @@ def nearest_geodesics(indptr, neighbours, lengths, corner_a, corner_b, length_a,
         tentative[source] = 0.0
         touched[0] = source
         n_touched = 1
-        heap = _push(heap_keys, heap_items, 0, 0.0, source)
+        heap = [(0.0, source)]
         count = 0
         bound = np.inf
         while heap:
-            distance, vertex, heap = _pop(heap_keys, heap_items, heap)
+            distance, vertex = heapq.heappop(heap)
             if settled[vertex] or distance > tentative[vertex]:
                 continue
             if count >= ranks and distance > bound:
@@ -162,7 +122,7 @@ def nearest_geodesics(indptr, neighbours, lengths, corner_a, corner_b, length_a,
                         touched[n_touched] = other
                         n_touched += 1
                     tentative[other] = through
-                    heap = _push(heap_keys, heap_items, heap, through, other)
+                    heapq.heappush(heap, (through, other))
         _sort_pairs(order_distance, order, count)  # ties by vertex index
         count = min(count, ranks)
 

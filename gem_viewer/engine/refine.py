@@ -254,12 +254,12 @@ def rigid_smoothing(frame: RigidFrame, mapping: np.ndarray, fixed: np.ndarray,
     snap between passes would feed each pass's rounding (up to half an edge) into the next."""
     movable = np.flatnonzero(~fixed)
     everyone = np.ones(len(mapping), dtype=bool)
+    reads = frame.nearest_anchors(movable, everyone, SMOOTHING_NEIGHBOURS)  # the same in every pass
     positions = frame.target[mapping]
     for _ in range(SMOOTHING_PASSES):
         fitted, _, carried, _ = frame.fit(movable, mapping, everyone, SMOOTHING_NEIGHBOURS, place=True,
-                                          cancel=cancel, positions=positions)
-        positions = positions.copy()
-        positions[movable[fitted]] = carried
+                                          cancel=cancel, reads=reads, positions=positions)
+        positions[movable[fitted]] = carried  # after the pass: it read the previous positions
     mapping = mapping.copy()
     mapping[movable[fitted]] = frame.tree.query(positions[movable[fitted]])[1]
     return mapping
