@@ -9,6 +9,11 @@ only vectorise over many rows at the interpreter's pace.
   fast-math, no fused multiply-adds): the balls do not depend on batching or threads.
 - `scan_in_order` (matching.take_greedily): the greedy's scan of pairs in order.
 - `nearest_anchors` (rigid.RigidFrame.nearest_anchors): each vertex's nearest anchors in its ball.
+- `rigid_fits` (rigid.RigidFrame.fit): each vertex's rigid fit of its neighbours, its residual and
+  where it carries the vertex. Numpy spent most of it in one LAPACK SVD and one solve per fit
+  (microseconds each for 3x3 and 4x4 matrices); here a fit takes ~1.5 us. Its rotations
+  differ from the SVD's in the last digits (residuals by 1e-13 relative, positions by 1e-11
+  edge lengths on SCAPE), which moved no vertex in any state on the digest pairs.
 
 The modules that call these import this one when they first need it, so that numba loads only
 in runs that compute; a run starts it (`start`) while its workers compute the descriptors.
@@ -167,3 +172,178 @@ def nearest_geodesics(indptr, neighbours, lengths, corner_a, corner_b, length_a,
             settled[touched[at]] = False
         for at in range(count):
             known[order[at]] = np.inf
+
+
+@njit(cache=True, nogil=True)
+def rigid_fits(source, images, neighbours, distances, rows, nearest, is_anchor, unit, place, distance_power,
+               affine_ridge):
+    """Per vertex of `rows`, the weighted rigid motion (weights: `is_anchor`) carrying its neighbours
+    at positions `nearest` of its ball onto their `images`, and the fit's rms residual in `unit`s;
+    with `place`, also where the vertex is carried by a second fit weighted by closeness
+    (1 / distance^distance_power) with the affine correction on top (rigid.RigidFrame.fit)."""
+    size = nearest.shape[1]
+    residual = np.empty(len(rows))
+    predicted = np.full((len(rows), 3), np.nan)
+    points = np.empty((size, 3))
+    targets = np.empty((size, 3))
+    weights = np.empty(size)
+    rotation = np.empty((3, 3))
+    translation = np.empty(3)
+    scratch = np.empty((3, 4, 4))  # a fit's small matrices, reused by each fit
+    for at in range(len(rows)):
+        vertex = rows[at]
+        for k in range(size):
+            neighbour = max(neighbours[vertex, nearest[at, k]], 0)
+            for i in range(3):
+                points[k, i] = source[neighbour, i]
+                targets[k, i] = images[neighbour, i]
+            weights[k] = 1.0 if is_anchor[at, k] else 0.0
+        _rigid_motion(points, targets, weights, rotation, translation, scratch)
+        squares = 0.0
+        for k in range(size):
+            for i in range(3):
+                offset = (rotation[i, 0] * points[k, 0] + rotation[i, 1] * points[k, 1]
+                          + rotation[i, 2] * points[k, 2] + translation[i] - targets[k, i])
+                squares += weights[k] * offset * offset
+        residual[at] = np.sqrt(squares / weights.sum()) / unit
+        if place:
+            for k in range(size):
+                weights[k] /= max(distances[vertex, nearest[at, k]], 1e-12 * unit) ** distance_power
+            _rigid_motion(points, targets, weights, rotation, translation, scratch)
+            _carry(source[vertex], points, targets, weights, rotation, translation, unit, affine_ridge,
+                   scratch, predicted[at])
+    return residual, predicted
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _rigid_motion(points, targets, weights, rotation, translation, scratch):
+    """The weighted least-squares proper rotation and translation carrying points onto targets
+    (Horn's quaternion method: the rotation is the top eigenvector of a symmetric 4x4 matrix, so
+    no reflection needs fixing and no LAPACK call costs microseconds per fit)."""
+    total = weights.sum()
+    centre_p = translation  # the centres, then the translation
+    centre_q = rotation[0]
+    centre_p[:] = 0.0
+    centre_q[:] = 0.0
+    for k in range(len(weights)):
+        for i in range(3):
+            centre_p[i] += weights[k] * points[k, i]
+            centre_q[i] += weights[k] * targets[k, i]
+    centre_p /= total
+    centre_q /= total
+    s = scratch[0, :3, :3]  # sum of w (p - centre_p)(q - centre_q)^T
+    s[:] = 0.0
+    for k in range(len(weights)):
+        for i in range(3):
+            for j in range(3):
+                s[i, j] += weights[k] * (points[k, i] - centre_p[i]) * (targets[k, j] - centre_q[j])
+    horn = scratch[1]
+    horn[0, 0], horn[1, 1] = s[0, 0] + s[1, 1] + s[2, 2], s[0, 0] - s[1, 1] - s[2, 2]
+    horn[2, 2], horn[3, 3] = s[1, 1] - s[0, 0] - s[2, 2], s[2, 2] - s[0, 0] - s[1, 1]
+    horn[0, 1] = horn[1, 0] = s[1, 2] - s[2, 1]
+    horn[0, 2] = horn[2, 0] = s[2, 0] - s[0, 2]
+    horn[0, 3] = horn[3, 0] = s[0, 1] - s[1, 0]
+    horn[1, 2] = horn[2, 1] = s[0, 1] + s[1, 0]
+    horn[1, 3] = horn[3, 1] = s[2, 0] + s[0, 2]
+    horn[2, 3] = horn[3, 2] = s[1, 2] + s[2, 1]
+    px, py, pz = centre_p[0], centre_p[1], centre_p[2]
+    qx, qy, qz = centre_q[0], centre_q[1], centre_q[2]
+    w, x, y, z = _top_eigenvector(horn, scratch[0])
+    rotation[0, 0], rotation[0, 1], rotation[0, 2] = w * w + x * x - y * y - z * z, 2 * (x * y - w * z), 2 * (x * z + w * y)
+    rotation[1, 0], rotation[1, 1], rotation[1, 2] = 2 * (x * y + w * z), w * w - x * x + y * y - z * z, 2 * (y * z - w * x)
+    rotation[2, 0], rotation[2, 1], rotation[2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), w * w - x * x - y * y + z * z
+    translation[0] = qx - (rotation[0, 0] * px + rotation[0, 1] * py + rotation[0, 2] * pz)
+    translation[1] = qy - (rotation[1, 0] * px + rotation[1, 1] * py + rotation[1, 2] * pz)
+    translation[2] = qz - (rotation[2, 0] * px + rotation[2, 1] * py + rotation[2, 2] * pz)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _top_eigenvector(matrix, vectors):
+    """The unit eigenvector of the symmetric 4x4 `matrix`'s largest eigenvalue (cyclic Jacobi
+    rotations until the off-diagonal part is negligible; `matrix` and `vectors` are overwritten)."""
+    vectors[:] = 0.0
+    for i in range(4):
+        vectors[i, i] = 1.0
+    scale = (matrix * matrix).sum()
+    for _ in range(50):
+        off = 0.0
+        for p in range(3):
+            for q in range(p + 1, 4):
+                off += matrix[p, q] * matrix[p, q]
+        if off <= 1e-32 * scale:
+            break
+        for p in range(3):
+            for q in range(p + 1, 4):
+                if matrix[p, q] == 0.0:
+                    continue
+                theta = (matrix[q, q] - matrix[p, p]) / (2.0 * matrix[p, q])
+                tangent = 1.0 / (abs(theta) + np.sqrt(theta * theta + 1.0)) if abs(theta) < 1e150 else 0.5 / abs(theta)
+                if theta < 0:
+                    tangent = -tangent
+                cosine = 1.0 / np.sqrt(tangent * tangent + 1.0)
+                sine = tangent * cosine
+                matrix[p, p] -= tangent * matrix[p, q]
+                matrix[q, q] += tangent * matrix[p, q]
+                matrix[p, q] = matrix[q, p] = 0.0
+                for r in range(4):
+                    if r != p and r != q:
+                        at_p, at_q = matrix[r, p], matrix[r, q]
+                        matrix[r, p] = matrix[p, r] = cosine * at_p - sine * at_q
+                        matrix[r, q] = matrix[q, r] = sine * at_p + cosine * at_q
+                    at_p, at_q = vectors[r, p], vectors[r, q]
+                    vectors[r, p] = cosine * at_p - sine * at_q
+                    vectors[r, q] = sine * at_p + cosine * at_q
+    top = 0
+    for i in range(1, 4):
+        if matrix[i, i] > matrix[top, top]:
+            top = i
+    return vectors[0, top], vectors[1, top], vectors[2, top], vectors[3, top]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _carry(vertex, points, targets, weights, rotation, translation, unit, affine_ridge, scratch, out):
+    """Where the rigid motion, corrected by the weighted affine map that best fits what it leaves
+    (ridge towards none), carries `vertex`: in `unit`s around the carried vertex, the targets
+    ~ M (moved points) + b, and the vertex itself sits at 0, so only b moves it."""
+    carried = out  # then the vertex's position
+    for i in range(3):
+        carried[i] = (rotation[i, 0] * vertex[0] + rotation[i, 1] * vertex[1] + rotation[i, 2] * vertex[2]
+                      + translation[i])
+    gram = scratch[0]  # then its Cholesky factor
+    rhs = scratch[1, :, :3]  # then the solution
+    design = scratch[2, 0]
+    gram[:] = 0.0
+    rhs[:] = 0.0
+    design[3] = 1.0
+    for k in range(len(weights)):
+        for i in range(3):
+            design[i] = (rotation[i, 0] * points[k, 0] + rotation[i, 1] * points[k, 1] + rotation[i, 2] * points[k, 2]
+                         + translation[i] - carried[i]) / unit
+        for i in range(4):
+            for j in range(4):
+                gram[i, j] += weights[k] * design[i] * design[j]
+            for j in range(3):
+                rhs[i, j] += weights[k] * design[i] * (targets[k, j] - carried[j]) / unit
+    ridge = affine_ridge * weights.sum()
+    for i in range(3):
+        gram[i, i] += ridge
+        rhs[i, i] += ridge
+    # gram is positive definite (the ridge on M, the total weight on b): Cholesky, in place.
+    for j in range(4):
+        for k in range(j):
+            gram[j, j] -= gram[j, k] * gram[j, k]
+        gram[j, j] = np.sqrt(gram[j, j])
+        for i in range(j + 1, 4):
+            for k in range(j):
+                gram[i, j] -= gram[i, k] * gram[j, k]
+            gram[i, j] /= gram[j, j]
+    for c in range(3):
+        for i in range(4):  # forward: L y = rhs
+            for k in range(i):
+                rhs[i, c] -= gram[i, k] * rhs[k, c]
+            rhs[i, c] /= gram[i, i]
+        for i in range(3, -1, -1):  # backward: L^T x = y
+            for k in range(i + 1, 4):
+                rhs[i, c] -= gram[k, i] * rhs[k, c]
+            rhs[i, c] /= gram[i, i]
+        out[c] = carried[c] + rhs[3, c] * unit

@@ -126,10 +126,10 @@ def _eigensolver_bytes(k: int, n: int) -> float:
 
 def _rigid_frame_bytes(n_m: int, n_n: int, params: GemParameters) -> float:
     """The source's balls and where each vertex is in them, both shapes' positions, the target's
-    k-d tree, one fit chunk, snap candidates, and the fits of a pass, of the pass before and of
-    the first passes kept for the next iteration."""
-    from .rigid import CHUNK, MEMO_PASSES, SNAP_CANDIDATES, Placements
+    k-d tree, one fit of every vertex (what it reads, the images, its results), snap candidates,
+    and the fits of a pass, of the pass before and of the first passes kept for the next iteration."""
+    from .rigid import MEMO_PASSES, SNAP_CANDIDATES, Placements
 
     return (24 * params.rigid_ball * n_m + 64 * (n_m + n_n)
-            + 24 * CHUNK * (params.rigid_ball + 16 * params.rigid_neighbours) + 24 * SNAP_CANDIDATES * n_m
+            + (9 * params.rigid_neighbours + 56) * n_m + 24 * SNAP_CANDIDATES * n_m
             + (2 + MEMO_PASSES) * Placements.bytes_per_vertex(params.rigid_neighbours) * n_m)

@@ -39,7 +39,6 @@ SNAP_CANDIDATES = 16  # nearest target vertices considered for a re-placed sourc
 # Edge lengths: a prediction this close to a vertex names it surely (on SCAPE dev pairs 0.3 kept 82% right
 # of the sure vertices where 0.5 kept 73%, and ended 1.1 points higher; 0.2 reached too little).
 SURE_LANDING = 0.3
-CHUNK = 4096  # source vertices fitted together (bounds the (chunk, ball, 3) arrays)
 # The first passes of an iteration whose fits the next iteration looks up (on SCAPE, the same pass
 # of the next iteration takes over half the first pass's fits, 38% and 27% of the next two's, 12% of later ones').
 MEMO_PASSES = 3
@@ -84,46 +83,18 @@ class RigidFrame:
         ball of the farthest anchor it read, the ball's width where it has fewer than `size`).
         `reads`: the vertices' nearest anchors as `nearest_anchors` gives them, when known.
         `positions`: (n_source, 3) where each source vertex's image is, in place of its target vertex."""
-        fitted = np.zeros(len(vertices), dtype=bool)
-        residual = np.empty(len(vertices))
-        predicted = np.empty((len(vertices), 3))
-        reach = np.empty(len(vertices), dtype=np.int64)
-        for start in range(0, len(vertices), CHUNK):
-            if cancel is not None and cancel():
-                raise Cancelled("cancelled")
-            rows = vertices[start:start + CHUNK]
-            nearest, weights = (self.nearest_anchors(rows, anchors, size) if reads is None
-                                else (reads[0][start:start + CHUNK], reads[1][start:start + CHUNK]))
-            reach[start:start + CHUNK] = np.where(weights[:, -1], nearest[:, -1], self.neighbours.shape[1])
-            enough = weights.sum(axis=1) >= MIN_ANCHORS
-            rows, nearest, weights = rows[enough], nearest[enough], weights[enough].astype(np.float64)
-            chosen = np.maximum(self.neighbours[rows[:, None], nearest], 0)  # not the whole balls' rows
-            points = self.source[chosen]
-            images = self.target[mapping[chosen]] if positions is None else positions[chosen]
-            at = np.flatnonzero(enough) + start
-            fitted[at] = True
-            residual[at] = _rms(_rigid_motions(points, images, weights)[2], images, weights) / self.unit
-            if place:
-                closeness = weights / np.maximum(self.distances[rows[:, None], nearest],
-                                                 1e-12 * self.unit) ** DISTANCE_POWER
-                predicted[at] = self._carry(self.source[rows], points, images, closeness)
-        return fitted, residual[fitted], predicted[fitted], reach
+        from .kernels import rigid_fits  # numba: loaded only where it runs
 
-    def _carry(self, vertex: np.ndarray, points: np.ndarray, images: np.ndarray, weights: np.ndarray) -> np.ndarray:
-        """Where the weighted rigid motion of points -> images, corrected by the affine map that
-        best fits what is left (ridge towards none), carries each vertex."""
-        rotation, translation, moved = _rigid_motions(points, images, weights)
-        carried = np.einsum("mij,mj->mi", rotation, vertex) + translation
-        # In edge lengths around the carried vertex: residual images ~ M @ moved points + b.
-        moved = (moved - carried[:, None]) / self.unit
-        left = (images - carried[:, None]) / self.unit
-        design = np.concatenate([moved, np.ones(moved.shape[:2] + (1,))], axis=2)
-        ridge = AFFINE_RIDGE * weights.sum(axis=1)[:, None, None] * np.diag([1.0, 1.0, 1.0, 0.0])
-        normal = _weighted_products(weights, design, np.concatenate([design, left], axis=2))  # [gram | rhs]
-        gram = normal[:, :, :4] + ridge
-        rhs = normal[:, :, 4:] + ridge[:, :, :3]
-        coefficients = np.linalg.solve(gram, rhs)
-        return carried + coefficients[:, 3, :] * self.unit  # the vertex itself sits at 0: only b moves it
+        if cancel is not None and cancel():
+            raise Cancelled("cancelled")
+        nearest, weights = self.nearest_anchors(vertices, anchors, size) if reads is None else reads
+        reach = np.where(weights[:, -1], nearest[:, -1], self.neighbours.shape[1])
+        fitted = weights.sum(axis=1) >= MIN_ANCHORS
+        images = self.target[mapping] if positions is None else positions
+        residual, predicted = rigid_fits(self.source, np.ascontiguousarray(images), self.neighbours, self.distances,
+                                         np.ascontiguousarray(vertices[fitted], dtype=np.int64), nearest[fitted],
+                                         weights[fitted], self.unit, place, DISTANCE_POWER, AFFINE_RIDGE)
+        return fitted, residual, predicted, reach
 
     def residuals(self, mapping: np.ndarray, size: int, cancel: Callable[[], bool] | None = None) -> np.ndarray:
         """The landmark test: each source vertex's fit residual under the map (inf where too
@@ -376,52 +347,3 @@ class Placements:
         if fits.pass_index < MEMO_PASSES:
             frame.placements[fits.pass_index] = fits
         return fits
-
-
-def _rigid_motions(points: np.ndarray, images: np.ndarray, weights: np.ndarray):
-    """Weighted least-squares rotations and translations (Kabsch) carrying each row's points
-    onto its images, (m, K, 3) each, with (m, K) weights; and where they carry the points."""
-    total = weights.sum(axis=1, keepdims=True)
-    centre_p = np.einsum("mk,mki->mi", weights, points) / total
-    centre_q = np.einsum("mk,mki->mi", weights, images) / total
-    p = points - centre_p[:, None]
-    q = images - centre_q[:, None]
-    u, _, vt = np.linalg.svd(_weighted_products(weights, p, q))
-    # The rotation V U^T as the transpose of U V^T: laid out as einsum laid it out, which the
-    # einsums that read it depend on (their loops, so their rounding).
-    # A proper rotation: flip the last axis where the best orthogonal map is a reflection.
-    sign = np.sign(np.linalg.det(_products(u, vt).transpose(0, 2, 1)))
-    sign[sign == 0] = 1.0
-    vt[:, 2, :] *= sign[:, None]
-    rotation = _products(u, vt).transpose(0, 2, 1)
-    translation = centre_q - np.einsum("mij,mj->mi", rotation, centre_p)
-    return rotation, translation, _products(points, rotation.transpose(0, 2, 1)) + translation[:, None]
-
-
-def _rms(moved: np.ndarray, images: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Each fit's weighted rms residual, from where `_rigid_motions` carries its points."""
-    return np.sqrt(np.einsum("mk,mk->m", weights, ((moved - images) ** 2).sum(axis=-1)) / weights.sum(axis=1))
-
-
-# The fits' sums over small axes (3 coordinates, K neighbours) as numpy's einsum forms them
-# (`np.einsum("mij,mjk->mik")`, `np.einsum("mk,mki,mkj->mij")`: from 0, in index order, each
-# term rounded), bit for bit, since the maps depend on their rounding; but with the long axis
-# (the fits) innermost: einsum loops over the short ones innermost, several times slower.
-
-def _products(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Per row m, the matrix product a[m] @ b[m] (summed over the middle axis in order)."""
-    a, b = (np.ascontiguousarray(np.moveaxis(factor, 0, -1)) for factor in (a, b))  # (I, J, m), (J, K, m)
-    total = np.zeros((a.shape[0], b.shape[1], a.shape[2]))
-    for j in range(a.shape[1]):
-        total += a[:, j, None] * b[j]
-    return np.ascontiguousarray(np.moveaxis(total, -1, 0))
-
-
-def _weighted_products(weights: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Per row m, sum over k of weights[m, k] a[m, k, i] b[m, k, j] (each term (w a) b, k in order)."""
-    weighted = np.ascontiguousarray(np.moveaxis(weights[:, :, None] * a, 0, -1))  # (K, I, m)
-    b = np.ascontiguousarray(np.moveaxis(b, 0, -1))  # (K, J, m)
-    total = np.zeros((a.shape[2], b.shape[1], len(weights)))
-    for k in range(len(b)):
-        total += weighted[k][:, None] * b[k]
-    return np.ascontiguousarray(np.moveaxis(total, -1, 0))

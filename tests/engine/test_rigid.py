@@ -396,3 +396,49 @@ def test_the_last_state_settles_the_map_without_the_2_hop_step(flipped_pair):
     truth = np.arange(source.n_vertices)
     accuracy = [100 * np.mean(state.correspondence == truth) for state in (last_iteration, settled)]
     assert accuracy[1] > accuracy[0] + 2
+
+
+def _reference_fit(points, images, weights):
+    """Weighted Kabsch by SVD, the reflection fixed: (rotation, translation)."""
+    centre_p, centre_q = weights @ points / weights.sum(), weights @ images / weights.sum()
+    u, _, vt = np.linalg.svd(((points - centre_p) * weights[:, None]).T @ (images - centre_q))
+    flip = np.diag([1.0, 1.0, np.sign(np.linalg.det(vt.T @ u.T))])
+    rotation = vt.T @ flip @ u.T
+    return rotation, centre_q - rotation @ centre_p
+
+
+def test_fits_are_the_weighted_kabsch_fits_with_their_affine_correction(sample_shapes):
+    """The compiled fits against the textbook's: the SVD of the weighted cross-covariance for the
+    rotation, then the ridge-regularised affine least squares for the carried position."""
+    from gem_viewer.engine.rigid import AFFINE_RIDGE, DISTANCE_POWER, MIN_ANCHORS
+
+    source, target = (shape.mesh for shape in sample_shapes)
+    frame = RigidFrame(source, target, local_geodesics(source, 30))
+    rng = np.random.default_rng(3)
+    mapping = np.arange(source.n_vertices)
+    noisy = rng.random(len(mapping)) < 0.2
+    mapping[noisy] = rng.integers(0, target.n_vertices, noisy.sum())
+    mapping[::7] = target.n_vertices - 1 - mapping[::7]  # whole reversed stretches: mirrored and scrambled fits
+    anchors = rng.random(len(mapping)) < 0.7
+    vertices = np.arange(source.n_vertices)
+    fitted, residual, carried, _ = frame.fit(vertices, mapping, anchors, 8, place=True)
+    nearest, is_anchor = frame.nearest_anchors(vertices, anchors, 8)
+    assert np.array_equal(fitted, is_anchor.sum(axis=1) >= MIN_ANCHORS) and fitted.mean() > 0.9
+    for at, vertex in enumerate(vertices[fitted][::25]):
+        row = np.flatnonzero(fitted)[at * 25]
+        chosen = frame.neighbours[vertex, nearest[row]]
+        points, images = frame.source[chosen], frame.target[mapping[chosen]]
+        weights = is_anchor[row].astype(float)
+        rotation, translation = _reference_fit(points, images, weights)
+        assert np.linalg.det(rotation) > 0
+        moved = points @ rotation.T + translation
+        expected = np.sqrt(weights @ ((moved - images) ** 2).sum(axis=1) / weights.sum()) / frame.unit
+        assert residual[at * 25] == pytest.approx(expected, rel=1e-9, abs=1e-12)
+        closeness = weights / frame.distances[vertex, nearest[row]] ** DISTANCE_POWER
+        rotation, translation = _reference_fit(points, images, closeness)
+        centre = rotation @ frame.source[vertex] + translation
+        design = np.column_stack([(points @ rotation.T + translation - centre) / frame.unit, np.ones(len(points))])
+        ridge = AFFINE_RIDGE * closeness.sum() * np.eye(4)[:, :3]
+        affine = np.linalg.solve(design.T @ (closeness[:, None] * design) + np.diag(ridge.sum(axis=1)),
+                                 design.T @ (closeness[:, None] * (images - centre) / frame.unit) + ridge)
+        assert np.allclose(carried[at * 25], centre + affine[3] * frame.unit, rtol=0, atol=1e-9 * frame.unit)
