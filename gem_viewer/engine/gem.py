@@ -40,7 +40,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from .errors import Cancelled, ParameterError
 from .geodesics import LocalGeodesics, edge_graph
-from .matching import exact_factors, fill_nearest_free, greedy_lowrank, greedy_sparse
+from .matching import exact_factors, fill_nearest_free, greedy_levels, greedy_lowrank
 from .memory import require as require_memory
 from .mesh import Mesh, require_area
 from .params import GemParameters, eigenvector_problem, released_code_problem
@@ -586,15 +586,17 @@ def two_hop_step(two_ring_n: sp.csr_matrix, two_ring_m: sp.csr_matrix, mapping: 
     witness take the free target nearest to that point. A column points at its image, or
     without one (-1: a partial map) at the mean image of its mapped 2-ring: nothing then
     depends on the target's vertex order but exact ties of distance, which go by index."""
+    from .kernels import two_hop_scores  # numba: loaded only where it runs
+
     n_n = two_ring_n.shape[0]
     mapped = mapping >= 0
-    # W2_N P = the columns T(0), T(1), ... of W2_N: a selection, three times cheaper than the product.
-    carried = two_ring_n[:, np.maximum(mapping, 0)]
-    if not mapped.all():  # a partial map: unmapped vertices carry nothing
-        carried = carried @ sp.diags(mapped.astype(np.float64))
-    scores = (carried @ two_ring_m).tocsc()  # the greedy reads columns: straight there, not through COO
+    ring_n, ring_m = sp.csc_matrix(two_ring_n), sp.csc_matrix(two_ring_m)
+    # Straight to the compressed columns the greedy reads, without scipy's product and its transpose.
+    scores = two_hop_scores(ring_n.indptr, ring_n.indices, ring_m.indptr, ring_m.indices,
+                            np.ascontiguousarray(mapping, dtype=np.int64), n_n)
+    shape = (n_n, len(mapping))
     if positions_n is None:
-        return _targets(greedy_sparse(scores, cancel=cancel))
+        return _targets(greedy_levels(*scores, shape, cancel))
 
     pointed = np.where(mapped[:, None], positions_n[np.maximum(mapping, 0)], 0.0)
     if not mapped.all():
@@ -619,7 +621,7 @@ def two_hop_step(two_ring_n: sp.csr_matrix, two_ring_m: sp.csr_matrix, mapping: 
         squared[~points[cols]] = np.inf
         return squared
 
-    row_of_col = greedy_sparse(scores, cancel=cancel, tie_key=distance, pair_zeros=False)
+    row_of_col = greedy_levels(*scores, shape, cancel, tie_key=distance, pair_zeros=False)
     col_of_row = np.full(n_n, -1, dtype=np.int64)
     col_of_row[row_of_col[row_of_col >= 0]] = np.flatnonzero(row_of_col >= 0)
     # A column pointing nowhere (an unmapped vertex among unmapped ones) that is left over

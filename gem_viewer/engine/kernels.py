@@ -7,7 +7,11 @@ only vectorise over many rows at the interpreter's pace.
   working set, and a batch releases the GIL, so two threads run side by side. Every distance is
   formed by the same floating-point operations in the same order as geodesics.py describes (no
   fast-math, no fused multiply-adds): the balls do not depend on batching or threads.
-- `scan_in_order` (matching.take_greedily): the greedy's scan of pairs in order.
+- `scan_in_order` (matching.take_greedily): the greedy's scan of pairs in order;
+  `by_level_in_columns` and `open_entries_at` (matching.greedy_levels) find, level by level of
+  integer scores, the entries still open, reading only the columns still free.
+- `two_hop_scores` (gem.two_hop_step): the 2-hop scores straight from both 2-rings and the map,
+  in the greedy's order of compressed columns (scipy formed the product, then its transpose).
 - `nearest_anchors` (rigid.RigidFrame.nearest_anchors): each vertex's nearest anchors in its ball.
 - `rigid_fits` (rigid.RigidFrame.fit): each vertex's rigid fit of its neighbours, its residual and
   where it carries the vertex. Numpy spent most of it in one LAPACK SVD and one solve per fit
@@ -347,3 +351,109 @@ def _carry(vertex, points, targets, weights, rotation, translation, unit, affine
                 rhs[i, c] -= gram[k, i] * rhs[k, c]
             rhs[i, c] /= gram[i, i]
         out[c] = carried[c] + rhs[3, c] * unit
+
+
+@njit(cache=True, nogil=True)
+def two_hop_scores(ring_n_indptr, ring_n_indices, ring_m_indptr, ring_m_indices, mapping, n_rows):
+    """The 2-hop scores W2_N P W2_M in compressed columns, each column's entries by score
+    descending (as `by_level_in_columns` orders them), from the patterns of both 0/1 2-rings in
+    compressed columns and the map P (mapping[c]: the image of source vertex c, -1 for none):
+    entry (r, j) counts the vertices of source j's 2-ring whose image has r in its 2-ring."""
+    n_cols = len(ring_m_indptr) - 1
+    bound = 0  # entries at most: one per (2-ring vertex, its image's 2-ring vertex)
+    widest = 0
+    for col in range(n_cols):
+        widest = max(widest, ring_m_indptr[col + 1] - ring_m_indptr[col])
+        for edge in range(ring_m_indptr[col], ring_m_indptr[col + 1]):
+            image = mapping[ring_m_indices[edge]]
+            if image >= 0:
+                bound += ring_n_indptr[image + 1] - ring_n_indptr[image]
+    total = np.zeros(n_rows, dtype=np.int32)  # a score is at most the column's 2-ring size
+    touched = np.empty(n_rows, dtype=np.int64)
+    indptr = np.zeros(n_cols + 1, dtype=np.int64)
+    indices = np.empty(bound, dtype=np.int32)
+    data = np.empty(bound, dtype=np.int32)
+    slots = np.zeros(widest + 2, dtype=np.int64)
+    nnz = 0
+    for col in range(n_cols):
+        count = 0
+        for edge in range(ring_m_indptr[col], ring_m_indptr[col + 1]):
+            image = mapping[ring_m_indices[edge]]
+            if image < 0:
+                continue
+            for entry in range(ring_n_indptr[image], ring_n_indptr[image + 1]):
+                row = ring_n_indices[entry]
+                if total[row] == 0:
+                    touched[count] = row
+                    count += 1
+                total[row] += 1
+        _place_by_level(touched[:count], total[touched[:count]], nnz, slots, indices, data)
+        for at in range(count):
+            total[touched[at]] = 0
+        nnz += count
+        indptr[col + 1] = nnz
+    return indptr, indices[:nnz], data[:nnz]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _place_by_level(items, levels, start, slots, items_out, levels_out):
+    """Write `items` with their `levels` (non-negative integers below len(slots) - 1) to
+    items_out / levels_out from `start` on, by level descending, in their order within a
+    level (a counting sort; `slots` is zeros, and is left so)."""
+    top = -1
+    for level in levels:
+        slots[level] += 1
+        top = max(top, level)
+    slot = start  # each level's first slot, from the top one down
+    for level in range(top, -1, -1):
+        slot, slots[level] = slot + slots[level], slot
+    for at in range(len(items)):
+        items_out[slots[levels[at]]] = items[at]
+        levels_out[slots[levels[at]]] = levels[at]
+        slots[levels[at]] += 1
+    slots[:top + 1] = 0
+
+
+@njit(cache=True, nogil=True)
+def by_level_in_columns(indptr, rows, levels):
+    """The entries of compressed columns (`rows`, non-negative integer `levels`) with each
+    column's entries by level descending, in their given order within a level."""
+    rows_out = np.empty_like(rows)
+    levels_out = np.empty_like(levels)
+    slots = np.zeros(levels.max() + 2 if len(levels) else 1, dtype=np.int64)
+    for col in range(len(indptr) - 1):
+        start, end = indptr[col], indptr[col + 1]
+        _place_by_level(rows[start:end], levels[start:end], start, slots, rows_out, levels_out)
+    return rows_out, levels_out
+
+
+@njit(cache=True, nogil=True)
+def open_entries_at(level, indptr, rows, levels, passed, next_level, row_of_col, col_of_row):
+    """The entries at `level` (positions in `rows`) whose column and row are both still free
+    (-1 in row_of_col, col_of_row), column by column, each column's entries by level
+    descending (`by_level_in_columns`); `passed[col]` is where a column's entries below the
+    levels done start, `next_level[col]` their level (-1: none left), both advanced past this
+    level. Only the free columns with entries at this level are read."""
+    found = np.empty(0, dtype=np.int64)
+    count = 0
+    for col in range(len(indptr) - 1):
+        if next_level[col] != level or row_of_col[col] >= 0:
+            continue
+        at, end = passed[col], indptr[col + 1]
+        while at < end and levels[at] == level:
+            if col_of_row[rows[at]] < 0:
+                if count == len(found):
+                    found = _grown(found, max(64, 2 * count), count)
+                found[count] = at
+                count += 1
+            at += 1
+        passed[col] = at
+        next_level[col] = levels[at] if at < end else -1
+    return found[:count]
+
+
+@njit(cache=True, nogil=True)
+def _grown(array, size, used):
+    grown = np.empty(size, dtype=array.dtype)
+    grown[:used] = array[:used]
+    return grown

@@ -8,8 +8,9 @@ columns under the strict order (score descending, column ascending, row ascendin
 Every function here returns that same matching:
 
 - `greedy_dense_reference`: the plain sort-everything version (tests, tiny inputs).
-- `greedy_sparse`: non-negative sparse scores (the 2-hop step); implicit zeros take
-  part exactly as in a dense matrix.
+- `greedy_sparse`: non-negative sparse scores; implicit zeros take part exactly as in a
+  dense matrix. `greedy_levels` is its integer case, for scores already in compressed
+  columns by level (the 2-hop step's witness counts, gem.two_hop_step).
 - `greedy_lowrank`: scores `left @ right` (SHOT dot products, the spectral step),
   computed block by block from exact integer factors, never held whole.
 
@@ -36,8 +37,6 @@ WORKSPACE_BYTES = 12 * BLOCK_BYTES
 CANDIDATES_PER_ROW = 32
 REFRESH_ROWS = 256  # rows recomputed together when one runs out of candidates
 SAMPLE_PER_CANDIDATE = 32  # sampled columns per candidate when estimating a row's threshold
-BAND_PER_PAIR = 4  # greedy_sparse's first band: about this many entries per pair there is to take
-BAND_SAMPLE_STRIDE = 64  # every this many-th pending entry is read to place a band's lowest score
 
 
 def _check_cancel(cancel: Callable[[], bool] | None) -> None:
@@ -70,75 +69,76 @@ def greedy_sparse(scores: sp.spmatrix, cancel: Callable[[], bool] | None = None,
                   pair_zeros: bool = True) -> np.ndarray:
     """Greedy matching of a non-negative sparse score matrix, identical to the dense reference.
 
-    The positive scores are scanned band by band, the highest first: every entry of a band
-    ranks before every entry of the next, so sorting each band orders the whole scan, and a
-    next band keeps only the entries whose row and column are both still free (on a 2-hop
-    step, ~10% of the entries form the first band and ~1% of the rest are left after it).
-    A band's sorted pairs are then scanned in order (`take_greedily`). The rows and columns
-    left over only see zeros, which the
-    reference pairs in column-major order: the i-th free column with the i-th free row
-    (with `pair_zeros` False they stay -1, for the caller to pair).
+    The rows and columns the positive scores leave over only see zeros, which the reference
+    pairs in column-major order: the i-th free column with the i-th free row (with
+    `pair_zeros` False they stay -1, for the caller to pair). Small integer scores (2-hop
+    witness counts) go level by level (`greedy_levels`); others are sorted whole, score
+    descending then column-major, and scanned in that order.
 
     `tie_key(rows, cols)`, for integer scores, gives each entry a non-negative key that orders
     equal scores (the smaller key first; in single precision), before the column-major order.
     """
     csc = sp.csc_matrix(scores)
     csc.sum_duplicates()  # also sorts the rows within each column: column-major order
-    n_rows, n_cols = csc.shape
     if csc.nnz and csc.data.min() < 0:
         raise ValueError("greedy_sparse needs non-negative scores (implicit zeros must rank last)")
     values = csc.data
-    # Small integer scores (2-hop witness counts) sort by radix in linear time.
     # (No scores at all, as when no vertex has an image yet, count as small integers too.)
-    small_integers = not values.size or (values.max() < 2**15 and np.array_equal(values, np.round(values)))
-    if tie_key is not None and not small_integers:
-        raise ValueError("a tie key orders integer scores below 2^15 only")
-    all_rows = csc.indices
-    all_cols = np.repeat(np.arange(n_cols, dtype=np.int64), np.diff(csc.indptr))
+    if not values.size or (values.max() < 2**15 and np.array_equal(values, np.round(values))):
+        from .kernels import by_level_in_columns  # numba: loaded only where it runs
 
+        rows, levels = by_level_in_columns(csc.indptr, csc.indices, values.astype(np.int32))
+        return greedy_levels(csc.indptr, rows, levels, csc.shape, cancel, tie_key=tie_key, pair_zeros=pair_zeros)
+    if tie_key is not None:
+        raise ValueError("a tie key orders integer scores below 2^15 only")
+    order = np.argsort(-values, kind="stable")
+    order = order[values[order] > 0]
+    cols = np.repeat(np.arange(csc.shape[1], dtype=np.int64), np.diff(csc.indptr))
+    row_of_col = np.full(csc.shape[1], -1, dtype=np.int64)
+    col_of_row = np.full(csc.shape[0], -1, dtype=np.int64)
+    take_greedily(csc.indices[order], cols[order], row_of_col, col_of_row)
+    return _paired_zeros(row_of_col, col_of_row) if pair_zeros else row_of_col
+
+
+def greedy_levels(indptr: np.ndarray, rows: np.ndarray, levels: np.ndarray, shape: tuple[int, int],
+                  cancel: Callable[[], bool] | None = None, *,
+                  tie_key: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+                  pair_zeros: bool = True) -> np.ndarray:
+    """`greedy_sparse` of small non-negative integer scores in compressed columns (`indptr`,
+    `rows`, integer `levels`), each column's entries by level descending (`by_level_in_columns`;
+    any order within a level). Level by level, from the highest: the level's entries whose
+    row and column are still free (the others can no longer be taken), read only in the
+    columns still free, go in the reference's order (the tie key, then column-major) and are
+    scanned. On a 2-hop step ~1% of the entries are still open at their level, and the
+    columns matched early are never read again."""
+    from .kernels import open_entries_at  # numba: loaded only where it runs
+
+    n_rows, n_cols = shape
+    indptr = indptr.astype(np.int64, copy=False)
+    next_level = np.full(n_cols, -1, dtype=np.int64)  # each column's first level still to read
+    filled = np.flatnonzero(np.diff(indptr) > 0)
+    next_level[filled] = levels[indptr[filled]]
+    passed = indptr[:-1].copy()
     row_of_col = np.full(n_cols, -1, dtype=np.int64)
     col_of_row = np.full(n_rows, -1, dtype=np.int64)
-    pending = np.flatnonzero(values > 0)  # in column-major order, as every band taken from it
-    while len(pending):
-        band, pending = _highest_band(values, pending, BAND_PER_PAIR * min(n_rows, n_cols))
-        rows, cols = all_rows[band], all_cols[band]
-        order = _scan_order(values[band], rows, cols, tie_key, small_integers)
-        take_greedily(rows[order], cols[order], row_of_col, col_of_row)
+    for level in np.flatnonzero(np.bincount(levels, minlength=1)[1:])[::-1] + 1:
+        entries = open_entries_at(level, indptr, rows, levels, passed, next_level, row_of_col, col_of_row)
+        entry_rows, entry_cols = rows[entries], np.searchsorted(indptr, entries, side="right") - 1
+        keys = (entry_rows, entry_cols) if tie_key is None else \
+            (entry_rows, entry_cols, np.asarray(tie_key(entry_rows, entry_cols), dtype=np.float32))
+        scan = np.lexsort(keys)
+        take_greedily(entry_rows[scan], entry_cols[scan], row_of_col, col_of_row)
         _check_cancel(cancel)
-        pending = pending[(col_of_row[all_rows[pending]] < 0) & (row_of_col[all_cols[pending]] < 0)]
+    return _paired_zeros(row_of_col, col_of_row) if pair_zeros else row_of_col
 
-    if pair_zeros:
-        free_cols = np.flatnonzero(row_of_col < 0)
-        free_rows = np.flatnonzero(col_of_row < 0)
-        count = min(len(free_cols), len(free_rows))
-        row_of_col[free_cols[:count]] = free_rows[:count]
+
+def _paired_zeros(row_of_col: np.ndarray, col_of_row: np.ndarray) -> np.ndarray:
+    """The reference's pairs of zero scores: the i-th free column with the i-th free row, in place."""
+    free_cols = np.flatnonzero(row_of_col < 0)
+    free_rows = np.flatnonzero(col_of_row < 0)
+    count = min(len(free_cols), len(free_rows))
+    row_of_col[free_cols[:count]] = free_rows[:count]
     return row_of_col
-
-
-def _highest_band(values: np.ndarray, pending: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
-    """The pending entries whose score is at least the `size`-th highest (read off a strided
-    sample: whole levels of equal scores, about `size` entries), and the others."""
-    if len(pending) <= size:
-        return pending, pending[:0]
-    sample = values[pending[::BAND_SAMPLE_STRIDE]]
-    above = min(len(sample), max(1, size // BAND_SAMPLE_STRIDE))
-    cut = np.partition(sample, len(sample) - above)[len(sample) - above]
-    in_band = values[pending] >= cut
-    return pending[in_band], pending[~in_band]
-
-
-def _scan_order(values: np.ndarray, rows: np.ndarray, cols: np.ndarray,
-                tie_key: Callable[[np.ndarray, np.ndarray], np.ndarray] | None, small_integers: bool) -> np.ndarray:
-    """The reference's order of entries given in column-major order: score descending, then
-    the tie key ascending, then column-major (stable sorts)."""
-    if tie_key is None:
-        return np.argsort(-(values.astype(np.int16) if small_integers else values), kind="stable")
-    # Stable radix passes of 16 bits: the key's low and high halves, then the score
-    # (non-negative floats order as their bits).
-    key = np.ascontiguousarray(tie_key(rows, cols), dtype=np.float32).view(np.uint32)
-    order = np.argsort((key & 0xFFFF).astype(np.uint16), kind="stable")
-    order = order[np.argsort((key[order] >> 16).astype(np.uint16), kind="stable")]
-    return order[np.argsort(-values[order].astype(np.int16), kind="stable")]
 
 
 def take_greedily(rows: np.ndarray, cols: np.ndarray, row_of_col: np.ndarray, col_of_row: np.ndarray) -> None:

@@ -265,8 +265,11 @@ def test_cancel_during_preprocessing_leaves_no_worker_running():
 
 
 def test_the_two_hop_step_scores_w2n_p_w2m_also_for_a_partial_map(sample_shapes):
-    """The step selects W2_N's columns instead of multiplying by P: same scores, also where a
+    """The step forms W2_N P W2_M straight from the rings and the map (kernels.two_hop_scores),
+    each column by score descending: the same scores and the same matching, also where a
     partial start map leaves vertices unmapped (their columns of P are zero)."""
+    from gem_viewer.engine.kernels import two_hop_scores
+
     source, target = sample_shapes
     rng = np.random.default_rng(4)
     mapping = rng.permutation(target.n_vertices)[:source.n_vertices]
@@ -274,7 +277,13 @@ def test_the_two_hop_step_scores_w2n_p_w2m_also_for_a_partial_map(sample_shapes)
     mapped = np.flatnonzero(mapping >= 0)
     permutation = sp.csr_matrix((np.ones(len(mapped)), (mapping[mapped], mapped)),
                                 shape=(target.n_vertices, source.n_vertices))
-    expected = greedy_sparse(target.two_ring @ permutation @ source.two_ring)
+    product = (target.two_ring @ permutation @ source.two_ring).toarray()
+    ring_n, ring_m = sp.csc_matrix(target.two_ring), sp.csc_matrix(source.two_ring)
+    indptr, rows, counts = two_hop_scores(ring_n.indptr, ring_n.indices, ring_m.indptr, ring_m.indices, mapping,
+                                          target.n_vertices)
+    assert np.array_equal(sp.csc_matrix((counts, rows, indptr), shape=product.shape).toarray(), product)
+    assert all((np.diff(counts[start:end]) <= 0).all() for start, end in zip(indptr[:-1], indptr[1:]))
+    expected = greedy_sparse(sp.csr_matrix(product))
     assert np.array_equal(two_hop_step(target.two_ring, source.two_ring, mapping), expected)
 
 

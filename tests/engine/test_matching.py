@@ -70,7 +70,7 @@ def test_sparse_equals_reference_including_implicit_zeros(step):
 
 def test_sparse_with_a_tie_key_equals_the_scan_in_its_order():
     """Scores descending, then the key (single precision) ascending, then column-major: the
-    scan of a reference sort, on matrices large enough to be taken in several bands."""
+    scan of a reference sort, level by level of equal scores."""
     rng = np.random.default_rng(11)
     for _ in range(60):
         n_rows, n_cols = rng.integers(20, 120, 2)
