@@ -4,7 +4,8 @@ The machine's speed varies ~1.5x between slots (other work shares its two cores)
 seconds measured at different times prove little. This checks REF out in a temporary git
 worktree and runs `gem-match` of REF and of this work tree alternately (which one goes first
 alternates too), each run cold (a fresh, empty eigenpair cache) in a fresh process on the same
-venv, with the build's package first on PYTHONPATH. Per pair it prints each build's median
+venv, with the build's package first on PYTHONPATH, after one untimed run of the sample pair
+per preset for each build (a build with compiled loops compiles them then, once). Per pair it prints each build's median
 wall time, the ratio REF / work (above 1: the work tree is faster), each build's peak RSS (the
 largest child's), the load average before and after, and whether both builds give the same
 map, or, where they differ, each one's accuracy at error 0 when the pair has ground truth.
@@ -88,6 +89,12 @@ def parse_case(spec: str, root: Path | None, default_preset: str) -> Case:
     return Case(f"{dataset} {pair.label} ({preset})", pair.source_path, pair.target_path, preset, pair.ground_truth)
 
 
+def build_environment(package: Path, cache: str) -> dict:
+    """The environment of a run of the build at `package`: its package first, eigenpairs cached in `cache`."""
+    return {**os.environ, "GEM_VIEWER_CACHE": cache,
+            "PYTHONPATH": os.pathsep.join([str(package), *filter(None, [os.environ.get("PYTHONPATH")])])}
+
+
 def run_once(package: Path, case: Case, scratch: Path) -> Run:
     """One cold gem-match of the build at `package`, in a fresh process with an empty cache."""
     output = scratch / "map.npy"
@@ -95,11 +102,9 @@ def run_once(package: Path, case: Case, scratch: Path) -> Run:
     command = [sys.executable, "-m", "gem_viewer.cli.match", str(case.source), str(case.target), "-o", str(output),
                "--preset", case.preset, "--quiet"]
     with tempfile.TemporaryDirectory(dir=scratch) as cache:
-        environment = {**os.environ, "GEM_VIEWER_CACHE": cache,
-                       "PYTHONPATH": os.pathsep.join([str(package), *filter(None, [os.environ.get("PYTHONPATH")])])}
         started = time.perf_counter()
-        child = subprocess.Popen(command, env=environment, cwd=package, stdout=subprocess.DEVNULL,
-                                 stderr=subprocess.PIPE)
+        child = subprocess.Popen(command, env=build_environment(package, cache), cwd=package,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         _, status, usage = os.wait4(child.pid, 0)  # this child's own peak RSS, not the largest child's so far
         seconds = time.perf_counter() - started
     errors = child.stderr.read().decode(errors="replace")
@@ -108,6 +113,16 @@ def run_once(package: Path, case: Case, scratch: Path) -> Run:
     if child.returncode != 0:
         raise RuntimeError(f"{package}: gem-match failed on {case.label} (exit {child.returncode}):\n{errors[-2000:]}")
     return Run(seconds, usage.ru_maxrss / 1024, np.load(output))
+
+
+def warm_up(package: Path, presets: set[str], scratch: Path) -> None:
+    """One untimed run of the bundled sample pair per preset: a build that compiles loops
+    (numba, since 656f65e) compiles them on its first run in a checkout and reads them from its
+    cache after, so the timed runs are those of a user's second run on, for both builds."""
+    for preset in sorted(presets):
+        subprocess.run([sys.executable, "-m", "gem_viewer.cli.match", "--demo", "--preset", preset, "-o",
+                        str(scratch / "warm-up.npy"), "--quiet"], cwd=package, check=True, capture_output=True,
+                       env=build_environment(package, cache=""))
 
 
 def agreement(case: Case, ref: list[Run], work: list[Run]) -> str:
@@ -189,6 +204,8 @@ def main(argv: list[str] | None = None) -> int:
                      f"| pair (preset) | {ref} median s (runs) | work median s (runs) | ratio {ref}/work | "
                      "peak MB ref / work | load before -> after | maps |", "|---|---|---|---|---|---|---|"]
             print("\n".join(lines), flush=True)
+            for package in (folder, REPO):
+                warm_up(package, {case.preset for case in cases}, Path(scratch))
             for case in cases:
                 lines.append(describe(compare(folder, REPO, case, args.n, Path(scratch))))
                 print(lines[-1], flush=True)
