@@ -13,6 +13,7 @@ only vectorise over many rows at the interpreter's pace.
 - `two_hop_scores` (gem.two_hop_step): the 2-hop scores straight from both 2-rings and the map,
   in the greedy's order of compressed columns (scipy formed the product, then its transpose).
 - `nearest_anchors` (rigid.RigidFrame.nearest_anchors): each vertex's nearest anchors in its ball.
+- `faces_facing`, `folded_vertices` (rigid.RigidFrame's folds): which way each face's image turns.
 - `rigid_fits` (rigid.RigidFrame.fit): each vertex's rigid fit of its neighbours, its residual and
   where it carries the vertex. Numpy spent most of it in one LAPACK SVD and one solve per fit
   (microseconds each for 3x3 and 4x4 matrices); here a fit takes ~1.5 us. Its rotations
@@ -457,3 +458,41 @@ def _grown(array, size, used):
     grown = np.empty(size, dtype=array.dtype)
     grown[:used] = array[:used]
     return grown
+
+
+@njit(cache=True, nogil=True)
+def _facing(face, faces, mapping, target, normals):
+    """The image of source face `face`: its normal (b - a) x (c - a) dotted with the sum of the
+    target's normals at its corners; nan where a corner is unmapped (rigid.RigidFrame)."""
+    a, b, c = mapping[faces[face, 0]], mapping[faces[face, 1]], mapping[faces[face, 2]]
+    if a < 0 or b < 0 or c < 0:
+        return np.nan
+    ux, uy, uz = target[b, 0] - target[a, 0], target[b, 1] - target[a, 1], target[b, 2] - target[a, 2]
+    vx, vy, vz = target[c, 0] - target[a, 0], target[c, 1] - target[a, 1], target[c, 2] - target[a, 2]
+    return ((uy * vz - uz * vy) * (normals[a, 0] + normals[b, 0] + normals[c, 0])
+            + (uz * vx - ux * vz) * (normals[a, 1] + normals[b, 1] + normals[c, 1])
+            + (ux * vy - uy * vx) * (normals[a, 2] + normals[b, 2] + normals[c, 2]))
+
+
+@njit(cache=True, nogil=True)
+def faces_facing(faces, mapping, target, normals):
+    """`_facing` of every source face."""
+    facing = np.empty(len(faces))
+    for face in range(len(faces)):
+        facing[face] = _facing(face, faces, mapping, target, normals)
+    return facing
+
+
+@njit(cache=True, nogil=True)
+def folded_vertices(vertex_faces_indptr, vertex_faces, faces, mapping, target, normals, winding, vertices):
+    """Per vertex of `vertices`: one of its faces (`vertex_faces` in compressed rows) faces
+    against `winding` or is degenerate (winding * facing <= 0; a face with an unmapped corner
+    folds nothing)."""
+    folded = np.zeros(len(vertices), dtype=np.bool_)
+    for at in range(len(vertices)):
+        vertex = vertices[at]
+        for slot in range(vertex_faces_indptr[vertex], vertex_faces_indptr[vertex + 1]):
+            if winding * _facing(vertex_faces[slot], faces, mapping, target, normals) <= 0:
+                folded[at] = True
+                break
+    return folded

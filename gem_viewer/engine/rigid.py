@@ -225,13 +225,13 @@ class RigidFrame:
         return residuals, lands & (mapping >= 0)
 
     def folds(self, mapping: np.ndarray) -> tuple[int, np.ndarray]:
-        """The map's winding and the source vertices it folds (`folded`), every face read once.
+        """The map's winding and the source vertices it folds (`folded`).
         The winding is 1 when most faces land facing the way the target's surface does (their
         normal with the target's normals at their corners), -1 when most face into it: a source
         wound the other way round than the target, which `folded` then reads the other way round."""
-        facing = self._facing(np.arange(len(self.faces)), mapping)
+        facing = self._facing(mapping)
         winding = -1 if 2 * np.count_nonzero(facing < 0) > np.count_nonzero(np.isfinite(facing)) else 1
-        return winding, self.incidence @ (winding * facing <= 0) > 0
+        return winding, self.folded(mapping, winding)
 
     def turned_faces(self, mapping: np.ndarray) -> float:
         """The fraction of the mapped faces whose image faces against most of the others (the
@@ -239,31 +239,28 @@ class RigidFrame:
         neither way): a few percent where the map keeps the surface's orientation (either way
         round), a third and more where a part of the shape is mapped mirror-wise, its faces
         turned over."""
-        facing = self._facing(np.arange(len(self.faces)), mapping)
+        facing = self._facing(mapping)
         facing = facing[np.isfinite(facing)]
         return min(np.count_nonzero(facing < 0), np.count_nonzero(facing > 0)) / max(1, len(facing))
 
     def folded(self, mapping: np.ndarray, winding: int, vertices: np.ndarray | None = None) -> np.ndarray:
         """Per source vertex (of `vertices`, default all): the map folds one of its faces, i.e.
-        carries it onto a triangle that faces into the target. A right map folds almost none
-        (0.2-0.3% of the faces on SCAPE dev pairs), a scrambled patch a third of them. Faces
-        with an unmapped corner fold nothing."""
-        incidence = self.incidence if vertices is None else self.incidence[vertices]
-        faces = np.unique(incidence.indices)
-        face_folded = np.zeros(len(self.faces))
-        face_folded[faces] = winding * self._facing(faces, mapping) <= 0
-        return incidence @ face_folded > 0
+        carries it onto a triangle that faces into the target (or onto a degenerate one). A right
+        map folds almost none (0.2-0.3% of the faces on SCAPE dev pairs), a scrambled patch a
+        third of them. Faces with an unmapped corner fold nothing."""
+        from .kernels import folded_vertices  # numba: loaded only where it runs
 
-    def _facing(self, faces: np.ndarray, mapping: np.ndarray) -> np.ndarray:
-        """Per face: its image's normal dotted with the target's normals at the image's corners
-        (nan where a corner is unmapped)."""
-        images = mapping[self.faces[faces]]
-        mapped = (images >= 0).all(axis=1)
-        corners = self.target[images[mapped]]
-        facing = np.full(len(faces), np.nan)
-        facing[mapped] = np.einsum("ij,ij->i", np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]),
-                                   self.normals[images[mapped]].sum(axis=1))
-        return facing
+        vertices = np.arange(len(self.source)) if vertices is None else vertices
+        return folded_vertices(self.incidence.indptr, self.incidence.indices, self.faces,
+                               np.ascontiguousarray(mapping, dtype=np.int64), self.target, self.normals, winding,
+                               np.ascontiguousarray(vertices, dtype=np.int64))
+
+    def _facing(self, mapping: np.ndarray) -> np.ndarray:
+        """Per source face: its image's normal dotted with the target's normals at the image's
+        corners (nan where a corner is unmapped)."""
+        from .kernels import faces_facing  # numba: loaded only where it runs
+
+        return faces_facing(self.faces, np.ascontiguousarray(mapping, dtype=np.int64), self.target, self.normals)
 
 
 class Placements:

@@ -442,3 +442,32 @@ def test_fits_are_the_weighted_kabsch_fits_with_their_affine_correction(sample_s
         affine = np.linalg.solve(design.T @ (closeness[:, None] * design) + np.diag(ridge.sum(axis=1)),
                                  design.T @ (closeness[:, None] * (images - centre) / frame.unit) + ridge)
         assert np.allclose(carried[at * 25], centre + affine[3] * frame.unit, rtol=0, atol=1e-9 * frame.unit)
+
+
+def test_folds_read_each_faces_image_against_the_targets_normals(sample_shapes):
+    """The compiled folds against the textbook's: per face, (b - a) x (c - a) of its image dotted
+    with the target's normals at the image's corners; a vertex folds where one of its mapped
+    faces reads <= 0 under the winding."""
+    source, target = (shape.mesh for shape in sample_shapes)
+    frame = RigidFrame(source, target, local_geodesics(source, 10))
+    rng = np.random.default_rng(8)
+    mapping = np.arange(source.n_vertices)
+    scrambled = rng.random(len(mapping)) < 0.1
+    mapping[scrambled] = rng.integers(0, target.n_vertices, scrambled.sum())
+    mapping[rng.random(len(mapping)) < 0.05] = -1
+    corners = mapping[source.faces]
+    mapped = (corners >= 0).all(axis=1)
+    a, b, c = (target.vertices[corners[mapped, i]] for i in range(3))
+    expected = np.full(len(source.faces), np.nan)
+    expected[mapped] = np.sum(np.cross(b - a, c - a) * target.vertex_normals[corners[mapped]].sum(axis=1), axis=1)
+    winding, folded = frame.folds(mapping)
+    assert winding == 1
+    facing_against = np.zeros(len(source.faces), dtype=bool)
+    facing_against[mapped] = expected[mapped] <= 0
+    assert 0.01 < facing_against.mean() < 0.5  # scrambled faces turn, the others do not
+    folded_expected = np.zeros(source.n_vertices, dtype=bool)
+    folded_expected[source.faces[facing_against].ravel()] = True
+    assert np.array_equal(folded, folded_expected)
+    some = rng.choice(source.n_vertices, 200, replace=False)
+    assert np.array_equal(frame.folded(mapping, -1, some), np.isin(some, source.faces[mapped & ~facing_against]) |
+                          np.isin(some, source.faces[mapped & (expected == 0)]))
