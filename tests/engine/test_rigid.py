@@ -398,6 +398,17 @@ def test_the_last_state_settles_the_map_without_the_2_hop_step(flipped_pair):
     assert accuracy[1] > accuracy[0] + 2
 
 
+def _scrambled_frame(sample_shapes, ball: int, fraction: float, seed: int):
+    """The sample pair's frame (balls of `ball`), a generator, and the identity map with about
+    `fraction` of the vertices sent to random targets."""
+    source, target = (shape.mesh for shape in sample_shapes)
+    rng = np.random.default_rng(seed)
+    mapping = np.arange(source.n_vertices)
+    scrambled = rng.random(len(mapping)) < fraction
+    mapping[scrambled] = rng.integers(0, target.n_vertices, scrambled.sum())
+    return source, target, RigidFrame(source, target, local_geodesics(source, ball)), rng, mapping
+
+
 def _reference_fit(points, images, weights):
     """Weighted Kabsch by SVD, the reflection fixed: (rotation, translation)."""
     centre_p, centre_q = weights @ points / weights.sum(), weights @ images / weights.sum()
@@ -412,12 +423,7 @@ def test_fits_are_the_weighted_kabsch_fits_with_their_affine_correction(sample_s
     rotation, then the ridge-regularised affine least squares for the carried position."""
     from gem_viewer.engine.rigid import AFFINE_RIDGE, DISTANCE_POWER, MIN_ANCHORS
 
-    source, target = (shape.mesh for shape in sample_shapes)
-    frame = RigidFrame(source, target, local_geodesics(source, 30))
-    rng = np.random.default_rng(3)
-    mapping = np.arange(source.n_vertices)
-    noisy = rng.random(len(mapping)) < 0.2
-    mapping[noisy] = rng.integers(0, target.n_vertices, noisy.sum())
+    source, target, frame, rng, mapping = _scrambled_frame(sample_shapes, ball=30, fraction=0.2, seed=3)
     mapping[::7] = target.n_vertices - 1 - mapping[::7]  # whole reversed stretches: mirrored and scrambled fits
     anchors = rng.random(len(mapping)) < 0.7
     vertices = np.arange(source.n_vertices)
@@ -448,12 +454,7 @@ def test_folds_read_each_faces_image_against_the_targets_normals(sample_shapes):
     """The compiled folds against the textbook's: per face, (b - a) x (c - a) of its image dotted
     with the target's normals at the image's corners; a vertex folds where one of its mapped
     faces reads <= 0 under the winding."""
-    source, target = (shape.mesh for shape in sample_shapes)
-    frame = RigidFrame(source, target, local_geodesics(source, 10))
-    rng = np.random.default_rng(8)
-    mapping = np.arange(source.n_vertices)
-    scrambled = rng.random(len(mapping)) < 0.1
-    mapping[scrambled] = rng.integers(0, target.n_vertices, scrambled.sum())
+    source, target, frame, rng, mapping = _scrambled_frame(sample_shapes, ball=10, fraction=0.1, seed=8)
     mapping[rng.random(len(mapping)) < 0.05] = -1
     corners = mapping[source.faces]
     mapped = (corners >= 0).all(axis=1)
