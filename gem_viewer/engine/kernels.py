@@ -32,7 +32,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _sort_pairs(values, vertices, count):
     """Sort (values, vertices)[:count] by value, then vertex, in place (insertion sort: the
     values arrive nearly in order)."""
@@ -220,7 +220,7 @@ def rigid_fits(source, images, neighbours, distances, rows, nearest, is_anchor, 
     return residual, predicted
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _rigid_motion(points, targets, weights, rotation, translation, scratch):
     """The weighted least-squares proper rotation and translation carrying points onto targets
     (Horn's quaternion method: the rotation is the top eigenvector of a symmetric 4x4 matrix, so
@@ -262,7 +262,7 @@ def _rigid_motion(points, targets, weights, rotation, translation, scratch):
     translation[2] = qz - (rotation[2, 0] * px + rotation[2, 1] * py + rotation[2, 2] * pz)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _top_eigenvector(matrix, vectors):
     """The unit eigenvector of the symmetric 4x4 `matrix`'s largest eigenvalue (cyclic Jacobi
     rotations until the off-diagonal part is negligible; `matrix` and `vectors` are overwritten)."""
@@ -305,7 +305,7 @@ def _top_eigenvector(matrix, vectors):
     return vectors[0, top], vectors[1, top], vectors[2, top], vectors[3, top]
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _carry(vertex, points, targets, weights, rotation, translation, unit, affine_ridge, scratch, out):
     """Where the rigid motion, corrected by the weighted affine map that best fits what it leaves
     (ridge towards none), carries `vertex`: in `unit`s around the carried vertex, the targets
@@ -396,7 +396,7 @@ def two_hop_scores(ring_n_indptr, ring_n_indices, ring_m_indptr, ring_m_indices,
     return indptr, indices[:nnz], data[:nnz]
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _place_by_level(items, levels, start, slots, items_out, levels_out):
     """Write `items` with their `levels` (non-negative integers below len(slots) - 1) to
     items_out / levels_out from `start` on, by level descending, in their order within a
