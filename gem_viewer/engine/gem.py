@@ -220,7 +220,8 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
             yield stage("descriptors", "SHOT descriptors")
             shot = [workers.submit(lambda cancel, shape=shape, plan=plan: shape.descriptors(
                 *plan.descriptors, cancel=cancel)) for shape, plan in planned]
-        two_ring_m, two_ring_n = shape_m.two_ring, shape_n.two_ring  # before the eigensolver reads the adjacency
+        # Before the eigensolver reads the adjacency; in compressed columns, as each 2-hop step reads them.
+        two_ring_m, two_ring_n = shape_m.two_ring.tocsc(), shape_n.two_ring.tocsc()
         eigen = [workers.submit(lambda cancel, shape=shape, plan=plan: shape.eigenpairs(plan.eigenpairs, cancel=cancel))
                  for shape, plan in planned if plan.eigenpairs]
         # The larger balls first (n's on a tie), so that the smaller ones fill the other core at the end.
@@ -576,7 +577,7 @@ def _targets(row_of_col: np.ndarray) -> np.ndarray:
     return row_of_col
 
 
-def two_hop_step(two_ring_n: sp.csr_matrix, two_ring_m: sp.csr_matrix, mapping: np.ndarray,
+def two_hop_step(two_ring_n: sp.spmatrix, two_ring_m: sp.spmatrix, mapping: np.ndarray,
                  cancel: Callable[[], bool] | None = None, positions_n: np.ndarray | None = None) -> np.ndarray:
     """One round of the 2-hop algorithm: greedy(W2_N P W2_M).
 
@@ -590,7 +591,7 @@ def two_hop_step(two_ring_n: sp.csr_matrix, two_ring_m: sp.csr_matrix, mapping: 
 
     n_n = two_ring_n.shape[0]
     mapped = mapping >= 0
-    ring_n, ring_m = sp.csc_matrix(two_ring_n), sp.csc_matrix(two_ring_m)
+    ring_n, ring_m = sp.csc_matrix(two_ring_n), sp.csc_matrix(two_ring_m)  # no copy when given so
     # Straight to the compressed columns the greedy reads, without scipy's product and its transpose.
     scores = two_hop_scores(ring_n.indptr, ring_n.indices, ring_m.indptr, ring_m.indices,
                             np.ascontiguousarray(mapping, dtype=np.int64), n_n)
