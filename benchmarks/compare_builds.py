@@ -5,10 +5,11 @@ seconds measured at different times prove little. This checks REF out in a tempo
 worktree and runs `gem-match` of REF and of this work tree alternately (which one goes first
 alternates too), each run cold (a fresh, empty eigenpair cache) in a fresh process on the same
 venv, with the build's package first on PYTHONPATH, after one untimed run of the sample pair
-per preset for each build (a build with compiled loops compiles them then, once). Per pair it prints each build's median
-wall time, the ratio REF / work (above 1: the work tree is faster), each build's peak RSS (the
-largest child's), the load average before and after, and whether both builds give the same
-map, or, where they differ, each one's accuracy at error 0 when the pair has ground truth.
+per preset for each build (a build with compiled loops compiles them then, once). Per pair it
+prints each build's median wall time, the ratio REF / work (above 1: the work tree is faster),
+each build's peak RSS (the largest child's), the load average before and after, and whether
+both builds give the same map, or, where they differ, each one's accuracy at error 0 when the
+pair has ground truth.
 
     python benchmarks/compare_builds.py REF [--pairs DATASET:SRC-TGT[@PRESET] ...] [--preset P]
                                         [-n 3] [--data-dir ../shared/datasets] [--out FILE]

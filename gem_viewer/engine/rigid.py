@@ -225,13 +225,13 @@ class RigidFrame:
         return residuals, lands & (mapping >= 0)
 
     def folds(self, mapping: np.ndarray) -> tuple[int, np.ndarray]:
-        """The map's winding and the source vertices it folds (`folded`).
+        """The map's winding and the source vertices it folds (`folded`), every face read once.
         The winding is 1 when most faces land facing the way the target's surface does (their
         normal with the target's normals at their corners), -1 when most face into it: a source
         wound the other way round than the target, which `folded` then reads the other way round."""
         facing = self._facing(mapping)
         winding = -1 if 2 * np.count_nonzero(facing < 0) > np.count_nonzero(np.isfinite(facing)) else 1
-        return winding, self.folded(mapping, winding)
+        return winding, self.incidence @ (winding * facing <= 0) > 0  # nan (an unmapped corner): not <= 0
 
     def turned_faces(self, mapping: np.ndarray) -> float:
         """The fraction of the mapped faces whose image faces against most of the others (the
