@@ -336,17 +336,21 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
     def settled(state: IterationState, mapping: np.ndarray) -> list[Event]:
         """The last map settled: up to SETTLING_PASSES rounds of the rigid test (with `on_image`)
         and re-placement without the 2-hop step, at thresholds SETTLING_TEST and SETTLING_PLACEMENT
-        times the last iteration's, until the map stops changing; one more state."""
+        times the last iteration's, until the map stops changing; one more state. A round is a
+        function of the map it starts from: once a map comes back (a fixed point, or TOPKIDS's
+        cycles of a few rounds) the map SETTLING_PASSES rounds would give is read off the cycle."""
         last = params.threshold(params.iterations)
         threshold = SETTLING_TEST * last
         timings = {}
         started = time.perf_counter()
+        rounds = _Recurrence(clock)
         for _ in range(SETTLING_PASSES):
             lmd, landmarks, winding = rigid_landmarks(mapping, threshold, on_image=True)
-            settled_mapping = replaced(mapping, landmarks, SETTLING_PLACEMENT * last, winding, {})
-            if np.array_equal(settled_mapping, mapping):
+            if rounds.returns((lmd, landmarks), mapping):
+                mapping = rounds.step(SETTLING_PASSES)[1]
                 break
-            mapping = settled_mapping
+            mapping = replaced(mapping, landmarks, SETTLING_PLACEMENT * last, winding, {})
+        lmd, landmarks = rounds.step(SETTLING_PASSES - 1)[0]  # the test of the map before the last round
         timings["settling"] = time.perf_counter() - started
         return [stage("settling", "the last map's landmarks re-placed without the 2-hop step"),
                 output.state(state.iteration + 1, mapping, landmarks, lmd, threshold, timings,
@@ -465,30 +469,38 @@ class _SamplingWatch:
 
 
 class _Recurrence:
-    """The states of a stretch of steps each of which is a function of the map it starts from:
-    once a map comes back (a fixed point, or a cycle), every later step repeats the cycle, so
-    its states are reported without being recomputed."""
+    """The steps of a stretch each of which is a function of the map it starts from: once a map
+    comes back (a fixed point, or a cycle), every later step repeats the cycle, so its results
+    are read off the steps remembered instead of being recomputed."""
 
     def __init__(self, clock: float):
         self._clock = clock
-        self._steps: list[tuple[IterationState, np.ndarray]] = []
+        self._steps: list[tuple[object, np.ndarray]] = []
         self._step_of_digest: dict[bytes, int] = {}
         self._first: int | None = None
 
-    def returns(self, state: IterationState, mapping: np.ndarray) -> bool:
-        """Remembers a step; True when its map is the map of an earlier step of the stretch."""
+    def returns(self, item: object, mapping: np.ndarray) -> bool:
+        """Remembers a step's map and what came with it; True when the map is that of an earlier step."""
         digest = hashlib.blake2b(np.ascontiguousarray(mapping).tobytes(), digest_size=16).digest()
         earlier = self._step_of_digest.setdefault(digest, len(self._steps))
-        self._steps.append((state, mapping))
+        self._steps.append((item, mapping))
         if earlier < len(self._steps) - 1 and np.array_equal(self._steps[earlier][1], mapping):
             self._first = earlier
         return self._first is not None
 
-    def continued(self, done: int, last: int) -> Iterator[tuple[IterationState, np.ndarray]]:
-        """The states (numbered `done` + 1 .. `last`) and maps of the steps after the one that returned."""
+    def step(self, index: int) -> tuple[object, np.ndarray]:
+        """(item, map) of step `index` (0: the first remembered), past the last one by the cycle."""
+        if index < len(self._steps):
+            return self._steps[index]
         period = len(self._steps) - 1 - self._first
+        return self._steps[self._first + (index - self._first) % period]
+
+    def continued(self, done: int, last: int) -> Iterator[tuple[IterationState, np.ndarray]]:
+        """The states (numbered `done` + 1 .. `last`) and maps of the steps after the one that returned,
+        the last remembered step being state `done`."""
+        current = len(self._steps) - 1
         for later in range(done + 1, last + 1):
-            state, mapping = self._steps[self._first + (later - done) % period]
+            state, mapping = self.step(current + later - done)
             yield replace(state, iteration=later, timings={}, elapsed=time.perf_counter() - self._clock), mapping
 
 

@@ -6,7 +6,8 @@ import hashlib
 import numpy as np
 import pytest
 
-from gem_viewer.engine.gem import IterationState, Stage, keeps_every_edge, run_gem, two_hop_step
+import gem_viewer.engine.gem as gem
+from gem_viewer.engine.gem import IterationState, Stage, final_state, keeps_every_edge, run_gem, two_hop_step
 from gem_viewer.engine.geodesics import local_geodesics
 from gem_viewer.engine.mesh import load_mesh, mesh_from_arrays
 from gem_viewer.engine.params import GemParameters
@@ -396,6 +397,51 @@ def test_the_last_state_settles_the_map_without_the_2_hop_step(flipped_pair):
     truth = np.arange(source.n_vertices)
     accuracy = [100 * np.mean(state.correspondence == truth) for state in (last_iteration, settled)]
     assert accuracy[1] > accuracy[0] + 2
+
+
+def test_a_recurrence_reads_later_steps_off_its_cycle():
+    """Steps of a function with a cycle of period 3 after a tail of 2 (and of a fixed point):
+    every later step read off the remembered ones is the step computed."""
+    def step(value: int) -> int:
+        return value + 1 if value < 4 else 2 + (value - 1) % 3  # 0 1 2 3 4 2 3 4 2 ...
+
+    for start, period in ((0, 3), (7, 1)):
+        def advance(value: int) -> int:
+            return step(value) if start == 0 else 7  # the second: a fixed point from the first step
+
+        recurrence, value, computed = gem._Recurrence(0.0), start, []
+        while not recurrence.returns(f"item {value}", np.array([value])):
+            computed.append(value)
+            value = advance(value)
+        later = [start]
+        for _ in range(40):
+            later.append(advance(later[-1]))
+        assert [int(recurrence.step(index)[1][0]) for index in range(41)] == later
+        assert [recurrence.step(index)[0] for index in range(41)] == [f"item {value}" for value in later]
+        assert len(recurrence._steps) - 1 - recurrence._first == period
+
+
+@pytest.mark.dataset
+@pytest.mark.slow  # two default runs on a 12k TOPKIDS pair
+def test_a_settling_cycle_gives_the_map_of_every_round_run(monkeypatch):
+    """TOPKIDS kid07 -> kid00 settles into a cycle of rounds: the settled map read off it is the
+    map (and the landmarks) of SETTLING_PASSES rounds computed one by one."""
+    source, target = (Shape(load_mesh(dataset("TOPKIDS", name))) for name in ("kid07.off", "kid00.off"))
+    rounds = []
+    returns = gem._Recurrence.returns
+
+    def remembered(self, item, mapping):
+        rounds.append(isinstance(item, tuple) and returns(self, item, mapping))
+        return rounds[-1]
+
+    monkeypatch.setattr(gem._Recurrence, "returns", remembered)
+    read_off = final_state(run_gem(source, target, GemParameters()))
+    assert rounds[-1] and len(rounds) - rounds.index(True) < gem.SETTLING_PASSES  # it did cycle, early
+    monkeypatch.setattr(gem._Recurrence, "returns", lambda self, item, mapping: returns(self, item, mapping)
+                        and not isinstance(item, tuple))  # remembered, but the rounds never stop
+    every_round = final_state(run_gem(source, target, GemParameters()))
+    for field in ("correspondence", "landmarks", "lmd"):
+        np.testing.assert_array_equal(getattr(read_off, field), getattr(every_round, field))
 
 
 def _scrambled_frame(sample_shapes, ball: int, fraction: float, seed: int):
