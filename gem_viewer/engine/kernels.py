@@ -8,6 +8,9 @@ only vectorise over many rows at the interpreter's pace.
   formed by the same floating-point operations in the same order as geodesics.py describes (no
   fast-math, no fused multiply-adds): the balls do not depend on batching or threads.
 - `scan_in_order` (matching.take_greedily): the greedy's scan of pairs in order;
+  `entries_at_least` and `pair_dots` (matching._row_prefixes): a block's float32 screen read
+  in one pass, and the exact scores of the pairs it keeps, read in place (numpy's gathers wrote
+  each pair's two factor rows out first: ~3.6 GB on TOPKIDS's SHOT greedy);
   `by_level_in_columns` and `open_entries_at` (matching.greedy_levels) find, level by level of
   integer scores, the entries still open, reading only the columns still free.
 - `two_hop_scores` (gem.two_hop_step): the 2-hop scores straight from both 2-rings and the map,
@@ -496,3 +499,48 @@ def folded_vertices(vertex_faces_indptr, vertex_faces, faces, mapping, target, n
                 folded[at] = True
                 break
     return folded
+
+
+@njit(cache=True, nogil=True)
+def entries_at_least(block, thresholds):
+    """(rows, columns, values) of the entries of `block` at least their row's threshold, row by
+    row, columns ascending (np.nonzero's order)."""
+    n_rows, n_cols = block.shape
+    count = 0
+    for row in range(n_rows):
+        for col in range(n_cols):
+            if block[row, col] >= thresholds[row]:
+                count += 1
+    rows = np.empty(count, dtype=np.int64)
+    cols = np.empty(count, dtype=np.int64)
+    values = np.empty(count, dtype=block.dtype)
+    at = 0
+    for row in range(n_rows):
+        for col in range(n_cols):
+            if block[row, col] >= thresholds[row]:
+                rows[at], cols[at], values[at] = row, col, block[row, col]
+                at += 1
+    return rows, cols, values
+
+
+@njit(cache=True, nogil=True)
+def pair_dots(left, right_t, rows, cols):
+    """left[rows[i]] . right_t[cols[i]] for integer-valued factors whose every partial sum is
+    exact (matching.exact_factors): four running sums, which give the bits of any other order."""
+    values = np.empty(len(rows))
+    width = left.shape[1]
+    for at in range(len(rows)):
+        a, b = left[rows[at]], right_t[cols[at]]
+        s0 = s1 = s2 = s3 = 0.0
+        j = 0
+        while j + 4 <= width:
+            s0 += a[j] * b[j]
+            s1 += a[j + 1] * b[j + 1]
+            s2 += a[j + 2] * b[j + 2]
+            s3 += a[j + 3] * b[j + 3]
+            j += 4
+        while j < width:
+            s0 += a[j] * b[j]
+            j += 1
+        values[at] = (s0 + s1) + (s2 + s3)
+    return values

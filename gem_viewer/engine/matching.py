@@ -261,14 +261,12 @@ class _ScreenedProduct:
 
 
 def _pair_dots(left: np.ndarray, right_t: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-    """left[rows[i]] . right_t[cols[i]], gathering at most a block of factor rows at a time.
-    Sums of exact integer products: chunking changes no bit."""
-    values = np.empty(len(rows))
-    chunk = max(1, BLOCK_BYTES // (16 * max(1, left.shape[1])))
-    for start in range(0, len(rows), chunk):
-        part = slice(start, start + chunk)
-        values[part] = np.einsum("ij,ij->i", left[rows[part]], right_t[cols[part]])
-    return values
+    """left[rows[i]] . right_t[cols[i]]: sums of exact integer products (compiled:
+    kernels.pair_dots), the same bits in any order."""
+    from .kernels import pair_dots  # numba: loaded only where it runs
+
+    return pair_dots(left, right_t, np.ascontiguousarray(rows, dtype=np.int64),
+                     np.ascontiguousarray(cols, dtype=np.int64))
 
 
 def _duplicate_rows(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
@@ -441,11 +439,12 @@ def _row_prefixes(scores, rows: np.ndarray, free: np.ndarray, count: int) -> tup
     """Per row, its first `count` free columns under (score descending, column ascending),
     as positions in `free`, with their exact scores."""
     approximate, bound = scores.approximate(rows, free)
+    from .kernels import entries_at_least  # numba: loaded only where it runs
+
     threshold = _lower_threshold(approximate, count)
-    keep_rows, keep_cols = np.nonzero(approximate >= (threshold - 2 * bound)[:, None])
+    keep_rows, keep_cols, rough = entries_at_least(approximate, threshold - 2 * bound)
     # Among those, the count-th largest approximate score is the row's own; only the
     # columns within twice the bound of it can be among its first `count` exactly.
-    rough = approximate[keep_rows, keep_cols]
     order = np.lexsort((-rough, keep_rows))
     kept = np.bincount(keep_rows, minlength=len(rows))
     starts = np.cumsum(kept) - kept

@@ -58,6 +58,21 @@ def test_exact_factors_make_every_grouping_give_the_same_scores():
     assert np.all(np.abs(left / np.abs(left).max() - np.round(left) / np.abs(left).max()) < 1e-6)
 
 
+
+def test_the_compiled_screen_and_exact_scores_are_numpys():
+    from gem_viewer.engine.kernels import entries_at_least, pair_dots
+
+    rng = np.random.default_rng(6)
+    left, right = exact_factors(rng.standard_normal((300, 353)), rng.standard_normal((353, 2000)))
+    rows, cols = rng.integers(0, 300, 5000), rng.integers(0, 2000, 5000)  # 353: a width not a multiple of 4
+    whole = left @ right
+    assert np.array_equal(pair_dots(left, np.ascontiguousarray(right.T), rows, cols), whole[rows, cols])
+    block = (left[:50] @ right).astype(np.float32)
+    thresholds = np.quantile(block, 0.97, axis=1) - rng.random(50)
+    kept_rows, kept_cols, values = entries_at_least(block, thresholds)
+    assert np.array_equal(np.stack([kept_rows, kept_cols]), np.nonzero(block >= thresholds[:, None]))
+    assert np.array_equal(values, block[kept_rows, kept_cols])
+
 @pytest.mark.parametrize("step", [1.0, 0.25])  # integer counts sort by radix; quarters take the float sort, tied
 def test_sparse_equals_reference_including_implicit_zeros(step):
     rng = np.random.default_rng(7)
