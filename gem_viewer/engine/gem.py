@@ -49,7 +49,7 @@ from .propagation import HalfEdges, propagate_faces
 from .refine import refined_map
 from .rigid import RigidFrame
 from .shape import Shape
-from .workers import SideBySide
+from .workers import WORKERS, SideBySide, ordered_map
 
 # Rigid iterations after which the map's local fits tell shapes sampled apart (refined from there
 # on) from shapes that share their sampling; by then the latter's fits land on vertices (median
@@ -604,9 +604,16 @@ def two_hop_step(two_ring_n: sp.spmatrix, two_ring_m: sp.spmatrix, mapping: np.n
     n_n = two_ring_n.shape[0]
     mapped = mapping >= 0
     ring_n, ring_m = sp.csc_matrix(two_ring_n), sp.csc_matrix(two_ring_m)  # no copy when given so
-    # Straight to the compressed columns the greedy reads, without scipy's product and its transpose.
-    scores = two_hop_scores(ring_n.indptr, ring_n.indices, ring_m.indptr, ring_m.indices,
-                            np.ascontiguousarray(mapping, dtype=np.int64), n_n)
+    # Straight to the compressed columns the greedy reads, without scipy's product and its transpose;
+    # the halves of the columns side by side (each column is scored alone: the same entries).
+    images = np.ascontiguousarray(mapping, dtype=np.int64)
+    halves = np.linspace(0, len(mapping), WORKERS + 1).astype(np.int64)
+    parts = list(ordered_map(lambda part: two_hop_scores(ring_n.indptr, ring_n.indices, ring_m.indptr, ring_m.indices,
+                                                         images, n_n, halves[part], halves[part + 1]),
+                             range(WORKERS)))
+    offsets = np.cumsum([0] + [len(indices) for _, indices, _ in parts])
+    scores = (np.concatenate([parts[0][0][:1]] + [indptr[1:] + offset for (indptr, _, _), offset in zip(parts, offsets)]),
+              np.concatenate([indices for _, indices, _ in parts]), np.concatenate([data for _, _, data in parts]))
     shape = (n_n, len(mapping))
     if positions_n is None:
         return _targets(greedy_levels(*scores, shape, cancel))

@@ -14,7 +14,8 @@ only vectorise over many rows at the interpreter's pace.
   `by_level_in_columns` and `open_entries_at` (matching.greedy_levels) find, level by level of
   integer scores, the entries still open, reading only the columns still free.
 - `two_hop_scores` (gem.two_hop_step): the 2-hop scores straight from both 2-rings and the map,
-  in the greedy's order of compressed columns (scipy formed the product, then its transpose).
+  in the greedy's order of compressed columns (scipy formed the product, then its transpose);
+  the step runs it on the two halves of the columns side by side.
 - `nearest_anchors` (rigid.RigidFrame.nearest_anchors): each vertex's nearest anchors in its ball.
 - `faces_facing`, `folded_vertices` (rigid.RigidFrame's folds): which way each face's image turns.
 - `rigid_fits` (rigid.RigidFrame.fit): each vertex's rigid fit of its neighbours, its residual and
@@ -358,15 +359,15 @@ def _carry(vertex, points, targets, weights, rotation, translation, unit, affine
 
 
 @njit(cache=True, nogil=True)
-def two_hop_scores(ring_n_indptr, ring_n_indices, ring_m_indptr, ring_m_indices, mapping, n_rows):
-    """The 2-hop scores W2_N P W2_M in compressed columns, each column's entries by score
-    descending (as `by_level_in_columns` orders them), from the patterns of both 0/1 2-rings in
-    compressed columns and the map P (mapping[c]: the image of source vertex c, -1 for none):
-    entry (r, j) counts the vertices of source j's 2-ring whose image has r in its 2-ring."""
-    n_cols = len(ring_m_indptr) - 1
+def two_hop_scores(ring_n_indptr, ring_n_indices, ring_m_indptr, ring_m_indices, mapping, n_rows, first, last):
+    """The 2-hop scores W2_N P W2_M of columns first..last-1 in compressed columns, each column's
+    entries by score descending (as `by_level_in_columns` orders them), from the patterns of both
+    0/1 2-rings in compressed columns and the map P (mapping[c]: the image of source vertex c, -1
+    for none): entry (r, j) counts the vertices of source j's 2-ring whose image has r in its 2-ring."""
+    n_cols = last - first
     bound = 0  # entries at most: one per (2-ring vertex, its image's 2-ring vertex)
     widest = 0
-    for col in range(n_cols):
+    for col in range(first, last):
         widest = max(widest, ring_m_indptr[col + 1] - ring_m_indptr[col])
         for edge in range(ring_m_indptr[col], ring_m_indptr[col + 1]):
             image = mapping[ring_m_indices[edge]]
@@ -381,7 +382,7 @@ def two_hop_scores(ring_n_indptr, ring_n_indices, ring_m_indptr, ring_m_indices,
     nnz = 0
     for col in range(n_cols):
         count = 0
-        for edge in range(ring_m_indptr[col], ring_m_indptr[col + 1]):
+        for edge in range(ring_m_indptr[first + col], ring_m_indptr[first + col + 1]):
             image = mapping[ring_m_indices[edge]]
             if image < 0:
                 continue

@@ -265,9 +265,10 @@ def test_cancel_during_preprocessing_leaves_no_worker_running():
 
 
 def test_the_two_hop_step_scores_w2n_p_w2m_also_for_a_partial_map(sample_shapes):
-    """The step forms W2_N P W2_M straight from the rings and the map (kernels.two_hop_scores),
-    each column by score descending: the same scores and the same matching, also where a
-    partial start map leaves vertices unmapped (their columns of P are zero)."""
+    """The step forms W2_N P W2_M straight from the rings and the map (kernels.two_hop_scores, on
+    any range of columns: the step scores two halves side by side), each column by score
+    descending: the same scores and the same matching, also where a partial start map leaves
+    vertices unmapped (their columns of P are zero)."""
     from gem_viewer.engine.kernels import two_hop_scores
 
     source, target = sample_shapes
@@ -279,10 +280,12 @@ def test_the_two_hop_step_scores_w2n_p_w2m_also_for_a_partial_map(sample_shapes)
                                 shape=(target.n_vertices, source.n_vertices))
     product = (target.two_ring @ permutation @ source.two_ring).toarray()
     ring_n, ring_m = sp.csc_matrix(target.two_ring), sp.csc_matrix(source.two_ring)
-    indptr, rows, counts = two_hop_scores(ring_n.indptr, ring_n.indices, ring_m.indptr, ring_m.indices, mapping,
-                                          target.n_vertices)
-    assert np.array_equal(sp.csc_matrix((counts, rows, indptr), shape=product.shape).toarray(), product)
-    assert all((np.diff(counts[start:end]) <= 0).all() for start, end in zip(indptr[:-1], indptr[1:]))
+    for first, last in ((0, source.n_vertices), (0, 217), (217, source.n_vertices)):  # all, and the step's halves
+        indptr, rows, counts = two_hop_scores(ring_n.indptr, ring_n.indices, ring_m.indptr, ring_m.indices, mapping,
+                                              target.n_vertices, first, last)
+        assert np.array_equal(sp.csc_matrix((counts, rows, indptr), shape=(target.n_vertices, last - first)).toarray(),
+                              product[:, first:last])
+        assert all((np.diff(counts[start:end]) <= 0).all() for start, end in zip(indptr[:-1], indptr[1:]))
     expected = greedy_sparse(sp.csr_matrix(product))
     assert np.array_equal(two_hop_step(target.two_ring, source.two_ring, mapping), expected)
 
