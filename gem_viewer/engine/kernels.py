@@ -18,6 +18,8 @@ only vectorise over many rows at the interpreter's pace.
   the step runs it on the two halves of the columns side by side.
 - `nearest_anchors` (rigid.RigidFrame.nearest_anchors): each vertex's nearest anchors in its ball.
 - `faces_facing`, `folded_vertices` (rigid.RigidFrame's folds): which way each face's image turns.
+- `third_vertices` (propagation.HalfEdges): the face on each half-edge, read in its start vertex's
+  short row instead of a binary search over all half-edges (4.7 -> 0.3 ms for TOPKIDS's faces).
 - `rigid_fits` (rigid.RigidFrame.fit): each vertex's rigid fit of its neighbours, its residual and
   where it carries the vertex. Numpy spent most of it in one LAPACK SVD and one solve per fit
   (microseconds each for 3x3 and 4x4 matrices); here a fit takes ~1.5 us. Its rotations
@@ -545,3 +547,19 @@ def pair_dots(left, right_t, rows, cols):
             j += 1
         values[at] = (s0 + s1) + (s2 + s3)
     return values
+
+
+@njit(cache=True, nogil=True)
+def third_vertices(first, ends, third, starts, wanted_ends):
+    """Per half-edge (starts[i], wanted_ends[i]): the third vertex of its face, from each start
+    vertex's half-edges in compressed rows (first, ends, third); -1 where there is none."""
+    out = np.full(len(starts), -1, dtype=np.int64)
+    for at in range(len(starts)):
+        start = starts[at]
+        if start < 0 or start >= len(first) - 1:
+            continue
+        for edge in range(first[start], first[start + 1]):
+            if ends[edge] == wanted_ends[at]:
+                out[at] = third[edge]
+                break
+    return out

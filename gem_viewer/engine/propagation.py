@@ -32,16 +32,18 @@ class HalfEdges:
         self.n_vertices = n_vertices
         keys = (faces.astype(np.int64) * n_vertices + faces[:, [1, 2, 0]]).ravel()
         order = np.argsort(keys, kind="stable")
-        self.keys, self.third = keys[order], faces[:, [2, 0, 1]].ravel()[order].astype(np.int64)
-        repeated = np.flatnonzero(self.keys[1:] == self.keys[:-1])
+        keys, self.third = keys[order], faces[:, [2, 0, 1]].ravel()[order].astype(np.int64)
+        repeated = np.flatnonzero(keys[1:] == keys[:-1])
         self.third[np.concatenate([repeated, repeated + 1])] = -1
+        # Each vertex's half-edges (sorted by their end) in compressed rows: a lookup reads one short row.
+        self.ends = keys % max(1, n_vertices)
+        self.first = np.searchsorted(keys, np.arange(n_vertices + 1, dtype=np.int64) * n_vertices)
 
     def third_vertex(self, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
-        if not len(self.keys):
-            return np.full(len(starts), -1, dtype=np.int64)
-        wanted = starts.astype(np.int64) * self.n_vertices + ends
-        at = np.minimum(np.searchsorted(self.keys, wanted), len(self.keys) - 1)
-        return np.where(self.keys[at] == wanted, self.third[at], -1)
+        from .kernels import third_vertices  # numba: loaded only where it runs
+
+        return third_vertices(self.first, self.ends, self.third, np.ascontiguousarray(starts, dtype=np.int64),
+                              np.ascontiguousarray(ends, dtype=np.int64))
 
 
 def kept_faces(faces_m: np.ndarray, half_edges_n: HalfEdges, mapping: np.ndarray) -> np.ndarray:

@@ -62,6 +62,22 @@ def test_faces_of_opposite_orientation_determine_nothing():
     assert list(HalfEdges(clashing, 4).third_vertex(np.array([0]), np.array([1]))) == [-1]
 
 
+
+def test_each_half_edge_reads_the_third_vertex_of_its_face(pair_and_scrambled_map):
+    """On a real mesh, every half-edge of every face gives that face's third vertex, and any other
+    pair of vertices (the reversed half-edges of a boundary, vertex pairs far apart, -1) none."""
+    _, target, _ = pair_and_scrambled_map
+    half_edges = HalfEdges(target.faces, target.n_vertices)
+    faces = target.faces
+    for shift in range(3):
+        rolled = np.roll(faces, -shift, axis=1)
+        assert np.array_equal(half_edges.third_vertex(rolled[:, 0], rolled[:, 1]), rolled[:, 2])
+    directed = set(zip(faces.ravel(), np.roll(faces, -1, axis=1).ravel()))
+    rng = np.random.default_rng(0)
+    starts, ends = rng.integers(-1, target.n_vertices, 5000), rng.integers(-1, target.n_vertices, 5000)
+    lookup = half_edges.third_vertex(starts, ends)
+    assert all((lookup[i] >= 0) == ((starts[i], ends[i]) in directed) for i in range(len(starts)))
+
 def test_the_paper_presets_propagate_nothing():
     assert all(GemParameters.preset(name).face_propagation == 0 for name in ("isometric", "non-isometric"))
     assert GemParameters().face_propagation == 0.9
