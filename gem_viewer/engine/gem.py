@@ -605,15 +605,15 @@ def two_hop_step(two_ring_n: sp.spmatrix, two_ring_m: sp.spmatrix, mapping: np.n
     mapped = mapping >= 0
     ring_n, ring_m = sp.csc_matrix(two_ring_n), sp.csc_matrix(two_ring_m)  # no copy when given so
     # Straight to the compressed columns the greedy reads, without scipy's product and its transpose;
-    # the halves of the columns side by side (each column is scored alone: the same entries).
+    # a range of columns per worker, side by side (each column is scored alone: the same entries).
     images = np.ascontiguousarray(mapping, dtype=np.int64)
-    halves = np.linspace(0, len(mapping), WORKERS + 1).astype(np.int64)
-    parts = list(ordered_map(lambda part: two_hop_scores(ring_n.indptr, ring_n.indices, ring_m.indptr, ring_m.indices,
-                                                         images, n_n, halves[part], halves[part + 1]),
-                             range(WORKERS)))
-    offsets = np.cumsum([0] + [len(indices) for _, indices, _ in parts])
-    scores = (np.concatenate([parts[0][0][:1]] + [indptr[1:] + offset for (indptr, _, _), offset in zip(parts, offsets)]),
-              np.concatenate([indices for _, indices, _ in parts]), np.concatenate([data for _, _, data in parts]))
+    bounds = np.linspace(0, len(mapping), WORKERS + 1).astype(np.int64)
+    indptrs, rows, counts = zip(*ordered_map(lambda part: two_hop_scores(
+        ring_n.indptr, ring_n.indices, ring_m.indptr, ring_m.indices, images, n_n, bounds[part], bounds[part + 1]),
+        range(WORKERS)))
+    offsets = np.cumsum([0] + [len(part) for part in rows])
+    scores = (np.concatenate([[0]] + [indptr[1:] + offset for indptr, offset in zip(indptrs, offsets)]),
+              np.concatenate(rows), np.concatenate(counts))
     shape = (n_n, len(mapping))
     if positions_n is None:
         return _targets(greedy_levels(*scores, shape, cancel))

@@ -15,11 +15,11 @@ only vectorise over many rows at the interpreter's pace.
   integer scores, the entries still open, reading only the columns still free.
 - `two_hop_scores` (gem.two_hop_step): the 2-hop scores straight from both 2-rings and the map,
   in the greedy's order of compressed columns (scipy formed the product, then its transpose);
-  the step runs it on the two halves of the columns side by side.
+  the step runs it on a range of columns per worker, side by side.
 - `nearest_anchors` (rigid.RigidFrame.nearest_anchors): each vertex's nearest anchors in its ball.
 - `faces_facing`, `folded_vertices` (rigid.RigidFrame's folds): which way each face's image turns.
 - `third_vertices` (propagation.HalfEdges): the face on each half-edge, read in its start vertex's
-  short row instead of a binary search over all half-edges (4.7 -> 0.3 ms for TOPKIDS's faces).
+  short row instead of a binary search over all half-edges (4.7 -> 0.5 ms for TOPKIDS's faces).
 - `rigid_fits` (rigid.RigidFrame.fit): each vertex's rigid fit of its neighbours, its residual and
   where it carries the vertex. Numpy spent most of it in one LAPACK SVD and one solve per fit
   (microseconds each for 3x3 and 4x4 matrices); here a fit takes ~1.5 us. Its rotations

@@ -438,9 +438,9 @@ def _most_depleted(row: int, row_done: np.ndarray, cand_cols: np.ndarray, cand_c
 def _row_prefixes(scores, rows: np.ndarray, free: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
     """Per row, its first `count` free columns under (score descending, column ascending),
     as positions in `free`, with their exact scores."""
-    approximate, bound = scores.approximate(rows, free)
     from .kernels import entries_at_least  # numba: loaded only where it runs
 
+    approximate, bound = scores.approximate(rows, free)
     threshold = _lower_threshold(approximate, count)
     keep_rows, keep_cols, rough = entries_at_least(approximate, threshold - 2 * bound)
     # Among those, the count-th largest approximate score is the row's own; only the

@@ -29,7 +29,6 @@ class HalfEdges:
     a non-manifold edge or faces of opposite orientations, where nothing is determined)."""
 
     def __init__(self, faces: np.ndarray, n_vertices: int):
-        self.n_vertices = n_vertices
         keys = (faces.astype(np.int64) * n_vertices + faces[:, [1, 2, 0]]).ravel()
         order = np.argsort(keys, kind="stable")
         keys, self.third = keys[order], faces[:, [2, 0, 1]].ravel()[order].astype(np.int64)

@@ -409,9 +409,8 @@ def test_a_recurrence_reads_later_steps_off_its_cycle():
         def advance(value: int) -> int:
             return step(value) if start == 0 else 7  # the second: a fixed point from the first step
 
-        recurrence, value, computed = gem._Recurrence(0.0), start, []
+        recurrence, value = gem._Recurrence(0.0), start
         while not recurrence.returns(f"item {value}", np.array([value])):
-            computed.append(value)
             value = advance(value)
         later = [start]
         for _ in range(40):
