@@ -24,7 +24,9 @@ non-landmarks by rigid fits of their landmark neighbours; step 1's ties by posit
 of one triangulation, the map re-derived face by face (`face_propagation`, propagation.py);
 after SAMPLING_CHECK iterations of the rigid test, on shapes sampled apart, the iterations stop and
 the map is refined many-to-one (`refinement`, refine.py); on the others, after the last iteration,
-SETTLING_PASSES rounds of the rigid test and re-placement without step 1 settle the map.
+SETTLING_PASSES rounds of the rigid test and re-placement without step 1 settle the map; the
+settled map (and, on shapes that share their sampling, the map of iteration WARM_UP_CHECK) is
+checked against the warm-up's by the mean LMD, and the warm-up's kept where it is less distorted.
 """
 
 from __future__ import annotations
@@ -38,8 +40,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
+from .distortion import lmd_scale, local_mapping_distortion, map_distortion
 from .errors import Cancelled, ParameterError
-from .geodesics import LocalGeodesics, edge_graph
+from .geodesics import edge_graph
 from .matching import exact_factors, fill_nearest_free, greedy_levels, greedy_lowrank
 from .memory import require as require_memory
 from .mesh import Mesh, require_area
@@ -77,9 +80,25 @@ SAMPLING_EARLIEST, SAMPLING_LEVEL, SAMPLING_STALL, SAMPLING_MARGIN = 8, 2, 0.01,
 # gain for ~15 rounds, then jitter by +-0.2 points without settling into a cycle.
 SETTLING_PASSES = 20
 SETTLING_TEST, SETTLING_PLACEMENT = 1.5, 2.0
+# The settled map is checked against the warm-up's (the map before any landmark test) by their
+# mean LMD, which reads no ground truth: the warm-up's is kept when it is lower by more than
+# SETTLING_CHECK_MARGIN. On TOPKIDS pairs of two kids, both with parts glued where they touch, the
+# rigid fits reach across the glued regions: on the dev pairs kid07 -> kid11 and kid04 -> kid12 the
+# warm-up's maps are 98.2% and 96.7% exact, the settled ones 93.8% and 91.4%, and the warm-up's mean
+# LMD is 12-13% lower. On the other dev pairs (kid05 -> kid09, kid01 -> kid03, kid03, kid07, kid09 and
+# kid12 -> kid00, SCAPE mesh004 -> 027 and 006 -> 026, multi-resolution FAUST 001 -> 002 and
+# 003 -> 004) the settled map is as exact or more, and its mean LMD at most 2.5% above the warm-up's.
+SETTLING_CHECK_MARGIN = 0.05
+# The same check after WARM_UP_CHECK iterations ends the iterations there, on shapes whose rigid
+# fits have come near the target's vertices (_SamplingWatch.near_vertices): on shapes meshed apart
+# the warm-up's map is a worse start for the refinement but often less distorted. On kid04 -> kid12
+# the iteration map's mean LMD is then already 10% above the warm-up's, where it is 1.2% above on
+# kid05 -> kid09 and below on the others, by 2.7-56% (after one iteration it is still above on
+# SCAPE mesh004 -> 027 and kid03 -> kid00, whose maps the iterations then improve).
+WARM_UP_CHECK = 3
 # The one state after the last iteration, by the step that made it (its timings' key), as the
 # progress line and the viewer name it.
-STEPS_AFTER_ITERATIONS = {"settling": "settled map", "refinement": "refined map"}
+STEPS_AFTER_ITERATIONS = {"warm-up check": "warm-up map", "settling": "settled map", "refinement": "refined map"}
 
 
 @dataclass(frozen=True)
@@ -288,7 +307,9 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
                 yield state
             break
 
-    warm_up_state = state  # the map before any landmark test: the refinement's start where its own result is mirrored
+    # The map before any landmark test: the refinement's start where its own result is mirrored,
+    # and what the settled map is checked against.
+    warm_up_state, warm_up_mapping = state, mapping
     half_edges_n = HalfEdges(shape_n.mesh.faces, shape_n.n_vertices) if plan_n.half_edges else None
     last_threshold = _Recurrence(clock)  # the iterations once the threshold stops changing
     refined_basis = plan_m.may_need("surface_basis")  # the refinement's: the plan says whether it may come
@@ -353,8 +374,34 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
         lmd, landmarks = rounds.step(SETTLING_PASSES - 1)[0]  # the test of the map before the last round
         timings["settling"] = time.perf_counter() - started
         return [stage("settling", "the last map's landmarks re-placed without the 2-hop step"),
-                output.state(state.iteration + 1, mapping, landmarks, lmd, threshold, timings,
-                             n_iterations=state.iteration + 1)]
+                *(warm_up_kept(state.iteration + 1, mapping, "the settled map", timings, timings) or
+                  [output.state(state.iteration + 1, mapping, landmarks, lmd, threshold, timings,
+                                n_iterations=state.iteration + 1)])]
+
+    warm_up_distortion = []  # the warm-up map's mean LMD, once read
+
+    def warm_up_kept(iteration: int, mapping: np.ndarray, what: str, timings: dict[str, float],
+                     kept_timings: dict[str, float]) -> list[Event] | None:
+        """Where the warm-up's map is less distorted than `mapping` (`what`) by more than
+        SETTLING_CHECK_MARGIN of the mean LMD: a note and the warm-up's map as the final state
+        (numbered `iteration`, timed in `kept_timings`), with the settling test's landmarks.
+        Otherwise None, and the check is timed in `timings`."""
+        if not params.two_hop_rounds:  # no warm-up: its map would be the initial one
+            return None
+        started = time.perf_counter()
+        if not warm_up_distortion:
+            warm_up_distortion.append(_mean_distortion(shape_m, shape_n, warm_up_mapping, params, check_cancel))
+        before, after = warm_up_distortion[0], _mean_distortion(shape_m, shape_n, mapping, params, check_cancel)
+        if before >= (1 - SETTLING_CHECK_MARGIN) * after:
+            timings["LMD check"] = time.perf_counter() - started
+            return None
+        threshold = SETTLING_TEST * params.threshold(params.iterations)
+        lmd, landmarks, _ = rigid_landmarks(warm_up_mapping, threshold, on_image=True)
+        kept_timings["warm-up check"] = time.perf_counter() - started
+        return [note(f"the warm-up's map is kept: its mean LMD ({before:.4f}) is more than "
+                     f"{SETTLING_CHECK_MARGIN:.0%} below {what}'s ({after:.4f})"),
+                output.state(iteration, warm_up_mapping, landmarks, lmd, threshold, kept_timings,
+                             n_iterations=iteration)]
 
     winding = 1  # the rigid test's reading of which way the map's faces turn (rigid.py, folds)
     for iteration in range(1, params.iterations + 1):
@@ -385,8 +432,16 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
             mapping = spectral_update(vectors_n, vectors_m, weights, mapping, landmarks, cancel=check_cancel)
             timings["spectral"] = time.perf_counter() - started
         mapping = replaced(mapping, landmarks, threshold, winding, timings)
+        kept = None
+        if rigid and params.rigid_passes and iteration == WARM_UP_CHECK < params.iterations and \
+                (watch is None or watch.near_vertices):
+            kept = warm_up_kept(params.two_hop_rounds + iteration + 1, mapping, f"iteration {iteration}'s map",
+                                timings, {})
         state = output.state(params.two_hop_rounds + iteration, mapping, landmarks, lmd, threshold, timings)
         yield state
+        if kept:  # the later iterations and the settling would start from a map more distorted than the warm-up's
+            yield from kept
+            return
         if watch is not None:
             refined = refinement(state, mapping, iteration)
             yield from refined
@@ -449,6 +504,13 @@ class _SamplingWatch:
         self.lowest: list[float] = []  # the lowest gap up to each iteration read, from the first
         self.watching = True
 
+    @property
+    def near_vertices(self) -> bool:
+        """The gap has come near the bound, as it does where the shapes share their sampling
+        (after one iteration: TOPKIDS 0.01-0.08, SCAPE mesh004 -> 027 0.26, multi-resolution FAUST
+        0.17; FAUST_r 0.45, TOSCA_r 0.59)."""
+        return not self.watching
+
     def sampled_apart(self, iteration: int, gap: Callable[[], float]) -> float | None:
         """The gap (`gap()` computes it) when the map is to be refined after `iteration`, else None."""
         if iteration > self.last:
@@ -502,6 +564,13 @@ class _Recurrence:
         for later in range(done + 1, last + 1):
             state, mapping = self.step(current + later - done)
             yield replace(state, iteration=later, timings={}, elapsed=time.perf_counter() - self._clock), mapping
+
+
+def _mean_distortion(shape_m: Shape, shape_n: Shape, mapping: np.ndarray, params: GemParameters,
+                     cancel: Callable[[], bool]) -> float:
+    """The map's mean LMD over the source vertices, with the parameters' ball sizes."""
+    return float(np.nanmean(map_distortion(shape_m, shape_n, mapping, params.source_ball, params.target_ball,
+                                           cancel=cancel)))
 
 
 def keeps_every_edge(adjacency_m: sp.csr_matrix, adjacency_n: sp.csr_matrix, mapping: np.ndarray) -> np.ndarray:
@@ -558,14 +627,6 @@ def check_run(params: GemParameters, n_source: int, n_target: int, *, identity_g
         problem = released_code_problem(identity_ground_truth, n_source, n_target)
     if problem is not None:
         raise ParameterError(problem)
-
-
-def lmd_scale(shape_m: Shape, shape_n: Shape) -> float:
-    """1, as in the paper, for shapes of similar size; when one is more than twice the
-    other's size (other units, say), the factor that brings target distances to the
-    source's scale, without which no pair could pass the LMD thresholds."""
-    ratio = float(np.sqrt(shape_m.mesh.area / shape_n.mesh.area)) if shape_n.mesh.area > 0 else 1.0
-    return ratio if not 0.5 <= ratio <= 2.0 else 1.0
 
 
 def _internal_start(start_map: np.ndarray, n_source: int, n_target: int, swapped: bool) -> np.ndarray:
@@ -658,28 +719,6 @@ def without_zero_scores(mapping: np.ndarray, descriptor_n: np.ndarray, descripto
     last, in index order, which is no evidence (for the nearest-image ties)."""
     left, right = exact_factors(descriptor_n, descriptor_m.T)  # the greedy's own integer scores
     return np.where(np.einsum("ij,ji->i", left[mapping], right) > 0, mapping, -1)
-
-
-def local_mapping_distortion(balls_m: LocalGeodesics, balls_n: LocalGeodesics, areas_m: np.ndarray,
-                             mapping: np.ndarray, *, released_code: bool = False,
-                             target_scale: float = 1.0) -> np.ndarray:
-    """LMD of every pair (i, T(i)), eq. 11 (nan where i has no neighbours); target
-    distances are multiplied by `target_scale` first."""
-    neighbours = balls_m.indices
-    valid = neighbours >= 0
-    safe = np.where(valid, neighbours, 0)
-    d_m = np.where(valid, balls_m.distances, 0.0)
-    weights = np.where(valid, areas_m[safe], 0.0)
-    image = np.broadcast_to(mapping[:, None], neighbours.shape)
-    # The released code looks the neighbour up on N by its own index (oracle when the
-    # ground truth is the identity); the method itself uses the neighbour's image.
-    partner = safe if released_code else mapping[safe]
-    d_n = balls_n.lookup(image.ravel(), partner.ravel()).reshape(neighbours.shape)
-    d_n = np.where(np.isnan(d_n), balls_n.radius[mapping][:, None], d_n) * target_scale
-    radius = balls_m.radius
-    with np.errstate(invalid="ignore", divide="ignore"):
-        distortion = (weights * np.abs(d_m - d_n)).sum(axis=1) / radius / weights.sum(axis=1)
-    return np.where(radius > 0, distortion, np.nan)
 
 
 def filter_weights(values_n: np.ndarray, values_m: np.ndarray, e: float) -> np.ndarray:

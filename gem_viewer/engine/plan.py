@@ -65,6 +65,11 @@ def preprocessing_plan(params: GemParameters, role: str) -> PreprocessingPlan:
         later.append(Later("surface_basis", K_END, refined))
         if not on_m:  # m's own balls are the ones the refinement reads when m is the caller's source
             later.append(Later("geodesic_balls", params.rigid_ball, f"{refined}, on the caller's source, when {SWAPPED}"))
+    if rigid and params.rigid_passes:
+        checked = "the settled map's check against the warm-up's (gem.SETTLING_CHECK_MARGIN), when the map is not refined"
+        later.append(Later("geodesic_balls", params.source_ball if on_m else params.target_ball, checked))
+        if on_m:
+            later.append(Later("vertex_areas", None, checked))
     return PreprocessingPlan(
         role=role, descriptors=(params.shot_radius, params.shot_bins, params.shot_min_neighbors), two_ring=True,
         eigenpairs=params.k if params.spectral_step else None, geodesic_balls=balls, vertex_areas=lmd and on_m,

@@ -6,8 +6,8 @@ import scipy.sparse as sp
 
 from gem_viewer.engine.errors import Cancelled, ParameterError
 from gem_viewer.engine.evaluate import ground_truth_from_file
-from gem_viewer.engine.gem import (IterationState, Note, OperatorsReady, Stage, final_state, local_mapping_distortion,
-                                   run_gem, two_hop_step)
+from gem_viewer.engine.distortion import local_mapping_distortion
+from gem_viewer.engine.gem import IterationState, Note, OperatorsReady, Stage, final_state, run_gem, two_hop_step
 from gem_viewer.engine.matching import greedy_sparse
 from gem_viewer.engine.mesh import load_mesh
 from gem_viewer.engine.params import GemParameters

@@ -45,8 +45,10 @@ def test_the_plan_is_what_run_gem_computes(monkeypatch, source_name, target_name
     happened = {"edge_graph"} if swapped else set()
     if recorder.refining:
         happened |= {"surface_basis", "geodesic_balls"} if swapped else {"surface_basis"}
+    checked = preset == "rigid-landmarks" and not recorder.refining  # the settled map's check
     for role, shape in shapes.items():
-        later = {(entry.operator, entry.size) for entry in plans[role].later if entry.operator in happened}
+        later = {(entry.operator, entry.size) for entry in plans[role].later
+                 if (checked if "settled map's check" in entry.reason else entry.operator in happened)}
         assert recorder.of(shape) == planned(plans[role]) | later
     assert plans["n"].may_need("edge_graph") is not None  # for any pair: it depends on the sizes
 
@@ -79,7 +81,11 @@ def test_what_may_be_needed_later_is_said_and_counted():
     refinement = plan_m.may_need("surface_basis")
     assert refinement is not None and "after the first rigid iterations" in refinement.reason
     assert plan_n.may_need("geodesic_balls").size == rigid.rigid_ball  # on the caller's source, swapped
-    assert plan_m.may_need("geodesic_balls") is None  # m's own balls serve
+    checks = {role: [entry for entry in plans.later if "settled map's check" in entry.reason]
+              for role, plans in zip(plan.ROLES, (plan_m, plan_n))}
+    assert {(entry.operator, entry.size) for entry in checks["m"]} == {("geodesic_balls", rigid.source_ball),
+                                                                      ("vertex_areas", None)}
+    assert [(entry.operator, entry.size) for entry in checks["n"]] == [("geodesic_balls", rigid.target_ball)]
     never = replace(rigid, refinement=0.0)
     assert preprocessing_plan(never, "m").may_need("surface_basis") is None
     assert estimated_bytes(5000, 5000, rigid) > estimated_bytes(5000, 5000, never)

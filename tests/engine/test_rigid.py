@@ -399,6 +399,49 @@ def test_the_last_state_settles_the_map_without_the_2_hop_step(flipped_pair):
     assert accuracy[1] > accuracy[0] + 2
 
 
+@pytest.mark.parametrize("margin", [-9.0, 0.9])
+def test_the_warm_ups_map_is_kept_where_the_check_finds_it_less_distorted(flipped_pair, monkeypatch, margin):
+    """The check against the warm-up's map, with a margin that always passes it (-9: the
+    warm-up's mean LMD below ten times the other's) and one that never does (0.9): kept after
+    WARM_UP_CHECK iterations, with a note that gives both means, or the run goes on to settle."""
+    source, target = (Shape(mesh) for mesh in flipped_pair)
+    monkeypatch.setattr(gem, "SETTLING_CHECK_MARGIN", margin)
+    params = GemParameters.preset("rigid-landmarks", two_hop_rounds=10, iterations=5)
+    events = list(run_gem(source, target, params))
+    states = [event for event in events if isinstance(event, IterationState)]
+    notes = [event.text for event in events if isinstance(event, gem.Note) and "warm-up" in event.text]
+    final = states[-1]
+    if margin < 0:
+        assert final.iteration == 10 + gem.WARM_UP_CHECK + 1 and final.name == "warm-up map"
+        np.testing.assert_array_equal(final.correspondence, states[10].correspondence)
+        before, after = (gem._mean_distortion(source, target, np.asarray(state.correspondence), params, None)
+                         for state in (states[10], states[-2]))
+        assert len(notes) == 1 and f"({before:.4f})" in notes[0] and f"({after:.4f})" in notes[0]
+        assert "warm-up check" in final.timings and final.landmarks.any()
+    else:
+        assert final.iteration == 10 + 5 + 1 and final.name == "settled map" and not notes
+        assert "LMD check" in final.timings and "LMD check" in states[10 + gem.WARM_UP_CHECK].timings
+
+
+@pytest.mark.slow
+def test_on_two_kids_with_glued_parts_the_warm_ups_map_is_kept_and_more_exact():
+    """TOPKIDS kid04 -> kid12 (a dev pair): the rigid iterations reach across the parts glued
+    where the kids touch themselves; the check keeps the warm-up's map, 2 points more exact
+    than the settled map the run gives without the check."""
+    from gem_viewer.engine.evaluate import ground_truth_from_references
+
+    source, target = (Shape(load_mesh(dataset("TOPKIDS", f"{name}.off"))) for name in ("kid04", "kid12"))
+    truth = ground_truth_from_references(dataset("TOPKIDS", "kid04_ref.txt"), source.n_vertices,
+                                         target.n_vertices, dataset("TOPKIDS", "kid12_ref.txt"))
+    kept = final_state(run_gem(source, target, GemParameters()))
+    assert kept.name == "warm-up map"
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(gem, "SETTLING_CHECK_MARGIN", 1.0)  # never kept
+        settled = final_state(run_gem(source, target, GemParameters()))
+    assert settled.name == "settled map"
+    assert truth.exact_fraction(kept.correspondence) > truth.exact_fraction(settled.correspondence) + 0.02
+
+
 def test_a_recurrence_reads_later_steps_off_its_cycle():
     """Steps of a function with a cycle of period 3 after a tail of 2 (and of a fixed point):
     every later step read off the remembered ones is the step computed."""
