@@ -31,6 +31,7 @@ checked against the warm-up's by the mean LMD, and the warm-up's kept where it i
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import time
 from dataclasses import dataclass, field, replace
@@ -310,6 +311,16 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
     # The map before any landmark test: the refinement's start where its own result is mirrored,
     # and what the settled map is checked against.
     warm_up_state, warm_up_mapping = state, mapping
+    beside = contextlib.ExitStack()  # the pool of check_beside's task, closed once its result is read
+    warm_up_distortion = []  # (pool, the task computing the warm-up map's mean LMD)
+
+    def check_beside() -> None:
+        """Start computing the check's balls and the warm-up map's mean LMD (once), beside the
+        iterations, whose rigid re-placements run on one core."""
+        if not warm_up_distortion:
+            side = beside.enter_context(SideBySide(check_cancel))
+            warm_up_distortion.append((side, side.submit(lambda cancel: _mean_distortion(
+                shape_m, shape_n, warm_up_mapping, params, cancel))))
     half_edges_n = HalfEdges(shape_n.mesh.faces, shape_n.n_vertices) if plan_n.half_edges else None
     last_threshold = _Recurrence(clock)  # the iterations once the threshold stops changing
     refined_basis = plan_m.may_need("surface_basis")  # the refinement's: the plan says whether it may come
@@ -323,6 +334,7 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
                                                                          cancel=check_cancel))
         if gap is None:
             return []
+        beside.close()  # the refinement's eigensolver uses every core
         return [stage("refinement", f"the local fits land {gap:.2f} edge lengths from the nearest target vertex "
                                     "(median): the shapes are sampled apart, the map is refined"),
                 refined_state(source, target, state, params, refined_basis.size, clock, check_cancel,
@@ -378,8 +390,6 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
                   [output.state(state.iteration + 1, mapping, landmarks, lmd, threshold, timings,
                                 n_iterations=state.iteration + 1)])]
 
-    warm_up_distortion = []  # the warm-up map's mean LMD, once read
-
     def warm_up_kept(iteration: int, mapping: np.ndarray, what: str, timings: dict[str, float],
                      kept_timings: dict[str, float]) -> list[Event] | None:
         """Where the warm-up's map is less distorted than `mapping` (`what`) by more than
@@ -389,9 +399,11 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
         if not params.two_hop_rounds:  # no warm-up: its map would be the initial one
             return None
         started = time.perf_counter()
-        if not warm_up_distortion:
-            warm_up_distortion.append(_mean_distortion(shape_m, shape_n, warm_up_mapping, params, check_cancel))
-        before, after = warm_up_distortion[0], _mean_distortion(shape_m, shape_n, mapping, params, check_cancel)
+        check_beside()
+        side, task = warm_up_distortion[0]
+        before = side.result(task)
+        beside.close()
+        after = _mean_distortion(shape_m, shape_n, mapping, params, check_cancel)
         if before >= (1 - SETTLING_CHECK_MARGIN) * after:
             timings["LMD check"] = time.perf_counter() - started
             return None
@@ -403,66 +415,69 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
                 output.state(iteration, warm_up_mapping, landmarks, lmd, threshold, kept_timings,
                              n_iterations=iteration)]
 
-    winding = 1  # the rigid test's reading of which way the map's faces turn (rigid.py, folds)
-    for iteration in range(1, params.iterations + 1):
-        timings = {}
-        started = time.perf_counter()
-        mapping = two_hop_step(two_ring_n, two_ring_m, mapping, cancel=check_cancel, positions_n=tie_positions)
-        timings["2-hop"] = time.perf_counter() - started
-        if check_cancel():
-            raise Cancelled("cancelled")
-
-        threshold = params.threshold(iteration)
-        if lmd_on:
+    checks = rigid and params.rigid_passes and params.two_hop_rounds  # the warm-up check may come
+    with beside:
+        winding = 1  # the rigid test's reading of which way the map's faces turn (rigid.py, folds)
+        for iteration in range(1, params.iterations + 1):
+            timings = {}
             started = time.perf_counter()
-            if rigid:
-                lmd, landmarks, winding = rigid_landmarks(mapping, threshold)
-            else:
-                lmd = local_mapping_distortion(balls_m, balls_n, areas_m, mapping, target_scale=target_scale,
-                                               released_code=params.protocol == "released-code")
-                landmarks = lmd < threshold
-            timings["rigid test" if rigid else "LMD"] = time.perf_counter() - started
+            mapping = two_hop_step(two_ring_n, two_ring_m, mapping, cancel=check_cancel, positions_n=tie_positions)
+            timings["2-hop"] = time.perf_counter() - started
             if check_cancel():
                 raise Cancelled("cancelled")
-        else:
-            lmd, landmarks = no_test, all_landmarks
 
-        if spectral and not landmarks.all() and landmarks.any():
-            started = time.perf_counter()
-            mapping = spectral_update(vectors_n, vectors_m, weights, mapping, landmarks, cancel=check_cancel)
-            timings["spectral"] = time.perf_counter() - started
-        mapping = replaced(mapping, landmarks, threshold, winding, timings)
-        kept = None
-        if rigid and params.rigid_passes and iteration == WARM_UP_CHECK < params.iterations and \
-                (watch is None or watch.near_vertices):
-            kept = warm_up_kept(params.two_hop_rounds + iteration + 1, mapping, f"iteration {iteration}'s map",
-                                timings, {})
-        state = output.state(params.two_hop_rounds + iteration, mapping, landmarks, lmd, threshold, timings)
-        yield state
-        if kept:  # the later iterations and the settling would start from a map more distorted than the warm-up's
-            yield from kept
-            return
-        if watch is not None:
-            refined = refinement(state, mapping, iteration)
-            yield from refined
-            if refined:  # more iterations would not make a map between surfaces sampled apart exact
+            threshold = params.threshold(iteration)
+            if lmd_on:
+                started = time.perf_counter()
+                if rigid:
+                    lmd, landmarks, winding = rigid_landmarks(mapping, threshold)
+                else:
+                    lmd = local_mapping_distortion(balls_m, balls_n, areas_m, mapping, target_scale=target_scale,
+                                                   released_code=params.protocol == "released-code")
+                    landmarks = lmd < threshold
+                timings["rigid test" if rigid else "LMD"] = time.perf_counter() - started
+                if check_cancel():
+                    raise Cancelled("cancelled")
+            else:
+                lmd, landmarks = no_test, all_landmarks
+
+            if spectral and not landmarks.all() and landmarks.any():
+                started = time.perf_counter()
+                mapping = spectral_update(vectors_n, vectors_m, weights, mapping, landmarks, cancel=check_cancel)
+                timings["spectral"] = time.perf_counter() - started
+            mapping = replaced(mapping, landmarks, threshold, winding, timings)
+            kept = None
+            if checks and iteration == WARM_UP_CHECK < params.iterations and (watch is None or watch.near_vertices):
+                kept = warm_up_kept(params.two_hop_rounds + iteration + 1, mapping, f"iteration {iteration}'s map",
+                                    timings, {})
+            state = output.state(params.two_hop_rounds + iteration, mapping, landmarks, lmd, threshold, timings)
+            yield state
+            if kept:  # the later iterations and the settling would start from a map more distorted than the warm-up's
+                yield from kept
                 return
-        # Once the threshold stops changing, an iteration is a function of the map it starts
-        # from (TOPKIDS settles into a cycle of period 2, FAUST's maps after the face
-        # propagation into a fixed point).
-        if (params.thresholds is None or iteration >= len(params.thresholds)) and \
-                last_threshold.returns(state, mapping):
-            for state, mapping in last_threshold.continued(params.two_hop_rounds + iteration,
-                                                           params.two_hop_rounds + params.iterations):
-                yield state
-            if watch is not None and iteration < watch.last:  # checked on the cycle's last map
-                refined = refinement(state, mapping, watch.last)
+            if watch is not None:
+                refined = refinement(state, mapping, iteration)
                 yield from refined
-                if refined:
+                if refined:  # more iterations would not make a map between surfaces sampled apart exact
                     return
-            break
-    if rigid and params.rigid_passes:
-        yield from settled(state, mapping)
+            if checks and (watch is None or watch.near_vertices):  # the check will come: its work starts
+                check_beside()
+            # Once the threshold stops changing, an iteration is a function of the map it starts
+            # from (TOPKIDS settles into a cycle of period 2, FAUST's maps after the face
+            # propagation into a fixed point).
+            if (params.thresholds is None or iteration >= len(params.thresholds)) and \
+                    last_threshold.returns(state, mapping):
+                for state, mapping in last_threshold.continued(params.two_hop_rounds + iteration,
+                                                               params.two_hop_rounds + params.iterations):
+                    yield state
+                if watch is not None and iteration < watch.last:  # checked on the cycle's last map
+                    refined = refinement(state, mapping, watch.last)
+                    yield from refined
+                    if refined:
+                        return
+                break
+        if rigid and params.rigid_passes:
+            yield from settled(state, mapping)
 
 
 def refined_state(source: Shape, target: Shape, final: IterationState, params: GemParameters, basis_size: int,

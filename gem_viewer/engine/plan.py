@@ -66,7 +66,8 @@ def preprocessing_plan(params: GemParameters, role: str) -> PreprocessingPlan:
         if not on_m:  # m's own balls are the ones the refinement reads when m is the caller's source
             later.append(Later("geodesic_balls", params.rigid_ball, f"{refined}, on the caller's source, when {SWAPPED}"))
     if rigid and params.rigid_passes:
-        checked = "the settled map's check against the warm-up's (gem.SETTLING_CHECK_MARGIN), when the map is not refined"
+        checked = ("the settled map's check against the warm-up's (gem.SETTLING_CHECK_MARGIN): on pairs that are not "
+                   "refined, from the first iteration whose rigid fits land near the target's vertices")
         later.append(Later("geodesic_balls", params.source_ball if on_m else params.target_ball, checked))
         if on_m:
             later.append(Later("vertex_areas", None, checked))
