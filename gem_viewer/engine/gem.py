@@ -92,10 +92,11 @@ SETTLING_TEST, SETTLING_PLACEMENT = 1.5, 2.0
 SETTLING_CHECK_MARGIN = 0.05
 # The same check after WARM_UP_CHECK iterations ends the iterations there, on shapes whose rigid
 # fits have come near the target's vertices (_SamplingWatch.near_vertices): on shapes meshed apart
-# the warm-up's map is a worse start for the refinement but often less distorted. On kid04 -> kid12
-# the iteration map's mean LMD is then already 10% above the warm-up's, where it is 1.2% above on
-# kid05 -> kid09 and below on the others, by 2.7-56% (after one iteration it is still above on
-# SCAPE mesh004 -> 027 and kid03 -> kid00, whose maps the iterations then improve).
+# the warm-up's map is a worse start for the refinement but often less distorted. In the run's
+# direction the iteration map's mean LMD is then 11% above the warm-up's on kid04 -> kid12, 3-4% on
+# kid07 -> kid11 and kid05 -> kid09, 6% below on kid01 -> kid03, between 20% below and 1.3% above on
+# the 12 committed kidNN -> kid00 and 26-63% below on SCAPE (after one iteration it is still above
+# on SCAPE mesh004 -> 027 and kid03 -> kid00, whose maps the iterations then improve).
 WARM_UP_CHECK = 3
 # The one state after the last iteration, by the step that made it (its timings' key), as the
 # progress line and the viewer name it.
