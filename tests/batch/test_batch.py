@@ -204,12 +204,23 @@ def test_vts_ground_truth_gives_the_mean_error_in_the_summary(client, folder):
     assert again[0]["status"] == "skipped"
 
 
+def _started_as_from_a_terminal(command: list[str]) -> subprocess.Popen:
+    """The command in a session of its own, with Ctrl-C's SIGINT delivered as a terminal's is. A
+    suite started in the background (`cmd &`, nohup) inherits SIGINT ignored, and so would the
+    command: an exec keeps an ignored signal, and resets a handled one to its default."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        return subprocess.Popen(command, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def test_ctrl_c_keeps_every_finished_map(folder):
     out = folder / "out"
     command = [sys.executable, "-m", "gem_viewer.cli.batch", str(folder / "pairs.csv"), "--out-dir", str(out),
                "--workers", "1", "--preset", "non-isometric", "--iterations", "5"]
     # Ctrl-C in a terminal interrupts the whole foreground process group: the workers too.
-    process = subprocess.Popen(command, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    process = _started_as_from_a_terminal(command)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and process.poll() is None:
         if (out / "summary.csv").exists() and any(row["status"] == "done" for row in summary(out)):
@@ -302,7 +313,7 @@ def test_a_relative_out_dir_is_the_clients_folder_not_the_workers(client, folder
 def test_ctrl_c_while_the_cluster_starts_prints_one_line(folder):
     command = [sys.executable, "-m", "gem_viewer.cli.batch", str(folder / "pairs.csv"), "--out-dir",
                str(folder / "out"), "--workers", "2", "--preset", "non-isometric", "--iterations", "3"]
-    process = subprocess.Popen(command, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    process = _started_as_from_a_terminal(command)
     first = process.stderr.readline()  # "3 pairs: ... 3 to run": the cluster starts next
     time.sleep(0.5)
     os.killpg(process.pid, signal.SIGINT)
