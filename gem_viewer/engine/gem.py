@@ -99,7 +99,8 @@ SETTLING_CHECK_MARGIN = 0.05
 # on SCAPE mesh004 -> 027 and kid03 -> kid00, whose maps the iterations then improve).
 WARM_UP_CHECK = 3
 # The one state after the last iteration, by the step that made it (its timings' key), as the
-# progress line and the viewer name it.
+# progress line and the viewer name it; the first key present names it (the warm-up's map kept
+# after the settling has both of the first two).
 STEPS_AFTER_ITERATIONS = {"warm-up check": "warm-up map", "settling": "settled map", "refinement": "refined map"}
 
 
@@ -312,16 +313,18 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
     # The map before any landmark test: the refinement's start where its own result is mirrored,
     # and what the settled map is checked against.
     warm_up_state, warm_up_mapping = state, mapping
+    checks = rigid and params.rigid_passes and params.two_hop_rounds  # the check against the warm-up's map may come
     beside = contextlib.ExitStack()  # the pool of check_beside's task, closed once its result is read
-    warm_up_distortion = []  # (pool, the task computing the warm-up map's mean LMD)
+    warm_up_task = None  # (pool, its task computing the warm-up map's mean LMD)
 
     def check_beside() -> None:
         """Start computing the check's balls and the warm-up map's mean LMD (once), beside the
         iterations, whose rigid re-placements run on one core."""
-        if not warm_up_distortion:
+        nonlocal warm_up_task
+        if warm_up_task is None:
             side = beside.enter_context(SideBySide(check_cancel))
-            warm_up_distortion.append((side, side.submit(lambda cancel: _mean_distortion(
-                shape_m, shape_n, warm_up_mapping, params, cancel))))
+            warm_up_task = side, side.submit(lambda cancel: _mean_distortion(shape_m, shape_n, warm_up_mapping,
+                                                                             params, cancel))
     half_edges_n = HalfEdges(shape_n.mesh.faces, shape_n.n_vertices) if plan_n.half_edges else None
     last_threshold = _Recurrence(clock)  # the iterations once the threshold stops changing
     refined_basis = plan_m.may_need("surface_basis")  # the refinement's: the plan says whether it may come
@@ -397,11 +400,11 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
         SETTLING_CHECK_MARGIN of the mean LMD: a note and the warm-up's map as the final state
         (numbered `iteration`, timed in `kept_timings`), with the settling test's landmarks.
         Otherwise None, and the check is timed in `timings`."""
-        if not params.two_hop_rounds:  # no warm-up: its map would be the initial one
+        if not checks:  # no warm-up: its map would be the initial one
             return None
         started = time.perf_counter()
         check_beside()
-        side, task = warm_up_distortion[0]
+        side, task = warm_up_task
         before = side.result(task)
         beside.close()
         after = _mean_distortion(shape_m, shape_n, mapping, params, check_cancel)
@@ -416,7 +419,6 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
                 output.state(iteration, warm_up_mapping, landmarks, lmd, threshold, kept_timings,
                              n_iterations=iteration)]
 
-    checks = rigid and params.rigid_passes and params.two_hop_rounds  # the warm-up check may come
     with beside:
         winding = 1  # the rigid test's reading of which way the map's faces turn (rigid.py, folds)
         for iteration in range(1, params.iterations + 1):
