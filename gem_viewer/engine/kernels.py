@@ -20,6 +20,12 @@ only vectorise over many rows at the interpreter's pace.
 - `faces_facing`, `folded_vertices` (rigid.RigidFrame's folds): which way each face's image turns.
 - `third_vertices` (propagation.HalfEdges): the face on each half-edge, read in its start vertex's
   short row instead of a binary search over all half-edges (4.7 -> 0.5 ms for TOPKIDS's faces).
+- `shot_frame_sums`, `shot_histograms` (shot.shot_descriptors): per vertex the sums of its local
+  frame, then its histogram, from its neighbours in place (numpy formed ~15 arrays a neighbour
+  pair: 0.8 -> 0.35 s for TOPKIDS's kid07, 4.4 -> 3.7 s for TOSCA's cat0 and its 870 neighbours a
+  vertex, where two arctangents a pair are most of the time). Every sum and product that
+  decides a frame's sign or a bin is formed as numpy formed it (the same descriptors to 1e-15 on
+  TOPKIDS kid07, SCAPE mesh004, FAUST_r tr_reg_000 and TOSCA cat0); the others differ in the last digits.
 - `rigid_fits` (rigid.RigidFrame.fit): each vertex's rigid fit of its neighbours, its residual and
   where it carries the vertex. Numpy spent most of it in one LAPACK SVD and one solve per fit
   (microseconds each for 3x3 and 4x4 matrices); here a fit takes ~1.5 us. Its rotations
@@ -563,3 +569,181 @@ def third_vertices(first, ends, third, starts, wanted_ends):
                 out[at] = third[edge]
                 break
     return out
+
+
+@njit(cache=True, nogil=True)
+def _block_sum(values, first, last):
+    """values[first:last] (at most 128) summed as numpy's pairwise sum does: eight running sums
+    from eight values on, one below."""
+    count = last - first
+    if count < 8:
+        total = 0.0
+        for at in range(first, last):
+            total += values[at]
+        return total
+    r0, r1, r2, r3 = values[first], values[first + 1], values[first + 2], values[first + 3]
+    r4, r5, r6, r7 = values[first + 4], values[first + 5], values[first + 6], values[first + 7]
+    at = first + 8
+    while at < last - count % 8:
+        r0 += values[at]
+        r1 += values[at + 1]
+        r2 += values[at + 2]
+        r3 += values[at + 3]
+        r4 += values[at + 4]
+        r5 += values[at + 5]
+        r6 += values[at + 6]
+        r7 += values[at + 7]
+        at += 8
+    total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while at < last:
+        total += values[at]
+        at += 1
+    return total
+
+
+@njit(cache=True, nogil=True)
+def _pairwise_sum(values, first, last):
+    """values[first:last] summed in numpy's pairwise order: above 128 values, the sum of the two
+    halves (the first a multiple of eight long). Its recursion runs on an explicit stack (numba's
+    cache cannot hold a recursive function)."""
+    lows, highs, halves_done = np.empty(64, np.int64), np.empty(64, np.int64), np.zeros(64, np.int64)
+    partial = np.empty(64)
+    depth, sums = 0, 0
+    lows[0], highs[0] = first, last
+    while depth >= 0:
+        low, high = lows[depth], highs[depth]
+        if high - low <= 128 or halves_done[depth] == 2:
+            if high - low <= 128:
+                partial[sums] = _block_sum(values, low, high)
+                sums += 1
+            else:  # both halves summed: combine them
+                sums -= 1
+                partial[sums - 1] += partial[sums]
+            halves_done[depth] = 0
+            depth -= 1
+            continue
+        half = (high - low) // 2
+        half -= half % 8
+        halves_done[depth] += 1
+        if halves_done[depth] == 1:
+            lows[depth + 1], highs[depth + 1] = low, low + half
+        else:
+            lows[depth + 1], highs[depth + 1] = low + half, high
+        depth += 1
+    return partial[0]
+
+
+@njit(cache=True, nogil=True)
+def shot_frame_sums(points, centres, starts, neighbours, distances, support):
+    """Per centre vertex, the sums of its SHOT frame from its neighbours
+    (neighbours[starts[k]:starts[k + 1]], at `distances`): the covariance
+    sum_j (R - d_j) q_j q_j^T as (xx, yy, zz, xy, yz, xz) and the weighted centroid
+    sum_j (R - d_j) q_j, in a (len(centres), 9) array.
+
+    Each sum has the bits of np.add.reduceat's (the first term, then numpy's pairwise sum of
+    the others), the order the descriptors were first computed in: a frame's sign rule is
+    discontinuous, and a sequential sum turned ~0.3% of TOSCA cat0's frames, and its maps."""
+    sums = np.zeros((len(centres), 9))
+    terms = np.empty((9, max(1, np.max(starts[1:] - starts[:-1]))))
+    for at in range(len(centres)):
+        centre, first, count = centres[at], starts[at], starts[at + 1] - starts[at]
+        if count == 0:
+            continue
+        for k in range(count):
+            j = neighbours[first + k]
+            weight = support - distances[first + k]
+            qx = points[j, 0] - points[centre, 0]
+            qy = points[j, 1] - points[centre, 1]
+            qz = points[j, 2] - points[centre, 2]
+            wx, wy, wz = qx * weight, qy * weight, qz * weight
+            terms[0, k], terms[1, k], terms[2, k] = wx * qx, wy * qy, wz * qz
+            terms[3, k], terms[4, k], terms[5, k] = wx * qy, wy * qz, wx * qz
+            terms[6, k], terms[7, k], terms[8, k] = wx, wy, wz
+        for quantity in range(9):
+            sums[at, quantity] = terms[quantity, 0] + _pairwise_sum(terms[quantity], 1, count)
+    return sums
+
+
+@njit(cache=True, nogil=True)
+def _dot_from_zero(ax, ay, az, bx, by, bz):
+    """a . b as np.einsum sums it, from +0.0 in index order: on symmetric meshes the sign of a zero
+    coordinate decides an azimuth of +-pi, so it must not depend on the order."""
+    return ((0.0 + ax * bx) + ay * by) + az * bz
+
+
+@njit(cache=True, nogil=True)
+def _shot_axis_turns(points, centre, neighbours, first, last, axis, centroid):
+    """Whether `axis` turns to point to the side holding most neighbours (q . axis >= 0 counts as
+    positive; a tie: towards the weighted centroid)."""
+    balance = 0
+    for slot in range(first, last):
+        j = neighbours[slot]
+        along = _dot_from_zero(points[j, 0] - points[centre, 0], points[j, 1] - points[centre, 1],
+                               points[j, 2] - points[centre, 2], axis[0], axis[1], axis[2])
+        balance += 1 if along >= 0 else -1
+    return balance < 0 or (balance == 0 and _dot_from_zero(centroid[0], centroid[1], centroid[2],
+                                                            axis[0], axis[1], axis[2]) < 0)
+
+
+@njit(cache=True, nogil=True)
+def shot_histograms(points, normals, centres, starts, neighbours, distances, x_axes, z_axes, centroids,
+                    support, n_bins, min_neighbors, azimuth_step, out):
+    """Write the L2-normalised SHOT histogram of each centre vertex into out[centre] (shot.py's
+    conventions: each axis turned by `_shot_axis_turns`, quadrilinear interpolation over cosine,
+    azimuth, elevation and shell); a centre with fewer than `min_neighbors` neighbours keeps its
+    zero row. A coordinate along a turned axis is the negated one along the axis as given."""
+    stride = n_bins + 1
+    x_axis, y_axis, z_axis = np.empty(3), np.empty(3), np.empty(3)
+    for at in range(len(centres)):
+        first, last = starts[at], starts[at + 1]
+        if last - first < min_neighbors:
+            continue
+        centre = centres[at]
+        x_turns = _shot_axis_turns(points, centre, neighbours, first, last, x_axes[at], centroids[at])
+        z_turns = _shot_axis_turns(points, centre, neighbours, first, last, z_axes[at], centroids[at])
+        for i in range(3):
+            x_axis[i] = -x_axes[at, i] if x_turns else x_axes[at, i]
+            z_axis[i] = -z_axes[at, i] if z_turns else z_axes[at, i]
+        y_axis[0] = z_axis[1] * x_axis[2] - z_axis[2] * x_axis[1]
+        y_axis[1] = z_axis[2] * x_axis[0] - z_axis[0] * x_axis[2]
+        y_axis[2] = z_axis[0] * x_axis[1] - z_axis[1] * x_axis[0]
+        row = out[centre]
+        for slot in range(first, last):
+            j = neighbours[slot]
+            distance = distances[slot]
+            qx = points[j, 0] - points[centre, 0]
+            qy = points[j, 1] - points[centre, 1]
+            qz = points[j, 2] - points[centre, 2]
+            lx = _dot_from_zero(qx, qy, qz, x_axes[at, 0], x_axes[at, 1], x_axes[at, 2])
+            lz = _dot_from_zero(qx, qy, qz, z_axes[at, 0], z_axes[at, 1], z_axes[at, 2])
+            lx, lz = -lx if x_turns else lx, -lz if z_turns else lz
+            ly = _dot_from_zero(qx, qy, qz, y_axis[0], y_axis[1], y_axis[2])
+            cosine = _dot_from_zero(normals[j, 0], normals[j, 1], normals[j, 2], z_axis[0], z_axis[1], z_axis[2])
+            cosine = min(max(cosine, -1.0), 1.0)
+            # Offsets from the bin centres, in bin widths; each in [-0.5, 0.5].
+            outer = 1 if distance > 0.5 * support else 0
+            r_shell = 2.0 * distance / support - 0.5 - outer
+            upper = 1 if lz > 0 else 0
+            r_elevation = np.arctan2(lz, np.sqrt(lx * lx + ly * ly)) / (0.5 * np.pi) + 0.5 - upper
+            azimuth = (np.arctan2(ly, lx) + np.pi) / (0.25 * np.pi)
+            sector = min(int(azimuth), 7)  # azimuth = pi belongs to the last sector
+            r_azimuth = azimuth - 0.5 - sector
+            level = (1.0 + cosine) * (0.5 * n_bins)
+            step = int(level + 0.5)
+            r_cosine = level - step
+            own = (4 * sector + 2 * outer + upper) * stride + step
+            # Each shell hands over towards the other one, and each elevation towards the other
+            # one; a pair beyond the outermost centre hands over nothing.
+            to_shell = -r_shell if outer else r_shell
+            to_elevation = -r_elevation if upper else r_elevation
+            row[own] += 4.0 - abs(r_cosine) - abs(r_shell) - abs(r_elevation) - abs(r_azimuth)
+            if r_cosine != 0:
+                row[own + (1 if r_cosine > 0 else -1)] += abs(r_cosine)
+            if to_shell > 0:
+                row[own + (-2 * stride if outer else 2 * stride)] += to_shell
+            if to_elevation > 0:
+                row[own + (-stride if upper else stride)] += to_elevation
+            row[own + azimuth_step[2 * sector + (1 if r_azimuth > 0 else 0)] * stride] += abs(r_azimuth)
+        norm = np.sqrt(np.sum(row * row))
+        for k in range(len(row)):
+            row[k] /= norm

@@ -3,7 +3,7 @@
 2D-GEM builds its initial map by greedy matching of SHOT dot products; its authors call the
 `calc_shot` MEX of the functional-maps literature (the Bologna `unibo::SHOTComputer` code)
 with 10 bins, a support radius of 5% of sqrt(surface area) and at least 3 neighbours. This is
-a vectorised re-implementation, learned from that code (`shot_descriptor.cpp`, `mesh.h`) and
+a re-implementation (its per-vertex loops compiled: kernels.py), learned from that code (`shot_descriptor.cpp`, `mesh.h`) and
 from PCL's `SHOTEstimation` (`shot.hpp`, `shot_lrf.hpp`), which compute the same descriptor.
 Hit rates quoted below are argmax matches on FAUST tr_reg_000/001, SCAPE mesh000/001 and
 TOSCA wolf0/1 (46%, 29%, 92% with these conventions).
@@ -58,11 +58,11 @@ from .errors import Cancelled, ParameterError
 from .mesh import Mesh
 
 N_VOLUMES = 32
-# Neighbour pairs handled at once (about 13 MB of temporaries in all): arrays of
-# this size stay in cache, which is faster than larger chunks.
+# Neighbour pairs handled at once (a few MB of temporaries): this bounds memory whatever the
+# sampling density (a chunk's size changes neither the descriptors nor, from 2^15 to 2^18, the time).
 _PAIRS_PER_CHUNK = 1 << 15
 # Volume offset to the adjacent azimuth sector, at 2 * sector + (towards increasing azimuth).
-_AZIMUTH_STEP = np.array([[28, 4]] + [[-4, 4]] * 6 + [[-4, -28]]).ravel()
+_AZIMUTH_STEP = np.array([[28, 4]] + [[-4, 4]] * 6 + [[-4, -28]]).ravel().astype(np.int64)
 
 
 def shot_descriptors(mesh: Mesh, *, radius: float | None = None, radius_fraction: float = 0.05,
@@ -80,11 +80,9 @@ def shot_descriptors(mesh: Mesh, *, radius: float | None = None, radius_fraction
         raise ParameterError(f"SHOT needs min_neighbors >= 1 (an integer), got {min_neighbors!r}")
     n_bins = int(n_bins)
 
-    points = mesh.vertices
-    normals = mesh.vertex_normals
+    points = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
+    normals = np.ascontiguousarray(mesh.vertex_normals, dtype=np.float64)
     on_surface = np.any(normals != 0, axis=1)
-    coords = np.ascontiguousarray(points.T)
-    normal_coords = np.ascontiguousarray(normals.T)
     tree = cKDTree(points)
     descriptors = np.zeros((len(points), N_VOLUMES * (n_bins + 1)))
     # Chunks follow the tree's leaf order, so each is a compact patch of the surface, and
@@ -98,8 +96,8 @@ def shot_descriptors(mesh: Mesh, *, radius: float | None = None, radius_fraction
             raise Cancelled("SHOT descriptor computation cancelled")
         stop = int(np.searchsorted(pairs_before, pairs_before[start] + _PAIRS_PER_CHUNK, "right")) - 1
         stop = max(stop, start + 1)
-        _describe_chunk(points, coords, normal_coords, on_surface, tree, order[start:stop], support,
-                        n_bins, min_neighbors, descriptors)
+        _describe_chunk(points, normals, on_surface, tree, order[start:stop], support, n_bins, min_neighbors,
+                        descriptors)
         start = stop
     return descriptors
 
@@ -119,113 +117,28 @@ def _support_radius(mesh: Mesh, radius, radius_fraction) -> float:
     return support
 
 
-def _describe_chunk(points, coords, normal_coords, on_surface, tree, chunk, support, n_bins, min_neighbors,
-                    out) -> None:
-    """Write the descriptors of the vertices `chunk` into `out`.
+def _describe_chunk(points, normals, on_surface, tree, chunk, support, n_bins, min_neighbors, out) -> None:
+    """Write the descriptors of the vertices `chunk` into `out`: their neighbours from the tree,
+    then per vertex its frame's sums, the frame (LAPACK, all at once), and its histogram
+    (compiled loops, kernels.shot_frame_sums and kernels.shot_histograms)."""
+    from . import kernels  # numba: loaded only where it runs
 
-    `coords` and `normal_coords` are the (3, n) transposes of the points and normals: per-pair
-    quantities are separate 1-D arrays (x, y, z components), and pairs are sorted by their
-    centre vertex, so that per-vertex values spread with `np.repeat` and sum with
-    `np.add.reduceat`; all three are much faster than fancy indexing of (m, 3) rows or
-    `np.bincount`.
-    """
     pairs = cKDTree(points[chunk]).sparse_distance_matrix(tree, support, output_type="ndarray")
     keep = pairs["v"] > 0
     if not on_surface.all():
         keep &= on_surface[pairs["j"]]
     selected = np.flatnonzero(keep)
-    centre = pairs["i"][selected]
-    m = len(chunk)
-    count = np.bincount(centre, minlength=m)
     if len(selected) == 0:
         return
+    centre = pairs["i"][selected]
     # A chunk holds at most _PAIRS_PER_CHUNK vertices, so uint16 allows numpy's radix sort.
     selected = selected[np.argsort(centre.astype(np.uint16), kind="stable")]
-    j, distance = pairs["j"][selected], pairs["v"][selected]
-
-    q = coords.take(j, axis=1) - np.repeat(coords[:, chunk], count, axis=1)
-    x_axis, lx, z_axis, lz = _local_frames(q, support - distance, count)
-    y_axis = np.cross(z_axis, x_axis, axis=0)
-    ly = np.einsum("ij,ij->j", q, np.repeat(y_axis, count, axis=1))
-    cosine = np.einsum("ij,ij->j", normal_coords.take(j, axis=1), np.repeat(z_axis, count, axis=1))
-    np.clip(cosine, -1.0, 1.0, out=cosine)
-
-    stride = n_bins + 1
-    length = N_VOLUMES * stride
-    # Offsets from the bin centres, in bin widths; each in [-0.5, 0.5].
-    outer = distance > 0.5 * support
-    r_shell = 2.0 * distance / support - 0.5 - outer
-    upper = lz > 0
-    r_elevation = np.arctan2(lz, np.sqrt(lx * lx + ly * ly)) / (0.5 * np.pi) + 0.5 - upper
-    azimuth = (np.arctan2(ly, lx) + np.pi) / (0.25 * np.pi)
-    sector = np.minimum(azimuth.astype(np.int64), 7)  # azimuth = pi belongs to the last sector
-    r_azimuth = azimuth - 0.5 - sector
-    level = (1.0 + cosine) * (0.5 * n_bins)
-    step = (level + 0.5).astype(np.int64)
-    r_cosine = level - step
-
-    own = np.repeat(np.arange(m) * length, count) + (4 * sector + 2 * outer + upper) * stride + step
-    index = np.empty((5, len(j)), dtype=np.int64)
-    weight = np.empty((5, len(j)))
-    index[0] = own
-    index[1] = own + np.sign(r_cosine).astype(np.int64)
-    np.abs(r_cosine, out=weight[1])
-    # Each shell hands over towards the other one, and each elevation towards the other
-    # one; a pair beyond the outermost centre hands over nothing.
-    index[2] = own + np.where(outer, -2 * stride, 2 * stride)
-    weight[2] = np.maximum(np.where(outer, -r_shell, r_shell), 0.0)
-    index[3] = own + np.where(upper, -stride, stride)
-    weight[3] = np.maximum(np.where(upper, -r_elevation, r_elevation), 0.0)
-    index[4] = own + _AZIMUTH_STEP.take(2 * sector + (r_azimuth > 0)) * stride
-    np.abs(r_azimuth, out=weight[4])
-    weight[0] = 4.0 - weight[1] - np.abs(r_shell) - np.abs(r_elevation) - weight[4]
-    histogram = np.bincount(index.ravel(), weights=weight.ravel(), minlength=m * length).reshape(m, length)
-
-    norm = np.linalg.norm(histogram, axis=1)
-    enough = count >= min_neighbors
-    histogram[~enough] = 0.0
-    histogram[enough] /= norm[enough, None]
-    out[chunk] = histogram
-
-
-def _segment_sums(values, count):
-    """Sums of consecutive runs of `count[k]` columns of `values` (rows: quantities)."""
-    starts = np.cumsum(count) - count
-    present = count > 0
-    # reduceat gives values[start] for an empty run, and needs every start < length.
-    sums = np.add.reduceat(values, np.minimum(starts, values.shape[1] - 1), axis=1)
-    sums[:, ~present] = 0.0
-    return sums
-
-
-def _local_frames(q, weight, count):
-    """SHOT local reference frames of the vertices of a chunk, from their pairs sorted by vertex.
-
-    Returns the x and z axes as (3, m) arrays and the pair coordinates along them.
-    """
-    terms = np.empty((9, q.shape[1]))
-    wq = np.multiply(q, weight, out=terms[6:])
-    np.multiply(wq, q, out=terms[:3])
-    np.multiply(wq[:2], q[1:], out=terms[3:5])
-    np.multiply(wq[0], q[2], out=terms[5])
-    sums = _segment_sums(terms, count)
-    xx, yy, zz, xy, yz, xz = sums[:6]
+    neighbours, distances = pairs["j"][selected].astype(np.int64), pairs["v"][selected]
+    starts = np.concatenate([[0], np.cumsum(np.bincount(centre, minlength=len(chunk)))])
+    sums = kernels.shot_frame_sums(points, chunk, starts, neighbours, distances, support)
+    xx, yy, zz, xy, yz, xz = sums[:, :6].T
     covariance = np.stack([xx, xy, xz, xy, yy, yz, xz, yz, zz], axis=1).reshape(-1, 3, 3)
-    vectors = np.linalg.eigh(covariance)[1]  # eigenvalues ascending
-    centroid = sums[6:]
-    x_axis, lx = _disambiguate(vectors[:, :, 2].T.copy(), q, count, centroid)
-    z_axis, lz = _disambiguate(vectors[:, :, 0].T.copy(), q, count, centroid)
-    return x_axis, lx, z_axis, lz
-
-
-def _disambiguate(axis, q, count, centroid):
-    """Flip each axis towards the side with most neighbours (ties: towards the weighted centroid).
-
-    Returns the (3, m) axes and the pair coordinates along them.
-    """
-    along = np.einsum("ij,ij->j", q, np.repeat(axis, count, axis=1))
-    balance = 2 * _segment_sums((along >= 0)[None].astype(np.float64), count)[0] - count
-    flip = (balance < 0) | ((balance == 0) & (np.einsum("ij,ij->j", centroid, axis) < 0))
-    np.negative(axis, out=axis, where=flip)
-    np.negative(along, out=along, where=np.repeat(flip, count))
-    return axis, along
+    vectors = np.linalg.eigh(covariance)[1]  # eigenvalues ascending: x the largest, z the smallest
+    kernels.shot_histograms(points, normals, chunk, starts, neighbours, distances,
+                            np.ascontiguousarray(vectors[:, :, 2]), np.ascontiguousarray(vectors[:, :, 0]),
+                            np.ascontiguousarray(sums[:, 6:]), support, n_bins, min_neighbors, _AZIMUTH_STEP, out)
