@@ -12,7 +12,7 @@ both builds give the same map, or, where they differ, each one's accuracy at err
 pair has ground truth.
 
     python benchmarks/compare_builds.py REF [--pairs DATASET:SRC-TGT[@PRESET] ...] [--preset P]
-                                        [-n 3] [--data-dir ../shared/datasets] [--out FILE]
+                                        [-n 3] [--target RATIO] [--data-dir ../shared/datasets] [--out FILE]
 
 A pair is a dataset shape pair (`topkids:kid19-kid00`, `scape:mesh004-mesh027@isometric`,
 `tosca:cat0-cat3`, `faust_r:tr_reg_000-tr_reg_001`, the datasets of gem-bench) or a bundled
@@ -154,11 +154,12 @@ def compare(ref_package: Path, work_package: Path, case: Case, n: int, scratch: 
             "load": (load_before, load_after), "agreement": agreement(case, runs["ref"], runs["work"])}
 
 
-def describe(result: dict) -> str:
+def describe(result: dict, target: float | None) -> str:
     seconds = {build: ", ".join(f"{run.seconds:.1f}" for run in runs) for build, runs in result["runs"].items()}
     before, after = result["load"]
+    reached = "" if target is None else f" {'met' if result['ratio'] >= target else 'missed'} |"
     return (f"| {result['case'].label} | {result['median']['ref']:.1f} ({seconds['ref']}) | "
-            f"{result['median']['work']:.1f} ({seconds['work']}) | **{result['ratio']:.2f}x** | "
+            f"{result['median']['work']:.1f} ({seconds['work']}) | **{result['ratio']:.2f}x** |{reached} "
             f"{result['peak']['ref']:.0f} / {result['peak']['work']:.0f} | "
             f"{before[0]:.2f} -> {after[0]:.2f} | {result['agreement']} |")
 
@@ -180,10 +181,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("-n", type=int, default=3, help="cold runs of each build per pair (default 3)")
     parser.add_argument("--data-dir", type=Path, default=None,
                         help="dataset root (default $GEM_VIEWER_DATASETS, else ../shared/datasets)")
+    parser.add_argument("--target", type=float, metavar="RATIO",
+                        help="the ratio to reach (issue 22: 2 against f0cf1fd), printed beside each measured one")
     parser.add_argument("--out", type=Path, help="put the table at the top of this markdown file")
     args = parser.parse_args(argv)
     if args.n < 1:
         parser.error("-n must be at least 1")
+    if args.target is not None and not args.target > 0:
+        parser.error("--target must be a positive ratio")
     root = args.data_dir or default_root()
     try:
         cases = [parse_case(spec, root, args.preset) for spec in args.pairs]
@@ -203,12 +208,14 @@ def main(argv: list[str] | None = None) -> int:
                      f"against the work tree, {args.n} cold run(s) each, alternately; load average (1 min) at the "
                      f"start {os.getloadavg()[0]:.2f}", "",
                      f"| pair (preset) | {ref} median s (runs) | work median s (runs) | ratio {ref}/work | "
-                     "peak MB ref / work | load before -> after | maps |", "|---|---|---|---|---|---|---|"]
+                     + ("" if args.target is None else f"target >= {args.target:g}x | ")
+                     + "peak MB ref / work | load before -> after | maps |",
+                     "|---|---|---|---|" + ("" if args.target is None else "---|") + "---|---|---|"]
             print("\n".join(lines), flush=True)
             for package in (folder, REPO):
                 warm_up(package, {case.preset for case in cases}, Path(scratch))
             for case in cases:
-                lines.append(describe(compare(folder, REPO, case, args.n, Path(scratch))))
+                lines.append(describe(compare(folder, REPO, case, args.n, Path(scratch)), args.target))
                 print(lines[-1], flush=True)
             lines += ["", "Load average (1, 5, 15 min) at the end: " + ", ".join(f"{load:.2f}" for load in os.getloadavg())]
             print(lines[-1])
