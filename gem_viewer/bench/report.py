@@ -29,10 +29,15 @@ PAPER = {
     ("scape", "gem-released"): "84.9", ("tosca", "gem-released"): "92.5",
     ("topkids", "grampa"): "84.6", ("scape", "grampa"): "~10",
 }
-# The accuracy the rigid-landmarks preset (honest) is held to, by (dataset, method, default pairs?).
-TARGETS = {("scape", "gem-rigid", True): "≥ 85", ("scape", "gem-rigid", False): "≥ 80 (distant poses)",
-           ("tosca", "gem-rigid", True): "≥ 99.5", ("faust", "gem-rigid", True): "≥ 99.7",
-           ("topkids", "gem", True): "≥ 97.4"}
+# What a method is held to, by (dataset, method, default pairs?): accuracy at error 0, or on
+# remeshed shapes the mean error x100 (issue 21's targets; its SCAPE distant poses on --pairs).
+TARGETS = {("scape", "gem-rigid", True): "≥ 85%", ("scape", "gem-rigid", False): "≥ 85% (distant poses)",
+           ("tosca", "gem-rigid", True): "≥ 99.5%", ("faust", "gem-rigid", True): "≥ 99.7%",
+           ("topkids", "gem", True): "≥ 97.4%", ("topkids", "gem-rigid", True): "≥ gem's (non-isometric preset)",
+           ("topkids", "gem-rigid", False): "≥ gem's (non-isometric preset)",
+           ("faust_r", "gem-rigid", True): "error ≤ 1.2, no pair > 2.5, below pyfm's",
+           ("tosca_r", "gem-rigid", True): "error ≤ 2.0, no pair > 4, below pyfm's",
+           ("faust_multires", "gem-rigid", True): "≥ 95%"}
 COMMENTARY = "## What the numbers say"  # a section written by hand into results.md: a new run keeps it
 MEMORY_NOTE = ("peak resident set size (ru_maxrss) of a fresh process that runs only that method; it includes "
                "the interpreter, numpy/scipy and both meshes, which alone take the pair's baseline_memory_mb")
@@ -144,7 +149,7 @@ def markdown(results: dict, commentary: list[str] = ()) -> str:
              "found to the true vertex / sqrt(target area), x100 (the field's convention), averaged over the "
              "ground-truth points (remeshed shapes: the .vts points; multi-resolution FAUST: the 6890 shared "
              "vertices) and the pairs. Seconds: mean per pair. Peak memory: largest per pair.", "",
-             "| dataset | method | pairs | accuracy at 0 (%) | paper (%) | target (%) | mean error (x100) | seconds | "
+             "| dataset | method | pairs | accuracy at 0 (%) | paper (%) | target | mean error (x100) | seconds | "
              "peak memory (MB) |",
              "|---|---|---|---|---|---|---|---|---|"]
     for section in sections:

@@ -239,6 +239,8 @@ def test_a_remeshed_dataset_scores_its_vts_points_with_the_mean_error(small_root
                                                    ("tr_reg_000", "tr_reg_001")), 642, 642), new_index, 2)
     table = (out / "results.md").read_text()
     assert "mean error (x100)" in table
+    # issue 21's target, beside the measured mean error
+    assert "| FAUST_r | gem-rigid | 1/1 | " in table and "| error ≤ 1.2, no pair > 2.5, below pyfm's |" in table
     for method in ("shot", "gem-rigid"):
         entry = pair["methods"][method]
         expected = summarize(Evaluator(shuffled).errors(read_correspondence(out / entry["map"]), truth))
