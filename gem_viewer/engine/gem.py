@@ -98,6 +98,13 @@ SETTLING_CHECK_MARGIN = 0.05
 # the 12 committed kidNN -> kid00 and 26-63% below on SCAPE (after one iteration it is still above
 # on SCAPE mesh004 -> 027 and kid03 -> kid00, whose maps the iterations then improve).
 WARM_UP_CHECK = 3
+# Its margin there, half the settled map's: on pairs of two kids whose map after iteration 3 is 2.6-5%
+# more distorted than the warm-up's (kid07 -> kid11, kid03 -> kid09, kid08 -> kid12, kid09 -> kid12,
+# kid05 -> kid09), all but the last keep the warm-up's map after the settling anyway, and the last's
+# settled map is 0.1 point more exact (98.9% against 98.8%); the 42 iterations and the settling are
+# saved. Every committed pair reads at most 1.3% above (kid11 -> kid00), SCAPE, FAUST, multi-resolution
+# FAUST and TOSCA at most 0.0.
+EARLY_CHECK_MARGIN = 0.025
 # The one state after the last iteration, by the step that made it (its timings' key), as the
 # progress line and the viewer name it; the first key present names it (the warm-up's map kept
 # after the settling has both of the first two).
@@ -390,14 +397,14 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
         lmd, landmarks = rounds.step(SETTLING_PASSES - 1)[0]  # the test of the map before the last round
         timings["settling"] = time.perf_counter() - started
         return [stage("settling", "the last map's landmarks re-placed without the 2-hop step"),
-                *(warm_up_kept(state.iteration + 1, mapping, "the settled map", timings, timings) or
+                *(warm_up_kept(state.iteration + 1, mapping, "the settled map", SETTLING_CHECK_MARGIN, timings, timings) or
                   [output.state(state.iteration + 1, mapping, landmarks, lmd, threshold, timings,
                                 n_iterations=state.iteration + 1)])]
 
-    def warm_up_kept(iteration: int, mapping: np.ndarray, what: str, timings: dict[str, float],
+    def warm_up_kept(iteration: int, mapping: np.ndarray, what: str, margin: float, timings: dict[str, float],
                      kept_timings: dict[str, float]) -> list[Event] | None:
-        """Where the warm-up's map is less distorted than `mapping` (`what`) by more than
-        SETTLING_CHECK_MARGIN of the mean LMD: a note and the warm-up's map as the final state
+        """Where the warm-up's map is less distorted than `mapping` (`what`) by more than `margin` of
+        the mean LMD: a note and the warm-up's map as the final state
         (numbered `iteration`, timed in `kept_timings`), with the settling test's landmarks.
         Otherwise None, and the check is timed in `timings`."""
         if not checks:  # no warm-up: its map would be the initial one
@@ -408,14 +415,14 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
         before = side.result(task)
         beside.close()
         after = _mean_distortion(shape_m, shape_n, mapping, params, check_cancel)
-        if before >= (1 - SETTLING_CHECK_MARGIN) * after:
+        if before >= (1 - margin) * after:
             timings["LMD check"] = time.perf_counter() - started
             return None
         threshold = SETTLING_TEST * params.threshold(params.iterations)
         lmd, landmarks, _ = rigid_landmarks(warm_up_mapping, threshold, on_image=True)
         kept_timings["warm-up check"] = time.perf_counter() - started
         return [note(f"the warm-up's map is kept: its mean LMD ({before:.4f}) is more than "
-                     f"{SETTLING_CHECK_MARGIN:.0%} below {what}'s ({after:.4f})"),
+                     f"{margin:.1%} below {what}'s ({after:.4f})"),
                 output.state(iteration, warm_up_mapping, landmarks, lmd, threshold, kept_timings,
                              n_iterations=iteration)]
 
@@ -452,7 +459,7 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
             kept = None
             if checks and iteration == WARM_UP_CHECK < params.iterations and (watch is None or watch.near_vertices):
                 kept = warm_up_kept(params.two_hop_rounds + iteration + 1, mapping, f"iteration {iteration}'s map",
-                                    timings, {})
+                                    EARLY_CHECK_MARGIN, timings, {})
             state = output.state(params.two_hop_rounds + iteration, mapping, landmarks, lmd, threshold, timings)
             yield state
             if kept:  # the later iterations and the settling would start from a map more distorted than the warm-up's

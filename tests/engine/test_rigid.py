@@ -406,6 +406,7 @@ def test_the_warm_ups_map_is_kept_where_the_check_finds_it_less_distorted(flippe
     WARM_UP_CHECK iterations, with a note that gives both means, or the run goes on to settle."""
     source, target = (Shape(mesh) for mesh in flipped_pair)
     monkeypatch.setattr(gem, "SETTLING_CHECK_MARGIN", margin)
+    monkeypatch.setattr(gem, "EARLY_CHECK_MARGIN", margin)
     params = GemParameters.preset("rigid-landmarks", two_hop_rounds=10, iterations=5)
     events = list(run_gem(source, target, params))
     states = [event for event in events if isinstance(event, IterationState)]
@@ -437,6 +438,7 @@ def test_on_two_kids_with_glued_parts_the_warm_ups_map_is_kept_and_more_exact():
     assert kept.name == "warm-up map"
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(gem, "SETTLING_CHECK_MARGIN", 1.0)  # never kept
+        patch.setattr(gem, "EARLY_CHECK_MARGIN", 1.0)
         settled = final_state(run_gem(source, target, GemParameters()))
     assert settled.name == "settled map"
     assert truth.exact_fraction(kept.correspondence) > truth.exact_fraction(settled.correspondence) + 0.02
