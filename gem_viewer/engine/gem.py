@@ -397,7 +397,8 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
         lmd, landmarks = rounds.step(SETTLING_PASSES - 1)[0]  # the test of the map before the last round
         timings["settling"] = time.perf_counter() - started
         return [stage("settling", "the last map's landmarks re-placed without the 2-hop step"),
-                *(warm_up_kept(state.iteration + 1, mapping, "the settled map", SETTLING_CHECK_MARGIN, timings, timings) or
+                *(warm_up_kept(state.iteration + 1, mapping, "the settled map", SETTLING_CHECK_MARGIN, timings,
+                               timings) or
                   [output.state(state.iteration + 1, mapping, landmarks, lmd, threshold, timings,
                                 n_iterations=state.iteration + 1)])]
 

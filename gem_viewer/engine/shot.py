@@ -3,8 +3,9 @@
 2D-GEM builds its initial map by greedy matching of SHOT dot products; its authors call the
 `calc_shot` MEX of the functional-maps literature (the Bologna `unibo::SHOTComputer` code)
 with 10 bins, a support radius of 5% of sqrt(surface area) and at least 3 neighbours. This is
-a re-implementation (its per-vertex loops compiled: kernels.py), learned from that code (`shot_descriptor.cpp`, `mesh.h`) and
-from PCL's `SHOTEstimation` (`shot.hpp`, `shot_lrf.hpp`), which compute the same descriptor.
+a re-implementation (its per-vertex loops compiled: kernels.py), learned from that code
+(`shot_descriptor.cpp`, `mesh.h`) and from PCL's `SHOTEstimation` (`shot.hpp`, `shot_lrf.hpp`),
+which compute the same descriptor.
 Hit rates quoted below are argmax matches on FAUST tr_reg_000/001, SCAPE mesh000/001 and
 TOSCA wolf0/1 (46%, 29%, 92% with these conventions).
 
