@@ -20,8 +20,8 @@ only vectorise over many rows at the interpreter's pace.
 - `faces_facing`, `folded_vertices` (rigid.RigidFrame's folds): which way each face's image turns.
 - `third_vertices` (propagation.HalfEdges): the face on each half-edge, read in its start vertex's
   short row instead of a binary search over all half-edges (4.7 -> 0.5 ms for TOPKIDS's faces).
-- `shot_frame_sums`, `shot_histograms` (shot.shot_descriptors): per vertex the sums of its local
-  frame, then its histogram, from its neighbours in place (numpy formed ~15 arrays a neighbour
+- `shot_frame_terms`, `shot_histograms` (shot.shot_descriptors): per neighbour pair the terms of
+  its vertex's local frame, then per vertex its histogram, from its neighbours in place (numpy formed ~15 arrays a neighbour
   pair: 0.8 -> 0.35 s for TOPKIDS's kid07, 4.4 -> 3.7 s for TOSCA's cat0 and its 870 neighbours a
   vertex, where two arctangents a pair are most of the time). Every sum and product that
   decides a frame's sign or a bin is formed as numpy formed it (the same descriptors to 1e-15 on
@@ -572,96 +572,25 @@ def third_vertices(first, ends, third, starts, wanted_ends):
 
 
 @njit(cache=True, nogil=True)
-def _block_sum(values, first, last):
-    """values[first:last] (at most 128) summed as numpy's pairwise sum does: eight running sums
-    from eight values on, one below."""
-    count = last - first
-    if count < 8:
-        total = 0.0
-        for at in range(first, last):
-            total += values[at]
-        return total
-    r0, r1, r2, r3 = values[first], values[first + 1], values[first + 2], values[first + 3]
-    r4, r5, r6, r7 = values[first + 4], values[first + 5], values[first + 6], values[first + 7]
-    at = first + 8
-    while at < last - count % 8:
-        r0 += values[at]
-        r1 += values[at + 1]
-        r2 += values[at + 2]
-        r3 += values[at + 3]
-        r4 += values[at + 4]
-        r5 += values[at + 5]
-        r6 += values[at + 6]
-        r7 += values[at + 7]
-        at += 8
-    total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-    while at < last:
-        total += values[at]
-        at += 1
-    return total
-
-
-@njit(cache=True, nogil=True)
-def _pairwise_sum(values, first, last):
-    """values[first:last] summed in numpy's pairwise order: above 128 values, the sum of the two
-    halves (the first a multiple of eight long). Its recursion runs on an explicit stack (numba's
-    cache cannot hold a recursive function)."""
-    lows, highs, halves_done = np.empty(64, np.int64), np.empty(64, np.int64), np.zeros(64, np.int64)
-    partial = np.empty(64)
-    depth, sums = 0, 0
-    lows[0], highs[0] = first, last
-    while depth >= 0:
-        low, high = lows[depth], highs[depth]
-        if high - low <= 128 or halves_done[depth] == 2:
-            if high - low <= 128:
-                partial[sums] = _block_sum(values, low, high)
-                sums += 1
-            else:  # both halves summed: combine them
-                sums -= 1
-                partial[sums - 1] += partial[sums]
-            halves_done[depth] = 0
-            depth -= 1
-            continue
-        half = (high - low) // 2
-        half -= half % 8
-        halves_done[depth] += 1
-        if halves_done[depth] == 1:
-            lows[depth + 1], highs[depth + 1] = low, low + half
-        else:
-            lows[depth + 1], highs[depth + 1] = low + half, high
-        depth += 1
-    return partial[0]
-
-
-@njit(cache=True, nogil=True)
-def shot_frame_sums(points, centres, starts, neighbours, distances, support):
-    """Per centre vertex, the sums of its SHOT frame from its neighbours
-    (neighbours[starts[k]:starts[k + 1]], at `distances`): the covariance
-    sum_j (R - d_j) q_j q_j^T as (xx, yy, zz, xy, yz, xz) and the weighted centroid
-    sum_j (R - d_j) q_j, in a (len(centres), 9) array.
-
-    Each sum has the bits of np.add.reduceat's (the first term, then numpy's pairwise sum of
-    the others), the order the descriptors were first computed in: a frame's sign rule is
-    discontinuous, and a sequential sum turned ~0.3% of TOSCA cat0's frames, and its maps."""
-    sums = np.zeros((len(centres), 9))
-    terms = np.empty((9, max(1, np.max(starts[1:] - starts[:-1]))))
+def shot_frame_terms(points, centres, starts, neighbours, distances, support):
+    """The terms of each centre vertex's SHOT frame, one column per neighbour pair (the pairs of
+    centre k at starts[k]:starts[k + 1]): (R - d_j) q_j q_j^T as (xx, yy, zz, xy, yz, xz), then
+    (R - d_j) q_j, in a (9, pairs) array, to be summed per centre by np.add.reduceat: a frame's sign
+    rule is discontinuous, and a sum in another order turned ~0.3% of TOSCA cat0's frames."""
+    terms = np.empty((9, len(neighbours)))
     for at in range(len(centres)):
-        centre, first, count = centres[at], starts[at], starts[at + 1] - starts[at]
-        if count == 0:
-            continue
-        for k in range(count):
-            j = neighbours[first + k]
-            weight = support - distances[first + k]
+        centre = centres[at]
+        for slot in range(starts[at], starts[at + 1]):
+            j = neighbours[slot]
+            weight = support - distances[slot]
             qx = points[j, 0] - points[centre, 0]
             qy = points[j, 1] - points[centre, 1]
             qz = points[j, 2] - points[centre, 2]
             wx, wy, wz = qx * weight, qy * weight, qz * weight
-            terms[0, k], terms[1, k], terms[2, k] = wx * qx, wy * qy, wz * qz
-            terms[3, k], terms[4, k], terms[5, k] = wx * qy, wy * qz, wx * qz
-            terms[6, k], terms[7, k], terms[8, k] = wx, wy, wz
-        for quantity in range(9):
-            sums[at, quantity] = terms[quantity, 0] + _pairwise_sum(terms[quantity], 1, count)
-    return sums
+            terms[0, slot], terms[1, slot], terms[2, slot] = wx * qx, wy * qy, wz * qz
+            terms[3, slot], terms[4, slot], terms[5, slot] = wx * qy, wy * qz, wx * qz
+            terms[6, slot], terms[7, slot], terms[8, slot] = wx, wy, wz
+    return terms
 
 
 @njit(cache=True, nogil=True)

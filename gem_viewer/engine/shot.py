@@ -121,7 +121,7 @@ def _support_radius(mesh: Mesh, radius, radius_fraction) -> float:
 def _describe_chunk(points, normals, on_surface, tree, chunk, support, n_bins, min_neighbors, out) -> None:
     """Write the descriptors of the vertices `chunk` into `out`: their neighbours from the tree,
     then per vertex its frame's sums, the frame (LAPACK, all at once), and its histogram
-    (compiled loops, kernels.shot_frame_sums and kernels.shot_histograms)."""
+    (compiled loops, kernels.shot_frame_terms and kernels.shot_histograms)."""
     from . import kernels  # numba: loaded only where it runs
 
     pairs = cKDTree(points[chunk]).sparse_distance_matrix(tree, support, output_type="ndarray")
@@ -135,8 +135,12 @@ def _describe_chunk(points, normals, on_surface, tree, chunk, support, n_bins, m
     # A chunk holds at most _PAIRS_PER_CHUNK vertices, so uint16 allows numpy's radix sort.
     selected = selected[np.argsort(centre.astype(np.uint16), kind="stable")]
     neighbours, distances = pairs["j"][selected].astype(np.int64), pairs["v"][selected]
-    starts = np.concatenate([[0], np.cumsum(np.bincount(centre, minlength=len(chunk)))])
-    sums = kernels.shot_frame_sums(points, chunk, starts, neighbours, distances, support)
+    count = np.bincount(centre, minlength=len(chunk))
+    starts = np.concatenate([[0], np.cumsum(count)])
+    terms = kernels.shot_frame_terms(points, chunk, starts, neighbours, distances, support)
+    # reduceat gives terms[start] for an empty run, and needs every start < length.
+    sums = np.add.reduceat(terms, np.minimum(starts[:-1], terms.shape[1] - 1), axis=1).T
+    sums[count == 0] = 0.0
     xx, yy, zz, xy, yz, xz = sums[:, :6].T
     covariance = np.stack([xx, xy, xz, xy, yy, yz, xz, yz, zz], axis=1).reshape(-1, 3, 3)
     vectors = np.linalg.eigh(covariance)[1]  # eigenvalues ascending: x the largest, z the smallest
