@@ -31,7 +31,13 @@ An isometry does not see a mirror image, so neither test refuses a map that is m
 map's faces face against its winding, the map the 2-hop warm-up reached before any landmark test
 is refined too, nothing held, and kept instead if fewer of its faces turn (remeshed FAUST 005 ->
 015: the rigid iterations spread a flipped region, 36% of the faces turned, mean error 30; the
-warm-up map refined: 3.5% turned, 1.8).
+warm-up map refined: 3.5% turned, 1.8). A region mapped mirror-wise within a map that keeps its
+orientation elsewhere turns too few of all faces for that test (remeshed FAUST 002 -> 003: the
+upper body flipped left to right, 8.8% of all faces turned, as many as on right maps), but around
+its vertices half the faces turn. So the vertices whose surroundings turn more than LOCALLY_MIRRORED
+of their faces are let go with a margin, placed by geodesic coordinates from the rest of the map
+and refined with the rest held; the new map is kept if fewer vertices read as mirrored, and the
+round repeats on it (remeshed FAUST 002 -> 003: 7.27 -> 1.42, the 22 dev rows 1.94 -> 1.60).
 
 The refined map is many-to-one, as a map between differently sampled surfaces is.
 Everything reads positions, areas and neighbourhoods only, never vertex indices as such;
@@ -64,6 +70,12 @@ ANCHORS = 64  # landmarks whose geodesic distances test the others and place the
 GLOBAL_TOLERANCE = 0.08  # median disagreement of those distances (x sqrt(area)) beyond which a landmark is let go
 ORTHOGONALITY_SIZE = 30  # the functional map's size whose orthogonality ranks the two candidate maps
 MIRRORED = 0.25  # faces turned against the winding beyond which a refined map is taken as mirrored in part
+# Regions mapped mirror-wise (regions_unmirrored): a vertex's share of turned faces is read over itself and
+# its MIRROR_BALL nearest neighbours; beyond LOCALLY_MIRRORED it is let go with its MIRROR_MARGIN nearest.
+MIRROR_BALL = 30
+LOCALLY_MIRRORED = 0.15
+MIRROR_MARGIN = 10
+MIRROR_ROUNDS = 4
 
 
 def refined_map(frame: RigidFrame, mesh_m: Mesh, mesh_n: Mesh,
@@ -80,11 +92,7 @@ def refined_map(frame: RigidFrame, mesh_m: Mesh, mesh_n: Mesh,
     graph_m, graph_n = edge_graph(mesh_m), edge_graph(mesh_n)
     consistent = fixed & (anchor_disagreement(graph_m, graph_n, mesh_m, mesh_n, mapping, fixed) <= GLOBAL_TOLERANCE)
     if consistent.sum() >= 3:  # fewer anchors do not fix a position on a surface
-        anchors, coordinates_m = farthest_landmarks(graph_m, mesh_m, consistent)
-        coordinates_n = anchor_distances(graph_n, mapping[anchors], mesh_n)
-        start = mapping.copy()
-        start[~consistent] = nearest_rows(coordinates_m[~consistent], coordinates_n, cancel)
-        starts.append((start, consistent))
+        starts.append((geodesic_start(graph_m, graph_n, mesh_m, mesh_n, mapping, consistent, cancel), consistent))
     basis_m, mass_m, basis_n = bases()
 
     def refined(start, held):
@@ -99,11 +107,47 @@ def refined_map(frame: RigidFrame, mesh_m: Mesh, mesh_n: Mesh,
     defects = [orthogonality_defect(basis_m, mass_m, basis_n, candidate) for candidate, _ in candidates]
     kept, held = candidates[int(np.argmin(defects))]  # equal defects: the map refined from itself
     turned = frame.turned_faces(kept)
-    if before_landmarks is None or turned <= MIRRORED:
-        return kept, held
-    nothing = np.zeros(len(mapping), dtype=bool)
-    unflipped = refined(before_landmarks, nothing)(cancel or (lambda: False))
-    return (unflipped, nothing) if frame.turned_faces(unflipped) < turned else (kept, held)
+    if before_landmarks is not None and turned > MIRRORED:
+        nothing = np.zeros(len(mapping), dtype=bool)
+        unflipped = refined(before_landmarks, nothing)(cancel)
+        if frame.turned_faces(unflipped) < turned:
+            kept, held = unflipped, nothing
+    return regions_unmirrored(frame, graph_m, graph_n, mesh_m, mesh_n, kept, held,
+                              lambda start, held: refined(start, held)(cancel), cancel)
+
+
+def regions_unmirrored(frame: RigidFrame, graph_m: sp.csr_matrix, graph_n: sp.csr_matrix, mesh_m: Mesh,
+                       mesh_n: Mesh, mapping: np.ndarray, held: np.ndarray,
+                       refine_from: Callable[[np.ndarray, np.ndarray], np.ndarray],
+                       cancel: Callable[[], bool] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(map, the landmarks still held): the regions of `mapping` mapped mirror-wise let go and refined
+    again, for up to MIRROR_ROUNDS rounds (module docstring). A round lets go the vertices whose
+    surroundings turn more than LOCALLY_MIRRORED of their faces, with their MIRROR_MARGIN nearest
+    neighbours, places them by geodesic coordinates from the rest and refines with the rest held
+    (`refine_from(start, held)`); its map is kept while fewer vertices read as mirrored."""
+    mirrored = frame.turned_around(mapping, MIRROR_BALL) > LOCALLY_MIRRORED
+    for _ in range(MIRROR_ROUNDS):
+        margin = frame.neighbours[:, :MIRROR_MARGIN]
+        region = mirrored | np.where(margin >= 0, mirrored[np.maximum(margin, 0)], False).any(axis=1)
+        if not region.any() or np.count_nonzero(~region) < 3:  # as in refined_map: too few anchors
+            break
+        candidate = refine_from(geodesic_start(graph_m, graph_n, mesh_m, mesh_n, mapping, ~region, cancel), ~region)
+        candidate_mirrored = frame.turned_around(candidate, MIRROR_BALL) > LOCALLY_MIRRORED
+        if np.count_nonzero(candidate_mirrored) >= np.count_nonzero(mirrored):
+            break
+        mapping, mirrored, held = candidate, candidate_mirrored, held & ~region
+    return mapping, held
+
+
+def geodesic_start(graph_m: sp.csr_matrix, graph_n: sp.csr_matrix, mesh_m: Mesh, mesh_n: Mesh,
+                   mapping: np.ndarray, anchored: np.ndarray, cancel: Callable[[], bool] | None = None) -> np.ndarray:
+    """`mapping` with every vertex but the `anchored` ones placed at the target vertex whose distances
+    to ANCHORS of the anchored vertices' images (farthest-point sampled) are nearest its own."""
+    anchors, coordinates_m = farthest_landmarks(graph_m, mesh_m, anchored)
+    coordinates_n = anchor_distances(graph_n, mapping[anchors], mesh_n)
+    start = mapping.copy()
+    start[~anchored] = nearest_rows(coordinates_m[~anchored], coordinates_n, cancel)
+    return start
 
 
 def farthest_landmarks(graph: sp.csr_matrix, mesh: Mesh, landmarks: np.ndarray,

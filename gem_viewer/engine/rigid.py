@@ -66,6 +66,7 @@ class RigidFrame:
         self.placements: dict[int, Placements] = {}  # the last Placements of each of the first MEMO_PASSES passes
         self.incidence = sp.csr_matrix((np.ones(self.faces.size), (self.faces.ravel(), np.repeat(
             np.arange(len(self.faces)), 3))), shape=(len(self.source), len(self.faces)))  # vertex x face
+        self._faces_per_vertex = np.diff(self.incidence.indptr)
         # Every place a vertex holds in the balls, grouped by vertex: (ball's vertex, position in it).
         width, held = self.neighbours.shape[1], self.neighbours.ravel()
         places = np.argsort(held, kind="stable")[np.count_nonzero(held < 0):]  # the padding (-1) sorts first
@@ -230,7 +231,7 @@ class RigidFrame:
         normal with the target's normals at their corners), -1 when most face into it: a source
         wound the other way round than the target, which `folded` then reads the other way round."""
         facing = self._facing(mapping)
-        winding = -1 if 2 * np.count_nonzero(facing < 0) > np.count_nonzero(np.isfinite(facing)) else 1
+        winding = _winding(facing)
         return winding, self.incidence @ (winding * facing <= 0) > 0  # nan (an unmapped corner): not <= 0
 
     def turned_faces(self, mapping: np.ndarray) -> float:
@@ -242,6 +243,17 @@ class RigidFrame:
         facing = self._facing(mapping)
         facing = facing[np.isfinite(facing)]
         return min(np.count_nonzero(facing < 0), np.count_nonzero(facing > 0)) / max(1, len(facing))
+
+    def turned_around(self, mapping: np.ndarray, size: int) -> np.ndarray:
+        """Per source vertex, the share of turned faces (facing against the map's winding) around it:
+        each vertex's share of its own faces, averaged over the vertex and its `size` nearest
+        neighbours. A few percent where the map keeps the surface's orientation; near half and more
+        where a region is mapped mirror-wise, even where its faces' share over the whole map is low."""
+        facing = self._facing(mapping)
+        turned = self.incidence @ (_winding(facing) * facing < 0) / np.maximum(self._faces_per_vertex, 1)
+        around = self.neighbours[:, :size]
+        total = turned + np.where(around >= 0, turned[np.maximum(around, 0)], 0.0).sum(axis=1)
+        return total / (1 + np.count_nonzero(around >= 0, axis=1))
 
     def folded(self, mapping: np.ndarray, winding: int, vertices: np.ndarray | None = None) -> np.ndarray:
         """Per source vertex (of `vertices`, default all): the map folds one of its faces, i.e.
@@ -261,6 +273,11 @@ class RigidFrame:
         from .kernels import faces_facing  # numba: loaded only where it runs
 
         return faces_facing(self.faces, np.ascontiguousarray(mapping, dtype=np.int64), self.target, self.normals)
+
+
+def _winding(facing: np.ndarray) -> int:
+    """1 when most mapped faces land facing the way the target's surface does, else -1."""
+    return -1 if 2 * np.count_nonzero(facing < 0) > np.count_nonzero(np.isfinite(facing)) else 1
 
 
 class Placements:

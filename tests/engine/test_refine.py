@@ -191,8 +191,11 @@ def test_a_mirrored_result_is_refined_again_from_the_map_before_the_landmarks(sa
     """A scrambled map with nothing held refines to a map whose faces land every which way (about
     a quarter turned against its winding, 0.246-0.254 over five scrambles, the others facing its
     way or collapsed: a bound of 0.2 here, as the real bound sits at that level); the map before
-    the landmark tests (here the truth) is then refined as well and kept, holding nothing."""
+    the landmark tests (here the truth) is then refined as well and kept, holding nothing. The
+    regional rounds, which would re-place the scrambled map's turned regions, are off here (their
+    own test follows)."""
     monkeypatch.setattr(refine, "MIRRORED", 0.2)
+    monkeypatch.setattr(refine, "MIRROR_ROUNDS", 0)
     source, target = sample_shapes
     truth = np.arange(source.n_vertices)
     scrambled = np.random.default_rng(0).permutation(source.n_vertices)
@@ -213,3 +216,61 @@ def test_a_mirrored_result_is_refined_again_from_the_map_before_the_landmarks(sa
     again, held = refined(before_landmarks=truth)
     assert not held.any() and frame.turned_faces(again) < refine.MIRRORED
     assert median_distance(again) < target.mesh.mean_edge_length
+
+
+def _mirrored_patch(source, target, truth):
+    """The truth with the tenth of the source nearest its vertex 0 mapped mirror-wise: each of those
+    vertices to the target vertex nearest its true image reflected across the plane through the
+    patch's centre normal to its widest direction (the patch lies on the surface, so the
+    reflection stays near it; its faces land turned over)."""
+    positions = target.mesh.vertices
+    patch = np.argsort(np.linalg.norm(source.mesh.vertices - source.mesh.vertices[0], axis=1))[:source.n_vertices // 10]
+    centre = positions[patch].mean(axis=0)
+    widest = np.linalg.svd(positions[patch] - centre)[2][0]
+    reflected = positions[patch] - 2 * ((positions[patch] - centre) @ widest)[:, None] * widest
+    mirrored = truth.copy()
+    mirrored[patch] = np.argmin(np.linalg.norm(positions[None, :, :] - reflected[:, None, :], axis=2), axis=1)
+    return patch, mirrored
+
+
+def test_a_region_mapped_mirror_wise_is_let_go_and_refined_again(sample_shapes):
+    """Every vertex a landmark and a patch mapped mirror-wise: the patch passes the long-range test (a
+    mirror keeps distances), so both candidates hold it; its faces turn over, few of all faces but
+    most of those around it. The regional rounds let it go and place it back near its true images."""
+    source, target = sample_shapes
+    truth = np.arange(source.n_vertices)
+    patch, mirrored = _mirrored_patch(source, target, truth)
+    frame = RigidFrame(source.mesh, target.mesh, source.geodesic_balls(120))
+    around = frame.turned_around(mirrored, refine.MIRROR_BALL)
+    assert frame.turned_faces(mirrored) < refine.MIRRORED  # the test of the whole map does not see it
+    assert np.median(around[patch]) > 2 * refine.LOCALLY_MIRRORED
+    assert np.mean(np.delete(around, patch) > refine.LOCALLY_MIRRORED) < 0.05
+    assert np.all(frame.turned_around(truth, refine.MIRROR_BALL) <= refine.LOCALLY_MIRRORED)
+
+    basis_m, mass_m = source.surface_basis(60)
+    basis_n, _ = target.surface_basis(60)
+    landmarks = np.ones(source.n_vertices, dtype=bool)
+    refined, held = refined_map(frame, source.mesh, target.mesh, lambda: (basis_m, mass_m, basis_n), target.adjacency,
+                                mirrored, landmarks)
+    distance = np.linalg.norm(target.mesh.vertices[refined[patch]] - target.mesh.vertices[patch], axis=1)
+    before = np.linalg.norm(target.mesh.vertices[mirrored[patch]] - target.mesh.vertices[patch], axis=1)
+    assert np.median(distance) < 2 * target.mesh.mean_edge_length < np.median(before)
+    assert np.count_nonzero(frame.turned_around(refined, refine.MIRROR_BALL) > refine.LOCALLY_MIRRORED) < \
+        np.count_nonzero(around > refine.LOCALLY_MIRRORED)
+    assert not held[patch].any() and held.mean() > 0.8
+
+
+def test_a_map_without_mirrored_regions_is_left_as_refined(sample_shapes):
+    """The regional rounds change nothing where no vertex's surroundings turn (the truth)."""
+    source, target = sample_shapes
+    truth = np.arange(source.n_vertices)
+    frame = RigidFrame(source.mesh, target.mesh, source.geodesic_balls(120))
+    graph_m, graph_n = edge_graph(source.mesh), edge_graph(target.mesh)
+    landmarks = np.zeros(source.n_vertices, dtype=bool)
+    landmarks[::7] = True
+
+    def never(start, held):
+        raise AssertionError("refined although nothing reads as mirrored")
+
+    mapping, held = refine.regions_unmirrored(frame, graph_m, graph_n, source.mesh, target.mesh, truth, landmarks, never)
+    assert np.array_equal(mapping, truth) and np.array_equal(held, landmarks)
