@@ -26,7 +26,9 @@ after SAMPLING_CHECK iterations of the rigid test, on shapes sampled apart, the 
 the map is refined many-to-one (`refinement`, refine.py); on the others, after the last iteration,
 SETTLING_PASSES rounds of the rigid test and re-placement without step 1 settle the map; the
 settled map (and, on shapes that share their sampling, the map of iteration WARM_UP_CHECK) is
-checked against the warm-up's by the mean LMD, and the warm-up's kept where it is less distorted.
+checked against the warm-up's by the mean LMD, and the warm-up's kept where it is less distorted;
+a settled map kept goes through DISTORTION_ROUNDS rounds that let its locally distorted vertices go,
+and the least distorted of those maps is the final one.
 """
 
 from __future__ import annotations
@@ -105,6 +107,17 @@ WARM_UP_CHECK = 3
 # saved. Every committed pair reads at most 1.3% above (kid11 -> kid00), SCAPE, FAUST, multi-resolution
 # FAUST and TOSCA at most 0.0.
 EARLY_CHECK_MARGIN = 0.025
+# Where the settled map is kept, DISTORTION_ROUNDS more settling rounds in which a landmark must also
+# be locally undistorted: its LMD at most DISTORTED times the map's median. The rigid test passes
+# regions that slid by a vertex or two where the skin stretches (multi-resolution FAUST's shoulders:
+# wrong vertices' LMD median 0.16-0.20, right ones' 0.04, balls of 30 and 120); let go, they are placed
+# again from their undistorted neighbours. The map of lowest mean LMD among the settled one and the
+# rounds' is kept, so a pair whose rounds only add distortion keeps its settled map. Chosen on the
+# settling's dev pairs: multi-resolution FAUST 001 -> 002 91.8 -> 94.6% exact, 003 -> 004 87.4 -> 89.2;
+# SCAPE mesh004 -> 027 95.4 -> 96.0, 006 -> 026 unchanged; TOPKIDS kid07 -> kid00 unchanged. An
+# absolute bound (0.1) lets go 35-41% of SCAPE's vertices, whose LMD runs higher, hence the median's multiple.
+DISTORTION_ROUNDS = 12
+DISTORTED = 2.5
 # The one state after the last iteration, by the step that made it (its timings' key), as the
 # progress line and the viewer name it; the first key present names it (the warm-up's map kept
 # after the settling has both of the first two).
@@ -363,11 +376,14 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
         return lmd, (lmd < threshold) & ~folded & lands, winding
 
     def replaced(mapping: np.ndarray, landmarks: np.ndarray, threshold: float, winding: int,
-                 timings: dict[str, float]) -> np.ndarray:
-        """The rigid re-placement of the non-landmarks, then the face propagation where it applies."""
+                 timings: dict[str, float], let_go: np.ndarray | None = None) -> np.ndarray:
+        """The rigid re-placement of the non-landmarks, then the face propagation where it applies;
+        `let_go`: vertices re-placed even where the map keeps all their edges."""
         if params.rigid_passes and rigid and not landmarks.all() and landmarks.any():
             started = time.perf_counter()
             kept = keeps_every_edge(shape_m.adjacency, shape_n.adjacency, mapping) & ~landmarks
+            if let_go is not None:
+                kept &= ~let_go
             mapping = rigid_replacement(frame, mapping, landmarks, kept, params, threshold, winding, check_cancel)
             timings["rigid re-placement"] = time.perf_counter() - started
         if half_edges_n is not None:
@@ -396,11 +412,38 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
             mapping = replaced(mapping, landmarks, SETTLING_PLACEMENT * last, winding, {})
         lmd, landmarks = rounds.step(SETTLING_PASSES - 1)[0]  # the test of the map before the last round
         timings["settling"] = time.perf_counter() - started
-        return [stage("settling", "the last map's landmarks re-placed without the 2-hop step"),
-                *(warm_up_kept(state.iteration + 1, mapping, "the settled map", SETTLING_CHECK_MARGIN, timings,
-                               timings) or
-                  [output.state(state.iteration + 1, mapping, landmarks, lmd, threshold, timings,
-                                n_iterations=state.iteration + 1)])]
+        events: list[Event] = [stage("settling", "the last map's landmarks re-placed without the 2-hop step")]
+        kept = warm_up_kept(state.iteration + 1, mapping, "the settled map", SETTLING_CHECK_MARGIN, timings, timings)
+        if kept:
+            return events + kept
+        if checks:
+            started = time.perf_counter()
+            undistorted = least_distorted(mapping, threshold, SETTLING_PLACEMENT * last)
+            if not np.array_equal(undistorted, mapping):
+                mapping = undistorted
+                lmd, landmarks, _ = rigid_landmarks(mapping, threshold, on_image=True)
+            timings["distortion rounds"] = time.perf_counter() - started
+        return events + [output.state(state.iteration + 1, mapping, landmarks, lmd, threshold, timings,
+                                      n_iterations=state.iteration + 1)]
+
+    def least_distorted(mapping: np.ndarray, threshold: float, placement: float) -> np.ndarray:
+        """DISTORTION_ROUNDS settling rounds whose landmarks must also have an LMD within DISTORTED
+        times the map's median (the others let go and re-placed); of `mapping` and their maps the
+        one of lowest mean LMD (the first of equals)."""
+        best, lowest = mapping, np.inf
+        for round_ in range(DISTORTION_ROUNDS + 1):
+            distortion = map_distortion(shape_m, shape_n, mapping, params.source_ball, params.target_ball,
+                                        cancel=check_cancel)
+            mean = float(np.nanmean(distortion))
+            if mean < lowest:
+                best, lowest = mapping.copy(), mean  # a copy: the face propagation writes into its map
+            if round_ == DISTORTION_ROUNDS:
+                break
+            _, landmarks, winding = rigid_landmarks(mapping, threshold, on_image=True)
+            with np.errstate(invalid="ignore"):  # nan (unmapped): not distorted, not a landmark either way
+                distorted = distortion > DISTORTED * np.nanmedian(distortion)
+            mapping = replaced(mapping, landmarks & ~distorted, placement, winding, {}, let_go=distorted)
+        return best
 
     def warm_up_kept(iteration: int, mapping: np.ndarray, what: str, margin: float, timings: dict[str, float],
                      kept_timings: dict[str, float]) -> list[Event] | None:

@@ -399,6 +399,39 @@ def test_the_last_state_settles_the_map_without_the_2_hop_step(flipped_pair):
     assert accuracy[1] > accuracy[0] + 2
 
 
+def test_the_distortion_rounds_keep_the_least_distorted_map(flipped_pair, monkeypatch):
+    """The settled map goes through DISTORTION_ROUNDS more rounds whose landmarks must be locally
+    undistorted; the state keeps the map of lowest mean LMD among the settled one and theirs, so it
+    is never more distorted than the settled map alone (the rounds off)."""
+    source, target = (Shape(mesh) for mesh in flipped_pair)
+    params = GemParameters.preset("rigid-landmarks", two_hop_rounds=10, iterations=5)
+    with_rounds = final_state(run_gem(source, target, params))
+    monkeypatch.setattr(gem, "DISTORTION_ROUNDS", 0)
+    without = final_state(run_gem(source, target, params))
+    assert with_rounds.name == without.name == "settled map" and "distortion rounds" in with_rounds.timings
+    means = [gem._mean_distortion(source, target, np.asarray(state.correspondence), params, None)
+             for state in (with_rounds, without)]
+    assert means[0] <= means[1]
+    if means[0] < means[1]:  # another map: its landmarks are its own test's
+        assert not np.array_equal(with_rounds.correspondence, without.correspondence)
+
+
+@pytest.mark.dataset
+@pytest.mark.slow  # two default runs on an 8000 -> 12000-vertex pair
+def test_the_distortion_rounds_put_back_regions_that_slid(monkeypatch):
+    """Multi-resolution FAUST 001 -> 002 (a settling dev pair): the settled map holds regions slid by a
+    vertex or two at the shoulders, which pass the rigid test but not the LMD; let go and placed again
+    from their undistorted neighbours, the map is more exact (91.8 -> 94.6% of the shared vertices)."""
+    source = Shape(load_mesh(dataset("FAUST_multires", "8000", "tr_reg_001.off")))
+    target = Shape(load_mesh(dataset("FAUST_multires", "12000", "tr_reg_002.off")))
+    shared = np.arange(6890)
+    with_rounds = final_state(run_gem(source, target, GemParameters()))
+    monkeypatch.setattr(gem, "DISTORTION_ROUNDS", 0)
+    without = final_state(run_gem(source, target, GemParameters()))
+    exact = [np.mean(np.asarray(state.correspondence)[shared] == shared) for state in (with_rounds, without)]
+    assert exact[0] > exact[1] + 0.02
+
+
 @pytest.mark.parametrize("margin", [-9.0, 0.9])
 def test_the_warm_ups_map_is_kept_where_the_check_finds_it_less_distorted(flipped_pair, monkeypatch, margin):
     """The check against the warm-up's map, with a margin that always passes it (-9: the
