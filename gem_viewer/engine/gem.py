@@ -118,6 +118,9 @@ EARLY_CHECK_MARGIN = 0.025
 # absolute bound (0.1) lets go 35-41% of SCAPE's vertices, whose LMD runs higher, hence the median's multiple.
 DISTORTION_ROUNDS = 12
 DISTORTED = 2.5
+# The rounds stop once this many in a row bring no lower mean LMD: where the settled map is already the
+# least distorted (TOPKIDS kid07 -> kid00) twelve rounds cost 1.5 s of a 7 s run for the same map.
+DISTORTION_PATIENCE = 3
 # The one state after the last iteration, by the step that made it (its timings' key), as the
 # progress line and the viewer name it; the first key present names it (the warm-up's map kept
 # after the settling has both of the first two).
@@ -427,17 +430,20 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
                                       n_iterations=state.iteration + 1)]
 
     def least_distorted(mapping: np.ndarray, threshold: float, placement: float) -> np.ndarray:
-        """DISTORTION_ROUNDS settling rounds whose landmarks must also have an LMD within DISTORTED
-        times the map's median (the others let go and re-placed); of `mapping` and their maps the
-        one of lowest mean LMD (the first of equals)."""
-        best, lowest = mapping, np.inf
+        """Up to DISTORTION_ROUNDS settling rounds whose landmarks must also have an LMD within
+        DISTORTED times the map's median (the others let go and re-placed), until DISTORTION_PATIENCE
+        rounds in a row bring no lower mean LMD; of `mapping` and their maps the one of lowest mean
+        LMD (the first of equals)."""
+        best, lowest, since = mapping, np.inf, 0
         for round_ in range(DISTORTION_ROUNDS + 1):
             distortion = map_distortion(shape_m, shape_n, mapping, params.source_ball, params.target_ball,
                                         cancel=check_cancel)
             mean = float(np.nanmean(distortion))
             if mean < lowest:
-                best, lowest = mapping.copy(), mean  # a copy: the face propagation writes into its map
-            if round_ == DISTORTION_ROUNDS:
+                best, lowest, since = mapping.copy(), mean, 0  # a copy: the face propagation writes into its map
+            else:
+                since += 1
+            if round_ == DISTORTION_ROUNDS or since == DISTORTION_PATIENCE:
                 break
             _, landmarks, winding = rigid_landmarks(mapping, threshold, on_image=True)
             with np.errstate(invalid="ignore"):  # nan (unmapped): not distorted, not a landmark either way
