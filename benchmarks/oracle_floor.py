@@ -45,12 +45,11 @@ def closest_on_surface(vertices: np.ndarray, faces: np.ndarray, points: np.ndarr
     faces around its CANDIDATE_VERTICES nearest vertices."""
     _, nearest = cKDTree(vertices).query(points, k=CANDIDATE_VERTICES)
     incidence = trimesh.geometry.index_sparse(len(vertices), faces).tocsr()  # vertex x face
-    point_of, face_of = [], []
-    for point, row in enumerate(nearest):
-        around = np.unique(incidence[row].indices)
-        point_of.append(np.full(len(around), point))
-        face_of.append(around)
-    point_of, face_of = np.concatenate(point_of), np.concatenate(face_of)
+    rows = incidence[nearest.ravel()]  # the faces of each point's nearest vertices, a row per vertex
+    point_of = np.repeat(np.arange(len(points)), CANDIDATE_VERTICES)[np.repeat(np.arange(rows.shape[0]),
+                                                                               np.diff(rows.indptr))]
+    pairs = np.unique(point_of * len(faces) + rows.indices)  # (point, face), each once
+    point_of, face_of = pairs // len(faces), pairs % len(faces)
     closest = trimesh.triangles.closest_point(vertices[faces[face_of]], points[point_of])
     distance = np.linalg.norm(closest - points[point_of], axis=1)
     order = np.lexsort((distance, point_of))

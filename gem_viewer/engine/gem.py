@@ -348,6 +348,15 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
             side = beside.enter_context(SideBySide(check_cancel))
             warm_up_task = side, side.submit(lambda cancel: _mean_distortion(shape_m, shape_n, warm_up_mapping,
                                                                              params, cancel))
+    read_distortion: list = []  # [map, its LMD per source vertex] of the last map `distortion` read
+
+    def distortion(mapping: np.ndarray) -> np.ndarray:
+        """`_distortion` of `mapping`; the last map read is not read again (the settled map: the check's,
+        then the distortion rounds' first)."""
+        if not read_distortion or not np.array_equal(read_distortion[0], mapping):
+            read_distortion[:] = [mapping.copy(), _distortion(shape_m, shape_n, mapping, params, check_cancel)]
+        return read_distortion[1]
+
     half_edges_n = HalfEdges(shape_n.mesh.faces, shape_n.n_vertices) if plan_n.half_edges else None
     last_threshold = _Recurrence(clock)  # the iterations once the threshold stops changing
     refined_basis = plan_m.may_need("surface_basis")  # the refinement's: the plan says whether it may come
@@ -436,9 +445,8 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
         LMD (the first of equals)."""
         best, lowest, since = mapping, np.inf, 0
         for round_ in range(DISTORTION_ROUNDS + 1):
-            distortion = map_distortion(shape_m, shape_n, mapping, params.source_ball, params.target_ball,
-                                        cancel=check_cancel)
-            mean = float(np.nanmean(distortion))
+            lmd = distortion(mapping)
+            mean = float(np.nanmean(lmd))
             if mean < lowest:
                 best, lowest, since = mapping.copy(), mean, 0  # a copy: the face propagation writes into its map
             else:
@@ -447,7 +455,7 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
                 break
             _, landmarks, winding = rigid_landmarks(mapping, threshold, on_image=True)
             with np.errstate(invalid="ignore"):  # nan (unmapped): not distorted, not a landmark either way
-                distorted = distortion > DISTORTED * np.nanmedian(distortion)
+                distorted = lmd > DISTORTED * np.nanmedian(lmd)
             mapping = replaced(mapping, landmarks & ~distorted, placement, winding, {}, let_go=distorted)
         return best
 
@@ -464,7 +472,7 @@ def run_gem(source: Shape, target: Shape, params: GemParameters, *, identity_gro
         side, task = warm_up_task
         before = side.result(task)
         beside.close()
-        after = _mean_distortion(shape_m, shape_n, mapping, params, check_cancel)
+        after = float(np.nanmean(distortion(mapping)))
         if before >= (1 - margin) * after:
             timings["LMD check"] = time.perf_counter() - started
             return None
@@ -641,11 +649,16 @@ class _Recurrence:
             yield replace(state, iteration=later, timings={}, elapsed=time.perf_counter() - self._clock), mapping
 
 
+def _distortion(shape_m: Shape, shape_n: Shape, mapping: np.ndarray, params: GemParameters,
+                cancel: Callable[[], bool]) -> np.ndarray:
+    """The map's LMD per source vertex, with the parameters' ball sizes."""
+    return map_distortion(shape_m, shape_n, mapping, params.source_ball, params.target_ball, cancel=cancel)
+
+
 def _mean_distortion(shape_m: Shape, shape_n: Shape, mapping: np.ndarray, params: GemParameters,
                      cancel: Callable[[], bool]) -> float:
     """The map's mean LMD over the source vertices, with the parameters' ball sizes."""
-    return float(np.nanmean(map_distortion(shape_m, shape_n, mapping, params.source_ball, params.target_ball,
-                                           cancel=cancel)))
+    return float(np.nanmean(_distortion(shape_m, shape_n, mapping, params, cancel)))
 
 
 def keeps_every_edge(adjacency_m: sp.csr_matrix, adjacency_n: sp.csr_matrix, mapping: np.ndarray) -> np.ndarray:

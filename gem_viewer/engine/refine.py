@@ -127,8 +127,7 @@ def regions_unmirrored(frame: RigidFrame, graph_m: sp.csr_matrix, graph_n: sp.cs
     (`refine_from(start, held)`); its map is kept while fewer vertices read as mirrored."""
     mirrored = frame.turned_around(mapping, MIRROR_BALL) > LOCALLY_MIRRORED
     for _ in range(MIRROR_ROUNDS):
-        margin = frame.neighbours[:, :MIRROR_MARGIN]
-        region = mirrored | np.where(margin >= 0, mirrored[np.maximum(margin, 0)], False).any(axis=1)
+        region = mirrored | frame.in_ball(mirrored, MIRROR_MARGIN, False).any(axis=1)
         if not region.any() or np.count_nonzero(~region) < 3:  # as in refined_map: too few anchors
             break
         candidate = refine_from(geodesic_start(graph_m, graph_n, mesh_m, mesh_n, mapping, ~region, cancel), ~region)

@@ -251,9 +251,14 @@ class RigidFrame:
         where a region is mapped mirror-wise, even where its faces' share over the whole map is low."""
         facing = self._facing(mapping)
         turned = self.incidence @ (_winding(facing) * facing < 0) / np.maximum(self._faces_per_vertex, 1)
+        return (turned + self.in_ball(turned, size, 0.0).sum(axis=1)) / (
+            1 + np.count_nonzero(self.neighbours[:, :size] >= 0, axis=1))
+
+    def in_ball(self, values: np.ndarray, size: int, padding) -> np.ndarray:
+        """(n, size) the `values` of each source vertex's `size` nearest neighbours, `padding` where its
+        ball has fewer."""
         around = self.neighbours[:, :size]
-        total = turned + np.where(around >= 0, turned[np.maximum(around, 0)], 0.0).sum(axis=1)
-        return total / (1 + np.count_nonzero(around >= 0, axis=1))
+        return np.where(around >= 0, values[np.maximum(around, 0)], padding)
 
     def folded(self, mapping: np.ndarray, winding: int, vertices: np.ndarray | None = None) -> np.ndarray:
         """Per source vertex (of `vertices`, default all): the map folds one of its faces, i.e.
